@@ -1,0 +1,132 @@
+//! The paper's weighted distance g(z_f, z_g) (section 3.1).
+
+use serde::{Deserialize, Serialize};
+
+use crate::real::Real;
+use crate::state::DiskState;
+
+/// Weights refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum WeightsError {
+    /// A weight is negative, NaN or infinite.
+    #[error("weight c{index} must be finite and >= 0, got {value}")]
+    Invalid {
+        /// Which weight, 1..=6.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+}
+
+/// The objective weights c1..c6 on (x, y, phi, xd, yd, phid), validated.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "[f64; 6]", into = "[f64; 6]")]
+pub struct Weights([f64; 6]);
+
+impl TryFrom<[f64; 6]> for Weights {
+    type Error = WeightsError;
+    fn try_from(c: [f64; 6]) -> Result<Self, WeightsError> {
+        Self::new(c)
+    }
+}
+
+impl From<Weights> for [f64; 6] {
+    fn from(w: Weights) -> Self {
+        w.0
+    }
+}
+
+impl Weights {
+    /// One-bat juggling to an apex (section 5.2): angles ignored.
+    pub const ONE_BAT: Weights = Weights([4.0, 4.0, 0.0, 0.5, 0.5, 0.0]);
+    /// Three-bat to a full state (section 5.3).
+    pub const THREE_BAT: Weights = Weights([4.0, 4.0, 400.0, 0.5, 0.5, 0.5]);
+
+    /// Validate c1..c6 (each finite and >= 0).
+    ///
+    /// ```
+    /// use flatland_core::Weights;
+    /// assert!(Weights::new([4.0, 4.0, 0.0, 0.5, 0.5, 0.0]).is_ok());
+    /// assert!(Weights::new([4.0, -1.0, 0.0, 0.5, 0.5, 0.0]).is_err());
+    /// ```
+    pub fn new(c: [f64; 6]) -> Result<Self, WeightsError> {
+        for (i, &v) in c.iter().enumerate() {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(WeightsError::Invalid {
+                    index: i + 1,
+                    value: v,
+                });
+            }
+        }
+        Ok(Self(c))
+    }
+    /// c1..c6.
+    pub fn get(&self) -> [f64; 6] {
+        self.0
+    }
+}
+
+/// `a` wrapped into [-pi, pi]: the angular difference mod 2 pi. The shift is
+/// a constant, so derivatives pass through unchanged.
+#[inline(always)]
+pub fn wrap_angle<T: Real>(a: T) -> T {
+    let turns = (a.re() * (0.5 / core::f64::consts::PI)).round();
+    a - turns * (2.0 * core::f64::consts::PI)
+}
+
+/// Weighted residuals r with g = sum r_i^2: sqrt(c_i) times the error, with
+/// rho on the angular terms and phi compared mod 2 pi.
+#[inline(always)]
+pub fn residuals<T: Real>(
+    weights: &Weights,
+    rho2: f64,
+    zf: &DiskState<T>,
+    zg: &DiskState<f64>,
+) -> [T; 6] {
+    let c = weights.0;
+    let rho = rho2.sqrt();
+    [
+        (zf.x - zg.x) * c[0].sqrt(),
+        (zf.y - zg.y) * c[1].sqrt(),
+        wrap_angle(zf.phi - zg.phi) * (c[2].sqrt() * rho),
+        (zf.xd - zg.xd) * c[3].sqrt(),
+        (zf.yd - zg.yd) * c[4].sqrt(),
+        (zf.phid - zg.phid) * (c[5].sqrt() * rho),
+    ]
+}
+
+/// g(z_f, z_g) = c1 dx^2 + c2 dy^2 + c3 rho^2 dphi^2 + c4 dxd^2 + c5 dyd^2
+/// + c6 rho^2 dphid^2, with dphi taken mod 2 pi.
+///
+/// ```
+/// use flatland_core::{objective, DiskState, Weights};
+/// let zg = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]);
+/// let zf = DiskState::from_array([36.0, 35.0, 2.0 * std::f64::consts::PI, 0.0, 0.0, 2.0]);
+/// let g = objective(&Weights::THREE_BAT, 4.5, &zf, &zg);
+/// assert!((g - 4.0).abs() < 1e-9);
+/// ```
+#[inline(always)]
+pub fn objective<T: Real>(
+    weights: &Weights,
+    rho2: f64,
+    zf: &DiskState<T>,
+    zg: &DiskState<f64>,
+) -> T {
+    let c = weights.0;
+    let dx = zf.x - zg.x;
+    let dy = zf.y - zg.y;
+    let dphi = wrap_angle(zf.phi - zg.phi);
+    let dxd = zf.xd - zg.xd;
+    let dyd = zf.yd - zg.yd;
+    let dphid = zf.phid - zg.phid;
+    dx * dx * c[0]
+        + dy * dy * c[1]
+        + dphi * dphi * (c[2] * rho2)
+        + dxd * dxd * c[3]
+        + dyd * dyd * c[4]
+        + dphid * dphid * (c[5] * rho2)
+}
+
+/// The paper's footnote 5: a plan is exact when g <= 1e-9.
+pub const EXACT: f64 = 1e-9;
