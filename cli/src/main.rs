@@ -1,1 +1,69 @@
-fn main() {}
+//! `flatland`: the one binary of the Flatland batting system.
+//!
+//! This is glue: argument parsing and output. The model and planners live
+//! in `flatland-core`; each subcommand parses its flags, calls the library,
+//! and prints. Bad input prints one line on stderr and exits with status 2;
+//! any other failure exits with status 1.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod args;
+mod simulate;
+
+/// Planning and control for batting a disk on a tilted air table.
+#[derive(Debug, Parser)]
+#[command(name = "flatland", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the batting model forward: bats, impact angles, final state,
+    /// feasibility.
+    Simulate(simulate::SimulateArgs),
+}
+
+/// How a subcommand failed: bad input (exit 2) or anything else (exit 1).
+#[derive(Debug)]
+pub enum Failure {
+    /// The user's input was refused.
+    Input(String),
+    /// Something else went wrong.
+    Other(anyhow::Error),
+}
+
+impl Failure {
+    /// Bad input, with its error's message.
+    pub fn input(e: impl std::fmt::Display) -> Self {
+        Self::Input(e.to_string())
+    }
+}
+
+/// Print a value as one line of JSON on stdout.
+pub fn print_json(value: &impl serde::Serialize) -> Result<(), Failure> {
+    let text = serde_json::to_string(value).map_err(|e| Failure::Other(e.into()))?;
+    println!("{text}");
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Simulate(a) => simulate::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Other(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -80,6 +80,9 @@ pub struct ContactGeometry {
     k22: f64,
     /// Slope dP_x/dP_y that keeps zero slip; sticking holds iff |it| <= mu.
     stick_slope: f64,
+    /// k12 == 0 (r along the normal, as for a disk): tangent and normal
+    /// decouple and the impact has a two-line closed form.
+    decoupled: bool,
 }
 
 /// The outcome of one impact, in F_c.
@@ -117,6 +120,7 @@ impl ContactGeometry {
             k12,
             k22,
             stick_slope: -k12 / k11,
+            decoupled: k12 == 0.0,
         }
     }
 
@@ -168,6 +172,9 @@ impl ContactGeometry {
             return Err(ImpactError::NotApproaching {
                 normal_velocity: cy.re(),
             });
+        }
+        if self.decoupled {
+            return Ok(self.decoupled_impact(v, w, cx, cy, e, mu));
         }
         let stick_holds = self.stick_slope.abs() <= mu;
         let cx0 = cx.re();
@@ -247,14 +254,65 @@ impl ContactGeometry {
             (Phase::Stick, false) => ContactMode::Stick,
             (Phase::Slide(_), false) => ContactMode::Slide,
         };
+        Ok(self.apply(v, w, px, py, mode))
+    }
+
+    /// The decoupled case (k12 = 0), in closed form. The normal impulse
+    /// grows the normal velocity alone, so compression ends at
+    /// P_c = -c_y / k22 and the impact at P_y = (1 + e) P_c, whatever
+    /// friction does. Sticking always holds (|k12 / k11| = 0 <= mu), so the
+    /// slip either dies before the end, |c_x| <= mu k11 P_y, and then
+    /// P_x = -c_x / k11 (stick), or it never does and P_x = -sign(c_x) mu P_y
+    /// (slide). This is the general walk's result without its loop.
+    #[inline(always)]
+    fn decoupled_impact<T: Real>(
+        &self,
+        v: [T; 2],
+        w: T,
+        cx: T,
+        cy: T,
+        e: f64,
+        mu: f64,
+    ) -> ImpactOutcome<T> {
+        let py = -cy * ((1.0 + e) / self.k22);
+        let max_friction = py * mu;
+        let (px, mode) = if cx.re().abs() * (1.0 / self.k11) <= max_friction.re() {
+            (-cx * (1.0 / self.k11), ContactMode::Stick)
+        } else if cx.re() > 0.0 {
+            (-max_friction, ContactMode::Slide)
+        } else {
+            (max_friction, ContactMode::Slide)
+        };
+        self.apply(v, w, px, py, mode)
+    }
+
+    #[inline(always)]
+    fn apply<T: Real>(&self, v: [T; 2], w: T, px: T, py: T, mode: ContactMode) -> ImpactOutcome<T> {
         // Angular impulse about the centre: (P_x r_y - P_y r_x) / rho^2.
         let dw = (px * self.r[1] - py * self.r[0]) * self.inv_rho2;
-        Ok(ImpactOutcome {
+        ImpactOutcome {
             velocity: [v[0] + px, v[1] + py],
             angular_velocity: w + dw,
             impulse: [px, py],
             mode,
-        })
+        }
+    }
+
+    /// The general impulse-space walk, even for a decoupled body: lets tests
+    /// check the closed form against it.
+    #[doc(hidden)]
+    pub fn impact_general<T: Real>(
+        &self,
+        v: [T; 2],
+        w: T,
+        e: f64,
+        mu: f64,
+    ) -> Result<ImpactOutcome<T>, ImpactError> {
+        let g = Self {
+            decoupled: false,
+            ..*self
+        };
+        g.impact(v, w, e, mu)
     }
 }
 

@@ -32,8 +32,8 @@ pub mod state;
 pub use impact::{ContactGeometry, ContactMode, ImpactError, ImpactOutcome};
 pub use limits::{Limits, LimitsError, LimitsSpec, Violation, flight_times};
 pub use model::{
-    BatterPose, Controls, Forward, Impact, Input, ModelError, Trajectory, bat, batter_pose, flight,
-    forward, simulate, state_at,
+    BatOutcome, BatterPose, Controls, Forward, Impact, Input, ModelError, Trajectory, bat,
+    batter_pose, flight, forward, simulate, state_at,
 };
 pub use objective::{EXACT, Weights, WeightsError, objective, residuals, wrap_angle};
 pub use params::{ParamError, Params, ParamsSpec};

@@ -234,7 +234,7 @@ pub fn bat<T: Real>(
     pre: &DiskState<T>,
     theta_dot: T,
     bat: usize,
-) -> Result<(BatterPose<T>, DiskState<T>, [T; 2], ContactMode), ModelError> {
+) -> Result<BatOutcome<T>, ModelError> {
     let Some(pose) = batter_pose(params, pre.x, pre.y) else {
         return Err(ModelError::InsideBatter {
             bat,
@@ -267,7 +267,25 @@ pub fn bat<T: Real>(
         yd: s * vcx + c * vcy + theta_dot * pre.x,
         phid: out.angular_velocity + theta_dot,
     };
-    Ok((pose, post, out.impulse, out.mode))
+    Ok(BatOutcome {
+        pose,
+        post,
+        impulse: out.impulse,
+        mode: out.mode,
+    })
+}
+
+/// What [`bat`] returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatOutcome<T> {
+    /// Batter pose at contact.
+    pub pose: BatterPose<T>,
+    /// Disk state just after the impact, F_w.
+    pub post: DiskState<T>,
+    /// Impulse (P_x, P_y) in F_c.
+    pub impulse: [T; 2],
+    /// Slip mode at separation.
+    pub mode: ContactMode,
 }
 
 /// The controls of an N-bat: flight time to each bat, the batter's angular
@@ -316,7 +334,7 @@ pub struct Forward<T, const N: usize> {
 }
 
 #[inline(always)]
-fn check_input(z0: &[f64; 6], u: impl Iterator<Item = f64>) -> Result<(), ModelError> {
+fn check_state(z0: &[f64; 6]) -> Result<(), ModelError> {
     for (i, v) in z0.iter().enumerate() {
         if !v.is_finite() {
             return Err(ModelError::NonFinite {
@@ -324,18 +342,22 @@ fn check_input(z0: &[f64; 6], u: impl Iterator<Item = f64>) -> Result<(), ModelE
             });
         }
     }
-    for (i, v) in u.enumerate() {
-        if !v.is_finite() {
-            return Err(ModelError::NonFinite {
-                what: Input::Control(i + 1),
-            });
-        }
-        if i % 2 == 0 && v <= 0.0 {
-            return Err(ModelError::NonPositiveFlight {
-                flight: i / 2 + 1,
-                value: v,
-            });
-        }
+    Ok(())
+}
+
+/// Control `i` (0-based in the flat vector; even indices are flight times).
+#[inline(always)]
+fn check_control(i: usize, v: f64) -> Result<(), ModelError> {
+    if !v.is_finite() {
+        return Err(ModelError::NonFinite {
+            what: Input::Control(i + 1),
+        });
+    }
+    if i % 2 == 0 && v <= 0.0 {
+        return Err(ModelError::NonPositiveFlight {
+            flight: i / 2 + 1,
+            value: v,
+        });
     }
     Ok(())
 }
@@ -350,7 +372,12 @@ fn step<T: Real>(
     index: usize,
 ) -> Result<Impact<T>, ModelError> {
     let pre = flight(params, z, t);
-    let (pose, post, impulse, mode) = bat(params, &pre, w, index)?;
+    let BatOutcome {
+        pose,
+        post,
+        impulse,
+        mode,
+    } = bat(params, &pre, w, index)?;
     Ok(Impact {
         time: now + t,
         theta_dot: w,
@@ -379,13 +406,12 @@ pub fn forward<T: Real, const N: usize>(
     z0: &DiskState<T>,
     u: &Controls<T, N>,
 ) -> Result<Forward<T, N>, ModelError> {
-    check_input(
-        &z0.re().to_array(),
-        u.bats
-            .iter()
-            .flat_map(|&(t, w)| [t.re(), w.re()])
-            .chain([u.final_flight.re()]),
-    )?;
+    check_state(&z0.re().to_array())?;
+    for (i, &(t, w)) in u.bats.iter().enumerate() {
+        check_control(2 * i, t.re())?;
+        check_control(2 * i + 1, w.re())?;
+    }
+    check_control(2 * N, u.final_flight.re())?;
     let mut impacts = [Impact::default(); N];
     let mut z = *z0;
     let mut now = T::cst(0.0);
@@ -419,7 +445,10 @@ pub fn simulate(params: &Params, z0: &DiskState<f64>, u: &[f64]) -> Result<Traje
     if u.len() < 3 || u.len() % 2 == 0 {
         return Err(ModelError::ControlsShape { len: u.len() });
     }
-    check_input(&z0.to_array(), u.iter().copied())?;
+    check_state(&z0.to_array())?;
+    for (i, &v) in u.iter().enumerate() {
+        check_control(i, v)?;
+    }
     let n = u.len() / 2;
     let mut impacts = Vec::with_capacity(n);
     let mut z = *z0;

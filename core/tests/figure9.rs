@@ -1,5 +1,8 @@
 //! Figure 9's table (paper section 5.3) reproduced by the forward model.
 
+// Helpers here panic on the unexpected: that is a test failure.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use flatland_core::{ContactMode, Controls, DiskState, Params, forward};
 
 const Z0: [f64; 6] = [40.0, 40.0, 0.0, 5.0, 20.0, 10.0];
