@@ -21,14 +21,17 @@
 //! assert!(objective(&Weights::THREE_BAT, params.gyration_sq(), &out.final_state, &goal) < 10.0);
 //! ```
 
+pub mod dual;
 pub mod impact;
 pub mod limits;
 pub mod model;
 pub mod objective;
 pub mod params;
+pub mod plan;
 pub mod real;
 pub mod state;
 
+pub use dual::Dual;
 pub use impact::{ContactGeometry, ContactMode, ImpactError, ImpactOutcome};
 pub use limits::{Limits, LimitsError, LimitsSpec, Violation, flight_times};
 pub use model::{

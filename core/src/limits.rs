@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::Impact;
+use crate::model::{BatterPose, Impact};
 
 /// Why a set of limits was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -190,6 +190,13 @@ impl Limits {
     /// The limits as given.
     pub fn spec(&self) -> LimitsSpec {
         self.spec
+    }
+
+    /// True when a batter pose is within the angle and reach limits
+    /// (trig-free).
+    #[inline]
+    pub fn pose_ok(&self, pose: &BatterPose<f64>) -> bool {
+        pose.cos >= self.cos_max_theta && pose.reach <= self.spec.max_reach
     }
 
     /// Call `report` for every limit the plan breaks; `flights` are the N + 1

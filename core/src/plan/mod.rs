@@ -1,0 +1,438 @@
+//! Planners (paper sections 3 and 4): find controls u that take the disk
+//! from z0 to a goal z_g through N bats, within the feasible region.
+//!
+//! Two methods share one request and one result:
+//!
+//! - [`Method::Fast`], the default: physics-informed seeds (flight times
+//!   drawn from the window in which the falling disk is inside the batter's
+//!   reach, final flight chosen to match the goal's height or vertical
+//!   velocity), then projected Levenberg–Marquardt on the weighted residuals
+//!   with exact Jacobians from dual numbers, from several of the best seeds,
+//!   stopping as soon as one is exact. Every iterate is feasible: box limits
+//!   (flight times, batter velocity) are enforced by projection, and a step
+//!   that breaks a state limit (batter angle, reach, approach) is refused
+//!   like a step that raises the cost. A returned plan is therefore feasible
+//!   by construction whenever a feasible seed exists.
+//! - [`Method::Paper`], faithful to the paper: a grid of seeds (section
+//!   5.2's one-bat ranges; a 7-D grid for the three-bat, section 4.3, plus
+//!   the one-bat-to-three-bat seed heuristic), the best one, then
+//!   unconstrained BFGS with a backtracking line search and central
+//!   differences, and the result checked against the limits afterwards
+//!   (reported not feasible when it breaks one, as the paper filters).
+//!
+//! The planner is pure: no clocks. Budgets are in evaluations; a caller
+//! with a wall-clock deadline passes a `stop` closure that is polled
+//! between iterations ([`plan_until`]).
+
+mod bfgs;
+mod juggle;
+mod lm;
+mod problem;
+mod seeds;
+
+use serde::{Deserialize, Serialize};
+
+use crate::limits::{Limits, Violation};
+use crate::model::{Impact, ModelError};
+use crate::objective::{EXACT, Weights};
+use crate::params::Params;
+use crate::state::DiskState;
+
+pub use juggle::{ApexRecord, DoaPoint, JuggleOptions, JuggleReport, JuggleStop, doa, juggle};
+
+/// The most bats one plan may have.
+pub const MAX_BATS: usize = 4;
+
+/// Which optimiser.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Physics seeds + projected Levenberg–Marquardt with exact derivatives.
+    #[default]
+    Fast,
+    /// The paper's grid + BFGS with central differences, filtered afterwards.
+    Paper,
+}
+
+impl Method {
+    /// Lower-case name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Fast => "fast",
+            Self::Paper => "paper",
+        }
+    }
+}
+
+/// Sizes and tolerances of the search, with defaults that meet the targets
+/// in the README.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerOptions {
+    /// Fast: flight-time candidates per flight (one-bat).
+    pub fast_times_one: usize,
+    /// Fast: batter-velocity candidates per bat (one-bat).
+    pub fast_rates_one: usize,
+    /// Fast: flight-time candidates per flight (N >= 2).
+    pub fast_times_multi: usize,
+    /// Fast: batter-velocity candidates per bat (N >= 2).
+    pub fast_rates_multi: usize,
+    /// Fast: how many of the best seeds Levenberg–Marquardt starts from.
+    pub fast_starts: usize,
+    /// Most Levenberg–Marquardt or BFGS iterations per start.
+    pub max_iterations: usize,
+    /// Paper: points per time dimension of the N >= 2 grid (paper: 10-20).
+    pub paper_grid_times: usize,
+    /// Paper: points per velocity dimension of the N >= 2 grid (paper: 5-10).
+    pub paper_grid_rates: usize,
+    /// Paper: most BFGS iterations per start (the paper's Figure 9 took 75).
+    pub paper_max_iterations: usize,
+    /// Paper: BFGS starts for the one-bat, trying the next-best grid seed
+    /// while the minimiser breaks a limit (1: the paper's method as is).
+    pub paper_starts_one: usize,
+    /// Paper: the same for N >= 2.
+    pub paper_starts_multi: usize,
+    /// Paper: random stationary subgoals tried by the 4.3 seed heuristic.
+    pub paper_heuristic_subgoals: usize,
+    /// Seed of the paper heuristic's random subgoals (the planner has no
+    /// hidden randomness: the same request gives the same plan).
+    pub rng_seed: u64,
+}
+
+impl Default for PlannerOptions {
+    fn default() -> Self {
+        Self {
+            fast_times_one: 10,
+            fast_rates_one: 9,
+            fast_times_multi: 4,
+            fast_rates_multi: 4,
+            fast_starts: 16,
+            max_iterations: 100,
+            paper_grid_times: 10,
+            paper_grid_rates: 5,
+            paper_max_iterations: 300,
+            paper_starts_one: 1,
+            paper_starts_multi: 8,
+            paper_heuristic_subgoals: 16,
+            rng_seed: 0x5eed,
+        }
+    }
+}
+
+/// A previous solution to start from (section 4.5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WarmStart {
+    /// The previous plan's controls, (t1, w1, ..., tN+1).
+    pub controls: Vec<f64>,
+    /// Time since the state that plan was computed from, s: the first flight
+    /// is shortened by this much.
+    pub elapsed: f64,
+    /// The previous plan's objective, to judge whether the warm result is as
+    /// good as a cold search would be.
+    pub objective: f64,
+}
+
+/// Everything a plan needs. Build with [`PlanRequest::new`] and adjust.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanRequest {
+    /// The disk's state now.
+    pub state: DiskState,
+    /// Where it should be after the last flight.
+    pub goal: DiskState,
+    /// Objective weights; `None` means the default for the number of bats
+    /// (one-bat: (4, 4, 0, 0.5, 0.5, 0); more: (4, 4, 400, 0.5, 0.5, 0.5)).
+    pub weights: Option<Weights>,
+    /// Number of bats, 1..=MAX_BATS.
+    pub bats: usize,
+    /// The optimiser.
+    pub method: Method,
+    /// Model parameters.
+    pub params: Params,
+    /// Feasible region.
+    pub limits: Limits,
+    /// Previous solution, if any.
+    pub warm: Option<WarmStart>,
+    /// Most model evaluations (plain or with derivatives); `None`: unlimited.
+    pub max_evaluations: Option<u64>,
+    /// Search sizes.
+    pub options: PlannerOptions,
+}
+
+impl PlanRequest {
+    /// A request with the paper's parameters, default limits and weights.
+    pub fn new(state: DiskState, goal: DiskState, bats: usize) -> Self {
+        Self {
+            state,
+            goal,
+            weights: None,
+            bats,
+            method: Method::Fast,
+            params: Params::paper(),
+            limits: Limits::default(),
+            warm: None,
+            max_evaluations: None,
+            options: PlannerOptions::default(),
+        }
+    }
+
+    /// The weights in force.
+    pub fn effective_weights(&self) -> Weights {
+        self.weights.unwrap_or(if self.bats == 1 {
+            Weights::ONE_BAT
+        } else {
+            Weights::THREE_BAT
+        })
+    }
+}
+
+/// Why a plan could not be made at all.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlanError {
+    /// The state is not finite, or the disk is inside the batter.
+    #[error("invalid state: {0}")]
+    InvalidState(String),
+    /// The goal is not finite.
+    #[error("invalid goal: component {0} is not a finite number")]
+    InvalidGoal(usize),
+    /// Bats outside 1..=MAX_BATS.
+    #[error("bats must be 1..={MAX_BATS}, got {0}")]
+    InvalidBats(usize),
+    /// A zero evaluation budget, or an options field of zero.
+    #[error("empty budget: {0}")]
+    EmptyBudget(&'static str),
+    /// The warm start has the wrong shape or non-finite numbers.
+    #[error("invalid warm start: {0}")]
+    InvalidWarmStart(String),
+    /// No feasible plan exists from this state: every candidate broke a limit.
+    #[error("no feasible plan: {0}")]
+    Infeasible(Infeasibility),
+}
+
+/// What stops every candidate plan, counted over the candidates tried.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Infeasibility {
+    /// Candidates whose bat broke the batter-angle limit.
+    pub theta: u64,
+    /// ... the reach limit.
+    pub reach: u64,
+    /// ... the batter-velocity limit.
+    pub theta_dot: u64,
+    /// ... the minimum flight.
+    pub min_flight: u64,
+    /// Candidates where the disk was not approaching the batter.
+    pub not_approaching: u64,
+    /// Candidates where the disk was within R + h of the pivot.
+    pub inside_batter: u64,
+}
+
+impl Infeasibility {
+    /// The limit that stopped the most candidates.
+    pub fn dominant(&self) -> &'static str {
+        let all = [
+            (self.theta, "batter angle |theta| beyond its limit"),
+            (self.reach, "contact beyond the batter's reach"),
+            (self.not_approaching, "disk not approaching the batter"),
+            (self.inside_batter, "disk within R + h of the pivot"),
+            (self.theta_dot, "batter velocity out of range"),
+            (self.min_flight, "flight shorter than the minimum"),
+        ];
+        all.iter()
+            .max_by_key(|(n, _)| *n)
+            .map_or("nothing tried", |(_, s)| s)
+    }
+    pub(crate) fn count_violation(&mut self, v: &Violation) {
+        match v {
+            Violation::Theta { .. } => self.theta += 1,
+            Violation::Reach { .. } => self.reach += 1,
+            Violation::ThetaDot { .. } => self.theta_dot += 1,
+            Violation::MinFlight { .. } => self.min_flight += 1,
+        }
+    }
+    pub(crate) fn count_error(&mut self, e: &ModelError) {
+        match e {
+            ModelError::NotApproaching { .. } => self.not_approaching += 1,
+            ModelError::InsideBatter { .. } => self.inside_batter += 1,
+            _ => {}
+        }
+    }
+}
+
+impl core::fmt::Display for Infeasibility {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "{} (candidates refused: theta {}, reach {}, not approaching {}, inside batter {}, theta_dot {}, min flight {})",
+            self.dominant(),
+            self.theta,
+            self.reach,
+            self.not_approaching,
+            self.inside_batter,
+            self.theta_dot,
+            self.min_flight
+        )
+    }
+}
+
+/// Why the search stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Termination {
+    /// g <= 1e-9.
+    Exact,
+    /// A local minimum (or a limit's boundary) where no step improves.
+    Converged,
+    /// The iteration cap was reached.
+    MaxIterations,
+    /// The evaluation budget ran out.
+    Budget,
+    /// The caller's stop closure said stop.
+    Stopped,
+}
+
+/// How the warm start went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WarmOutcome {
+    /// No warm start was given.
+    #[default]
+    Cold,
+    /// The warm start gave the plan.
+    Hit,
+    /// The warm start missed (worse than the previous plan, infeasible, or
+    /// unusable because its first bat has passed): a cold search ran, and the
+    /// better of the two was returned.
+    MissFellBackCold,
+}
+
+/// A plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// (t1, w1, ..., tN, wN, tN+1): flight times s, batter velocities rad/s.
+    pub controls: Vec<f64>,
+    /// g(z_f, z_g).
+    pub objective: f64,
+    /// g <= 1e-9.
+    pub exact: bool,
+    /// Every limit holds.
+    pub feasible: bool,
+    /// The limits broken (empty when feasible).
+    pub violations: Vec<Violation>,
+    /// Each planned impact.
+    pub impacts: Vec<Impact>,
+    /// Predicted z_f.
+    pub final_state: DiskState,
+    /// Model evaluations spent (with derivatives counted as one each).
+    pub evaluations: u64,
+    /// Optimiser iterations.
+    pub iterations: u64,
+    /// Why the search stopped.
+    pub termination: Termination,
+    /// How the warm start went.
+    pub warm: WarmOutcome,
+    /// The method used.
+    pub method: Method,
+    /// The weights used.
+    pub weights: Weights,
+}
+
+/// Plan with no deadline. See [`plan_until`].
+///
+/// ```
+/// use flatland_core::{plan::{plan, PlanRequest}, DiskState};
+/// let z0 = DiskState::from_array([15.0, 60.0, 0.0, 0.0, 0.0, 0.0]);
+/// let goal = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
+/// let p = plan(&PlanRequest::new(z0, goal, 1)).unwrap();
+/// assert!(p.feasible);
+/// assert_eq!(p.controls.len(), 3);
+/// ```
+pub fn plan(req: &PlanRequest) -> Result<Plan, PlanError> {
+    plan_until(req, &mut || false)
+}
+
+/// Plan, polling `stop` between iterations; when it returns true the best
+/// plan so far is returned with [`Termination::Stopped`].
+pub fn plan_until(req: &PlanRequest, stop: &mut dyn FnMut() -> bool) -> Result<Plan, PlanError> {
+    validate(req)?;
+    match req.bats {
+        1 => problem::solve::<1, 3>(req, stop),
+        2 => problem::solve::<2, 5>(req, stop),
+        3 => problem::solve::<3, 7>(req, stop),
+        4 => problem::solve::<4, 9>(req, stop),
+        n => Err(PlanError::InvalidBats(n)),
+    }
+}
+
+fn validate(req: &PlanRequest) -> Result<(), PlanError> {
+    if !(1..=MAX_BATS).contains(&req.bats) {
+        return Err(PlanError::InvalidBats(req.bats));
+    }
+    const NAMES: [&str; 6] = ["x", "y", "phi", "xd", "yd", "phid"];
+    for (i, v) in req.state.to_array().iter().enumerate() {
+        if !v.is_finite() {
+            return Err(PlanError::InvalidState(format!(
+                "{} is not a finite number",
+                NAMES[i]
+            )));
+        }
+    }
+    let d = req.state.x.hypot(req.state.y);
+    if d <= req.params.standoff() {
+        return Err(PlanError::InvalidState(format!(
+            "the disk centre is {d:.4} cm from the pivot, within R + h = {} cm (inside the batter)",
+            req.params.standoff()
+        )));
+    }
+    if let Some(i) = req.goal.to_array().iter().position(|v| !v.is_finite()) {
+        return Err(PlanError::InvalidGoal(i));
+    }
+    if req.max_evaluations == Some(0) {
+        return Err(PlanError::EmptyBudget("max_evaluations is 0"));
+    }
+    let o = &req.options;
+    if o.fast_starts == 0
+        || o.max_iterations == 0
+        || o.paper_max_iterations == 0
+        || o.paper_starts_one == 0
+        || o.paper_starts_multi == 0
+    {
+        return Err(PlanError::EmptyBudget(
+            "fast_starts and max_iterations must be >= 1",
+        ));
+    }
+    if o.fast_times_one == 0
+        || o.fast_rates_one == 0
+        || o.fast_times_multi == 0
+        || o.fast_rates_multi == 0
+    {
+        return Err(PlanError::EmptyBudget("fast seed counts must be >= 1"));
+    }
+    if o.paper_grid_times < 2 || o.paper_grid_rates < 2 {
+        return Err(PlanError::EmptyBudget("paper grid sizes must be >= 2"));
+    }
+    if let Some(w) = &req.warm {
+        if w.controls.len() != 2 * req.bats + 1 {
+            return Err(PlanError::InvalidWarmStart(format!(
+                "{} controls for a {}-bat plan (needs {})",
+                w.controls.len(),
+                req.bats,
+                2 * req.bats + 1
+            )));
+        }
+        if !w
+            .controls
+            .iter()
+            .chain([&w.elapsed, &w.objective])
+            .all(|v| v.is_finite())
+            || w.elapsed < 0.0
+        {
+            return Err(PlanError::InvalidWarmStart(
+                "non-finite numbers or negative elapsed time".into(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The exactness threshold, re-exported for callers of this module.
+pub const EXACT_OBJECTIVE: f64 = EXACT;

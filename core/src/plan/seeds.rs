@@ -1,0 +1,222 @@
+//! Physics-informed seeds for the fast method.
+//!
+//! Each flight before a bat is drawn from the window of times in which the
+//! falling disk is where the batter can meet it (|theta| and reach within
+//! limits); each batter velocity from a spread over its range; the final
+//! flight is solved for, matching the goal's vertical velocity or height.
+//! Seeds are enumerated as a tree, bat by bat, so a prefix is computed once,
+//! and only the best few (by objective) are kept. Allocation-free.
+
+use nalgebra::SVector;
+
+use super::PlannerOptions;
+use super::problem::Problem;
+use crate::model::{bat, batter_pose, flight};
+use crate::objective::objective;
+use crate::state::DiskState;
+
+/// Most seeds kept.
+pub(super) const MAX_SEEDS: usize = 32;
+/// Time step of the impact-window scan, s.
+const SCAN_DT: f64 = 0.025;
+/// Longest flight the scan looks at, s.
+const SCAN_MAX: f64 = 4.0;
+const SCAN_LEN: usize = (SCAN_MAX / SCAN_DT) as usize + 1;
+/// Most time or rate candidates per level.
+const MAX_CANDIDATES: usize = 16;
+
+/// The best seeds, sorted by cost.
+pub(super) struct Seeds<const M: usize> {
+    items: [(f64, [f64; M]); MAX_SEEDS],
+    len: usize,
+    cap: usize,
+}
+
+impl<const M: usize> Seeds<M> {
+    pub fn new(cap: usize) -> Self {
+        Self {
+            items: [(f64::INFINITY, [0.0; M]); MAX_SEEDS],
+            len: 0,
+            cap: cap.clamp(1, MAX_SEEDS),
+        }
+    }
+    pub fn insert(&mut self, cost: f64, u: &[f64; M]) {
+        if !cost.is_finite() || (self.len == self.cap && cost >= self.items[self.len - 1].0) {
+            return;
+        }
+        let mut i = self.len.min(self.cap - 1);
+        while i > 0 && self.items[i - 1].0 > cost {
+            self.items[i] = self.items[i - 1];
+            i -= 1;
+        }
+        self.items[i] = (cost, *u);
+        self.len = (self.len + 1).min(self.cap);
+    }
+    pub fn iter(&self) -> impl Iterator<Item = SVector<f64, M>> + '_ {
+        self.items[..self.len]
+            .iter()
+            .map(|(_, u)| SVector::from(*u))
+    }
+}
+
+/// Up to `count` flight times >= min_flight at which the disk, flying from
+/// `z`, is where the batter can reach it, spread evenly over that window.
+fn impact_times<const N: usize, const M: usize>(
+    prob: &Problem<'_, N, M>,
+    z: &DiskState,
+    count: usize,
+    out: &mut [f64; MAX_CANDIDATES],
+) -> usize {
+    let s = prob.limits.spec();
+    let mut ok = [0.0; SCAN_LEN];
+    let mut n = 0;
+    let mut t = s.min_flight;
+    while t <= SCAN_MAX && n < SCAN_LEN {
+        let p = flight(prob.params, z, t);
+        if p.y < -s.max_reach {
+            break;
+        }
+        if let Some(pose) = batter_pose(prob.params, p.x, p.y) {
+            // Only while falling: a rising disk meets the batter only from
+            // below, which the approach check refuses for most velocities.
+            if p.yd < 0.0 && prob.limits.pose_ok(&pose) {
+                ok[n] = t;
+                n += 1;
+            }
+        }
+        t += SCAN_DT;
+    }
+    spread(&ok[..n], count, out)
+}
+
+/// Pick `count` values spread evenly over `from` (all of them if fewer).
+fn spread(from: &[f64], count: usize, out: &mut [f64; MAX_CANDIDATES]) -> usize {
+    let count = count.min(MAX_CANDIDATES);
+    if from.len() <= count {
+        out[..from.len()].copy_from_slice(from);
+        return from.len();
+    }
+    for (i, o) in out.iter_mut().take(count).enumerate() {
+        // Interior points: (i + 0.5) / count of the way along.
+        let k = ((i as f64 + 0.5) / count as f64 * from.len() as f64) as usize;
+        *o = from[k.min(from.len() - 1)];
+    }
+    count
+}
+
+/// Up to 3 final flights: matching the goal's vertical velocity, or its
+/// height on the way up or down; at least the minimum flight.
+fn final_flights(
+    g: f64,
+    min_flight: f64,
+    z: &DiskState,
+    goal: &DiskState,
+    out: &mut [f64; 3],
+) -> usize {
+    let mut n = 0;
+    let mut push = |t: f64| {
+        if t.is_finite() && t >= min_flight && n < 3 {
+            out[n] = t;
+            n += 1;
+        }
+    };
+    push((goal.yd - z.yd) / g);
+    // y + yd t + g t^2 / 2 = y_g.
+    let disc = z.yd * z.yd - 2.0 * g * (z.y - goal.y);
+    if disc >= 0.0 {
+        let s = disc.sqrt();
+        push((-z.yd + s) / g);
+        push((-z.yd - s) / g);
+    }
+    if n == 0 {
+        out[0] = min_flight;
+        n = 1;
+    }
+    n
+}
+
+/// The best `opts.fast_starts` feasible seeds.
+pub(super) fn fast_seeds<const N: usize, const M: usize>(
+    prob: &mut Problem<'_, N, M>,
+    opts: &PlannerOptions,
+) -> Seeds<M> {
+    let (n_t, n_w) = if N == 1 {
+        (opts.fast_times_one, opts.fast_rates_one)
+    } else {
+        (opts.fast_times_multi, opts.fast_rates_multi)
+    };
+    let s = prob.limits.spec();
+    let lo = (s.theta_dot_min + 1e-3).max(-0.4);
+    let hi = (s.theta_dot_max - 1e-3).min(2.4);
+    let (lo, hi) = if lo < hi {
+        (lo, hi)
+    } else {
+        (prob.lower[1], prob.upper[1])
+    };
+    let mut rates = [0.0; MAX_CANDIDATES];
+    let n_w = n_w.min(MAX_CANDIDATES);
+    for (i, r) in rates.iter_mut().take(n_w).enumerate() {
+        *r = if n_w == 1 {
+            0.5 * (lo + hi)
+        } else {
+            lo + (hi - lo) * i as f64 / (n_w - 1) as f64
+        };
+    }
+    let mut seeds = Seeds::new(opts.fast_starts);
+    let mut u = [0.0; M];
+    let z0 = prob.z0;
+    descend(prob, 0, &z0, &mut u, n_t, &rates[..n_w], &mut seeds);
+    seeds
+}
+
+fn descend<const N: usize, const M: usize>(
+    prob: &mut Problem<'_, N, M>,
+    depth: usize,
+    z: &DiskState,
+    u: &mut [f64; M],
+    n_t: usize,
+    rates: &[f64],
+    seeds: &mut Seeds<M>,
+) {
+    let s = prob.limits.spec();
+    if depth == N {
+        let mut tf = [0.0; 3];
+        let n = final_flights(prob.params.gravity(), s.min_flight, z, &prob.goal, &mut tf);
+        for &t in &tf[..n] {
+            prob.evaluations += 1;
+            let zf = flight(prob.params, z, t);
+            u[2 * N] = t;
+            seeds.insert(
+                objective(
+                    &prob.seed_weights,
+                    prob.params.gyration_sq(),
+                    &zf,
+                    &prob.goal,
+                ),
+                u,
+            );
+        }
+        return;
+    }
+    let mut times = [0.0; MAX_CANDIDATES];
+    let n = impact_times(prob, z, n_t, &mut times);
+    if n == 0 {
+        // Nowhere on this flight can the batter reach the disk.
+        prob.refused.theta += 1;
+        return;
+    }
+    for &t in &times[..n] {
+        let pre = flight(prob.params, z, t);
+        for &w in rates {
+            prob.evaluations += 1;
+            match bat(prob.params, &pre, w, depth + 1) {
+                Ok(out) => {
+                    u[2 * depth] = t;
+                    u[2 * depth + 1] = w;
+                    descend(prob, depth + 1, &out.post, u, n_t, rates, seeds);
+                }
+                Err(e) => prob.refused.count_error(&e),
+            }
+        }
+    }
+}
