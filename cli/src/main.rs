@@ -10,6 +10,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod args;
+mod juggle;
+mod plan;
 mod simulate;
 
 /// Planning and control for batting a disk on a tilted air table.
@@ -25,6 +27,13 @@ enum Command {
     /// Run the batting model forward: bats, impact angles, final state,
     /// feasibility.
     Simulate(simulate::SimulateArgs),
+    /// Plan one-bat, three-bat or N-bat controls from a state to a goal.
+    Plan(plan::PlanArgs),
+    /// Juggle with one-bat plans in closed loop in the model, replanning at
+    /// each apex; prints the apex states.
+    Juggle(juggle::JuggleArgs),
+    /// Figure 8: the one-bat juggle's domain of attraction.
+    Doa(juggle::DoaArgs),
 }
 
 /// How a subcommand failed: bad input (exit 2) or anything else (exit 1).
@@ -54,6 +63,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Simulate(a) => simulate::run(a),
+        Command::Plan(a) => plan::run(a),
+        Command::Juggle(a) => juggle::run_juggle(a),
+        Command::Doa(a) => juggle::run_doa(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

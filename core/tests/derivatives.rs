@@ -3,11 +3,13 @@
 // Helpers here panic on the unexpected: that is a test failure.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use flatland_core::{forward, Controls, DiskState, Dual, Params, Real};
+use flatland_core::{Controls, DiskState, Dual, Params, Real, forward};
 use proptest::prelude::*;
 
 fn final_state(p: &Params, z0: &DiskState, u: &[f64; 7]) -> Option<[f64; 6]> {
-    forward(p, z0, &Controls::<f64, 3>::from_slice(u)?).ok().map(|f| f.final_state.to_array())
+    forward(p, z0, &Controls::<f64, 3>::from_slice(u)?)
+        .ok()
+        .map(|f| f.final_state.to_array())
 }
 
 proptest! {

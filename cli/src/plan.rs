@@ -1,0 +1,430 @@
+//! `flatland plan`: one plan (flags) or a stream of plans (`--jsonl`).
+
+use std::io::{BufRead, Write};
+use std::time::Instant;
+
+use clap::Args;
+use flatland_core::plan::{
+    Method, Plan, PlanError, PlanRequest, PlannerOptions, WarmStart, plan_until,
+};
+use flatland_core::{DiskState, LimitsSpec, ParamsSpec, Violation, Weights};
+use serde::{Deserialize, Serialize};
+
+use crate::Failure;
+use crate::args::{self, LimitArgs, ModelArgs};
+use crate::simulate::BatReport;
+
+/// Plan bats that take the disk from a state to a goal.
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// Plan in this process (the planning service comes with `flatland serve`).
+    #[arg(long)]
+    pub local: bool,
+    /// Read one JSON request per line on stdin, write one reply per line.
+    #[arg(long, conflicts_with_all = ["state", "goal"])]
+    pub jsonl: bool,
+    /// Number of bats: one, three, or a number 1..=4.
+    #[arg(long, default_value = "one")]
+    pub kind: String,
+    /// Disk state x,y,phi,xd,yd,phid (cm, rad, cm/s, rad/s).
+    #[arg(long, allow_hyphen_values = true, required_unless_present = "jsonl")]
+    pub state: Option<String>,
+    /// Goal state x,y,phi,xd,yd,phid.
+    #[arg(long, allow_hyphen_values = true, required_unless_present = "jsonl")]
+    pub goal: Option<String>,
+    /// Objective weights c1..c6 (default: per kind, as in the paper).
+    #[arg(long, allow_hyphen_values = true)]
+    pub weights: Option<String>,
+    /// fast (default) or paper.
+    #[arg(long, default_value = "fast")]
+    pub method: String,
+    /// Previous controls to warm-start from (t1,w1,...,tN+1).
+    #[arg(long, allow_hyphen_values = true)]
+    pub warm: Option<String>,
+    /// Seconds elapsed since the warm start's plan was made.
+    #[arg(long, default_value_t = 0.0)]
+    pub warm_elapsed: f64,
+    /// The warm start's objective: a warm result no better than this (by
+    /// half, plus 1e-6) and not exact falls back to a cold search.
+    #[arg(long, default_value_t = 0.0)]
+    pub warm_objective: f64,
+    /// Most model evaluations.
+    #[arg(long)]
+    pub max_evaluations: Option<u64>,
+    /// Wall-clock budget, microseconds: the best plan so far is returned.
+    #[arg(long)]
+    pub budget_us: Option<u64>,
+    /// Print JSON (one object) instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    #[command(flatten)]
+    pub limits: LimitArgs,
+}
+
+/// A plan request as JSON (a `--jsonl` line). Field names match the flags.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JsonRequest {
+    /// Echoed in the reply, to match replies to requests.
+    #[serde(default)]
+    pub id: Option<serde_json::Value>,
+    /// "one", "three" or a number.
+    #[serde(default = "default_kind")]
+    pub kind: KindField,
+    /// x, y, phi, xd, yd, phid.
+    pub state: [f64; 6],
+    /// The goal state.
+    pub goal: [f64; 6],
+    /// c1..c6.
+    #[serde(default)]
+    pub weights: Option<[f64; 6]>,
+    /// "fast" or "paper".
+    #[serde(default)]
+    pub method: Method,
+    /// Model parameters (paper defaults for absent fields).
+    #[serde(default)]
+    pub params: ParamsSpec,
+    /// Limits (defaults for absent fields).
+    #[serde(default)]
+    pub limits: LimitsSpec,
+    /// Warm start.
+    #[serde(default)]
+    pub warm: Option<WarmStart>,
+    /// Most model evaluations.
+    #[serde(default)]
+    pub max_evaluations: Option<u64>,
+    /// Wall-clock budget, microseconds.
+    #[serde(default)]
+    pub budget_us: Option<u64>,
+    /// Search sizes.
+    #[serde(default)]
+    pub options: Option<PlannerOptions>,
+}
+
+/// "one", "three", or a number of bats.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub enum KindField {
+    /// A number of bats.
+    Count(usize),
+    /// A name.
+    Name(String),
+}
+
+fn default_kind() -> KindField {
+    KindField::Name("one".into())
+}
+
+/// Number of bats from a kind's name or count.
+pub fn bats_of(kind: &KindField) -> Result<usize, String> {
+    match kind {
+        KindField::Count(n) => Ok(*n),
+        KindField::Name(s) => match s.as_str() {
+            "one" | "one-bat" | "1" => Ok(1),
+            "two" | "2" => Ok(2),
+            "three" | "three-bat" | "3" => Ok(3),
+            "four" | "4" => Ok(4),
+            other => other
+                .parse()
+                .map_err(|_| format!("kind must be one, three or a number of bats, got {other:?}")),
+        },
+    }
+}
+
+/// A method from its name.
+pub fn method_of(s: &str) -> Result<Method, String> {
+    match s {
+        "fast" => Ok(Method::Fast),
+        "paper" => Ok(Method::Paper),
+        other => Err(format!("method must be fast or paper, got {other:?}")),
+    }
+}
+
+/// The printed plan.
+#[derive(Debug, Serialize)]
+pub struct PlanReport {
+    /// Echo of the request's id (`--jsonl`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub id: Option<serde_json::Value>,
+    /// (t1, w1, ..., tN+1).
+    pub controls: Vec<f64>,
+    /// g(z_f, z_g).
+    pub objective: f64,
+    /// g <= 1e-9.
+    pub exact: bool,
+    /// Every limit holds.
+    pub feasible: bool,
+    /// Limits broken.
+    pub violations: Vec<Violation>,
+    /// Each planned bat.
+    pub bats: Vec<BatReport>,
+    /// Predicted final state.
+    pub final_state: [f64; 6],
+    /// Model evaluations.
+    pub evaluations: u64,
+    /// Optimiser iterations.
+    pub iterations: u64,
+    /// Why the search stopped.
+    pub termination: flatland_core::plan::Termination,
+    /// How the warm start went.
+    pub warm: flatland_core::plan::WarmOutcome,
+    /// fast or paper.
+    pub method: Method,
+    /// Weights used.
+    pub weights: Weights,
+    /// Wall time of the solve, microseconds.
+    pub solve_us: f64,
+}
+
+impl PlanReport {
+    /// From a plan and its solve time.
+    pub fn new(p: &Plan, solve_us: f64, id: Option<serde_json::Value>) -> Self {
+        Self {
+            id,
+            controls: p.controls.clone(),
+            objective: p.objective,
+            exact: p.exact,
+            feasible: p.feasible,
+            violations: p.violations.clone(),
+            bats: p.impacts.iter().map(BatReport::from).collect(),
+            final_state: p.final_state.to_array(),
+            evaluations: p.evaluations,
+            iterations: p.iterations,
+            termination: p.termination,
+            warm: p.warm,
+            method: p.method,
+            weights: p.weights,
+            solve_us,
+        }
+    }
+}
+
+/// Error codes of a failed plan, as in the `--jsonl` replies.
+pub fn error_code(e: &PlanError) -> &'static str {
+    match e {
+        PlanError::InvalidState(_) => "INVALID_STATE",
+        PlanError::InvalidGoal(_) => "INVALID_GOAL",
+        PlanError::InvalidBats(_) | PlanError::EmptyBudget(_) | PlanError::InvalidWarmStart(_) => {
+            "BAD_REQUEST"
+        }
+        PlanError::Infeasible(_) => "INFEASIBLE",
+        _ => "INTERNAL",
+    }
+}
+
+/// A request turned into the core's, or a (code, message) refusal.
+pub fn to_request(j: &JsonRequest) -> Result<(PlanRequest, Option<u64>), (&'static str, String)> {
+    let bats = bats_of(&j.kind).map_err(|m| ("BAD_REQUEST", m))?;
+    let params = j
+        .params
+        .validate()
+        .map_err(|e| ("INVALID_PARAMS", e.to_string()))?;
+    let limits = j
+        .limits
+        .validate()
+        .map_err(|e| ("INVALID_PARAMS", e.to_string()))?;
+    let weights = j
+        .weights
+        .map(Weights::new)
+        .transpose()
+        .map_err(|e| ("BAD_REQUEST", e.to_string()))?;
+    let mut req = PlanRequest::new(
+        DiskState::from_array(j.state),
+        DiskState::from_array(j.goal),
+        bats,
+    );
+    req.weights = weights;
+    req.method = j.method;
+    req.params = params;
+    req.limits = limits;
+    req.warm = j.warm.clone();
+    req.max_evaluations = j.max_evaluations;
+    if let Some(o) = j.options {
+        req.options = o;
+    }
+    if j.budget_us == Some(0) {
+        return Err(("BAD_REQUEST", "empty budget: budget_us is 0".into()));
+    }
+    Ok((req, j.budget_us))
+}
+
+/// Plan with an optional wall-clock budget; returns the plan and its solve
+/// time in microseconds.
+pub fn timed_plan(req: &PlanRequest, budget_us: Option<u64>) -> (Result<Plan, PlanError>, f64) {
+    let start = Instant::now();
+    let deadline = budget_us.map(|us| start + std::time::Duration::from_micros(us));
+    let mut stop = || deadline.is_some_and(|d| Instant::now() >= d);
+    let result = plan_until(req, &mut stop);
+    (result, start.elapsed().as_secs_f64() * 1e6)
+}
+
+fn flags_request(a: &PlanArgs) -> Result<JsonRequest, String> {
+    let state = args::state(a.state.as_deref().unwrap_or_default(), "--state")
+        .map_err(|e| e.to_string())?;
+    let goal =
+        args::state(a.goal.as_deref().unwrap_or_default(), "--goal").map_err(|e| e.to_string())?;
+    let weights = match &a.weights {
+        None => None,
+        Some(w) => {
+            let v = args::numbers(w, "--weights").map_err(|e| e.to_string())?;
+            Some(
+                <[f64; 6]>::try_from(v.as_slice())
+                    .map_err(|_| format!("--weights needs 6 numbers, got {}", v.len()))?,
+            )
+        }
+    };
+    let warm = match &a.warm {
+        None => None,
+        Some(w) => Some(WarmStart {
+            controls: args::numbers(w, "--warm").map_err(|e| e.to_string())?,
+            elapsed: a.warm_elapsed,
+            objective: a.warm_objective,
+        }),
+    };
+    Ok(JsonRequest {
+        id: None,
+        kind: KindField::Name(a.kind.clone()),
+        state: state.to_array(),
+        goal: goal.to_array(),
+        weights,
+        method: method_of(&a.method)?,
+        params: a.model.spec(),
+        limits: a.limits.spec(),
+        warm,
+        max_evaluations: a.max_evaluations,
+        budget_us: a.budget_us,
+        options: None,
+    })
+}
+
+/// Run `flatland plan`.
+pub fn run(a: &PlanArgs) -> Result<(), Failure> {
+    if !a.local {
+        return Err(Failure::Input(
+            "remote planning needs a planning service; this build plans locally only: pass --local"
+                .into(),
+        ));
+    }
+    if a.jsonl {
+        return run_jsonl();
+    }
+    let j = flags_request(a).map_err(Failure::Input)?;
+    let (req, budget) = to_request(&j).map_err(|(_, m)| Failure::Input(m))?;
+    let (result, us) = timed_plan(&req, budget);
+    let p = result.map_err(Failure::input)?;
+    let report = PlanReport::new(&p, us, None);
+    if a.json {
+        crate::print_json(&report)
+    } else {
+        print_table(&report);
+        Ok(())
+    }
+}
+
+/// One error reply line.
+#[derive(Debug, Serialize)]
+struct ErrorReply<'a> {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    id: Option<serde_json::Value>,
+    error: ErrorBody<'a>,
+}
+
+#[derive(Debug, Serialize)]
+struct ErrorBody<'a> {
+    code: &'a str,
+    message: String,
+}
+
+fn run_jsonl() -> Result<(), Failure> {
+    let stdin = std::io::stdin();
+    let mut out = std::io::stdout().lock();
+    for line in stdin.lock().lines() {
+        let line = line.map_err(|e| Failure::Other(e.into()))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let reply = match serde_json::from_str::<JsonRequest>(&line) {
+            Err(e) => serde_json::to_string(&ErrorReply {
+                id: None,
+                error: ErrorBody {
+                    code: "BAD_REQUEST",
+                    message: format!("malformed request: {e}"),
+                },
+            }),
+            Ok(j) => match to_request(&j) {
+                Err((code, message)) => serde_json::to_string(&ErrorReply {
+                    id: j.id,
+                    error: ErrorBody { code, message },
+                }),
+                Ok((req, budget)) => match timed_plan(&req, budget) {
+                    (Ok(p), us) => serde_json::to_string(&PlanReport::new(&p, us, j.id)),
+                    (Err(e), _) => serde_json::to_string(&ErrorReply {
+                        id: j.id,
+                        error: ErrorBody {
+                            code: error_code(&e),
+                            message: e.to_string(),
+                        },
+                    }),
+                },
+            },
+        };
+        let reply = reply.map_err(|e| Failure::Other(e.into()))?;
+        writeln!(out, "{reply}").map_err(|e| Failure::Other(e.into()))?;
+        out.flush().map_err(|e| Failure::Other(e.into()))?;
+    }
+    Ok(())
+}
+
+fn print_table(r: &PlanReport) {
+    println!(
+        "{} plan, {} bat(s): objective {:.3e} ({}), {}, {:?} after {} iterations, {} evaluations, {:.1} us",
+        r.method.as_str(),
+        r.bats.len(),
+        r.objective,
+        if r.exact { "exact" } else { "not exact" },
+        if r.feasible {
+            "feasible"
+        } else {
+            "NOT feasible"
+        },
+        r.termination,
+        r.iterations,
+        r.evaluations,
+        r.solve_us
+    );
+    println!(
+        "controls: {}",
+        r.controls
+            .iter()
+            .map(|v| format!("{v:.6}"))
+            .collect::<Vec<_>>()
+            .join(",")
+    );
+    println!(
+        "{:>3} {:>8} {:>9} {:>9} {:>13}",
+        "bat", "time s", "theta", "thetad", "mode"
+    );
+    for (i, b) in r.bats.iter().enumerate() {
+        println!(
+            "{:>3} {:>8.4} {:>9.5} {:>9.5} {:>13}",
+            i + 1,
+            b.time,
+            b.theta,
+            b.theta_dot,
+            b.mode
+        );
+    }
+    println!(
+        "final state: {}",
+        r.final_state
+            .iter()
+            .map(|v| format!("{v:.4}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    for v in &r.violations {
+        println!("  violates: {v}");
+    }
+}
