@@ -24,9 +24,10 @@ pub struct JuggleArgs {
     /// Apex point x,y, cm.
     #[arg(long, allow_hyphen_values = true, default_value = "35,35")]
     pub apex: String,
-    /// Plan every bat cold (no warm start from the previous bat).
+    /// Seed each apex's plan from the previous bat's controls (default:
+    /// every plan cold, as the paper replans after a bat).
     #[arg(long)]
-    pub cold: bool,
+    pub warm: bool,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -66,7 +67,7 @@ fn options(
 /// Run `flatland juggle`.
 pub fn run_juggle(a: &JuggleArgs) -> Result<(), Failure> {
     let mut o = options(&a.method, &a.apex, &a.model, &a.limits, a.bats)?;
-    o.warm = !a.cold;
+    o.warm = a.warm;
     let z0 = args::state(&a.state, "--state").map_err(Failure::input)?;
     if !z0.is_finite() {
         return Err(Failure::Input("--state must be finite".into()));

@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod args;
+mod bench;
 mod juggle;
 mod plan;
 mod simulate;
@@ -34,6 +35,8 @@ enum Command {
     Juggle(juggle::JuggleArgs),
     /// Figure 8: the one-bat juggle's domain of attraction.
     Doa(juggle::DoaArgs),
+    /// Planner speed and success, both methods side by side.
+    Bench(bench::BenchArgs),
 }
 
 /// How a subcommand failed: bad input (exit 2) or anything else (exit 1).
@@ -66,6 +69,7 @@ fn main() -> ExitCode {
         Command::Plan(a) => plan::run(a),
         Command::Juggle(a) => juggle::run_juggle(a),
         Command::Doa(a) => juggle::run_doa(a),
+        Command::Bench(a) => bench::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

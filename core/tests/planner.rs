@@ -76,3 +76,270 @@ fn figure7_one_bat_juggle_converges() {
         );
     }
 }
+
+use flatland_core::plan::{PlanError, WarmOutcome, WarmStart, benchset, doa};
+use flatland_core::{Limits, flight_times};
+use proptest::prelude::*;
+
+fn fig9_plan() -> flatland_core::plan::Plan {
+    plan(&fig9_request(Method::Fast)).unwrap()
+}
+
+#[test]
+fn bad_requests_get_typed_errors() {
+    let ok = fig9_request(Method::Fast);
+    let mut r = ok.clone();
+    r.state.yd = f64::NAN;
+    assert!(matches!(plan(&r), Err(PlanError::InvalidState(_))));
+    let mut r = ok.clone();
+    r.state = DiskState::from_array([2.0, 3.0, 0.0, 0.0, 0.0, 0.0]);
+    let err = plan(&r).unwrap_err();
+    assert!(
+        matches!(err, PlanError::InvalidState(_)) && err.to_string().contains("inside the batter"),
+        "{err}"
+    );
+    let mut r = ok.clone();
+    r.goal.x = f64::INFINITY;
+    assert_eq!(plan(&r), Err(PlanError::InvalidGoal(0)));
+    let mut r = ok.clone();
+    r.max_evaluations = Some(0);
+    assert!(matches!(plan(&r), Err(PlanError::EmptyBudget(_))));
+    let mut r = ok.clone();
+    r.bats = 0;
+    assert_eq!(plan(&r), Err(PlanError::InvalidBats(0)));
+    r.bats = 9;
+    assert_eq!(plan(&r), Err(PlanError::InvalidBats(9)));
+    let mut r = ok.clone();
+    r.warm = Some(WarmStart {
+        controls: vec![1.0, 0.5, 1.0],
+        elapsed: 0.0,
+        objective: 0.0,
+    });
+    assert!(matches!(plan(&r), Err(PlanError::InvalidWarmStart(_))));
+    assert!(Weights::new([1.0, -4.0, 0.0, 0.0, 0.0, 0.0]).is_err());
+}
+
+#[test]
+fn unreachable_goal_gives_best_feasible_not_exact() {
+    // A goal 500 cm away and moving fast: no three bats get there.
+    let mut r = fig9_request(Method::Fast);
+    r.goal = DiskState::from_array([500.0, 400.0, 0.0, 300.0, 0.0, 50.0]);
+    let p = plan(&r).unwrap();
+    assert!(p.feasible && !p.exact, "{p:?}");
+    assert!(p.objective.is_finite() && p.objective > 1.0);
+}
+
+#[test]
+fn a_disk_that_can_never_be_batted_is_infeasible_with_the_limit_named() {
+    // Thrown hard to the left, far out of the batter's angle range.
+    let z0 = DiskState::from_array([-30.0, 40.0, 0.0, -50.0, 0.0, 0.0]);
+    let r = PlanRequest::new(
+        z0,
+        DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]),
+        1,
+    );
+    match plan(&r) {
+        Err(PlanError::Infeasible(why)) => {
+            assert!(why.to_string().contains("batter angle"), "{why}")
+        }
+        other => panic!("expected Infeasible, got {other:?}"),
+    }
+}
+
+#[test]
+fn warm_start_one_tick_later_hits_and_stays_exact() {
+    // Figure 9, replanned 1 ms later along the predicted flight.
+    let cold = fig9_plan();
+    let r = benchset::perturbed(
+        &fig9_request(Method::Fast),
+        &cold.controls,
+        cold.objective,
+        0.001,
+        0.0,
+        0.0,
+    );
+    let warm = plan(&r).unwrap();
+    assert_eq!(warm.warm, WarmOutcome::Hit);
+    assert!(warm.exact && warm.feasible);
+    assert!(
+        warm.evaluations < cold.evaluations / 10,
+        "warm {} vs cold {}",
+        warm.evaluations,
+        cold.evaluations
+    );
+    assert!((warm.controls[0] - (cold.controls[0] - 0.001)).abs() < 1e-3);
+}
+
+#[test]
+fn warm_starts_after_a_1mm_1cms_perturbation_mostly_hit() {
+    // Reachable three-bat goals, replanned 1 ms later with 1 mm of error in
+    // x and 1 cm/s in yd. A hit must be feasible, as exact as the plan it
+    // continues, and far cheaper; a miss must still return a plan.
+    let cases = benchset::reachable(20, 3, 11);
+    let mut hits = 0;
+    for c in &cases {
+        let cold = plan(&c.request).unwrap();
+        let r = benchset::perturbed(&c.request, &cold.controls, cold.objective, 0.001, 0.1, 1.0);
+        let warm = plan(&r).unwrap();
+        assert!(warm.feasible);
+        if warm.warm == WarmOutcome::Hit {
+            hits += 1;
+            assert!(warm.exact || !cold.exact, "{warm:?}");
+            assert!(warm.evaluations * 10 < cold.evaluations);
+        } else {
+            assert_eq!(warm.warm, WarmOutcome::MissFellBackCold);
+        }
+    }
+    assert!(hits >= 14, "{hits}/20 warm starts hit");
+}
+
+#[test]
+fn warm_start_that_misses_falls_back_to_cold() {
+    // Seeded with nonsense that still has the right shape: the result must be
+    // as good as a cold plan, and say it fell back.
+    let cold = fig9_plan();
+    let mut r = fig9_request(Method::Fast);
+    r.warm = Some(WarmStart {
+        controls: vec![0.3, 2.9, 0.3, 2.9, 0.3, 2.9, 0.3],
+        elapsed: 0.0,
+        objective: 0.0,
+    });
+    let p = plan(&r).unwrap();
+    assert_eq!(p.warm, WarmOutcome::MissFellBackCold);
+    assert!(p.exact && p.feasible);
+    assert!(p.objective <= cold.objective.max(1e-9));
+    // A warm start whose first bat has already passed is a miss too.
+    r.warm = Some(WarmStart {
+        controls: cold.controls.clone(),
+        elapsed: 5.0,
+        objective: cold.objective,
+    });
+    assert_eq!(plan(&r).unwrap().warm, WarmOutcome::MissFellBackCold);
+}
+
+#[test]
+fn planning_is_deterministic() {
+    for m in [Method::Fast, Method::Paper] {
+        let mut r = fig9_request(m);
+        r.options.paper_grid_times = 6;
+        r.options.paper_grid_rates = 4;
+        assert_eq!(plan(&r).unwrap(), plan(&r).unwrap());
+    }
+}
+
+#[test]
+fn figure8_fast_converges_everywhere_paper_leaves_small_x_empty() {
+    let xs: Vec<f64> = (1..=13).map(|i| 5.0 * i as f64).collect();
+    let ys: Vec<f64> = (2..=13).map(|i| 5.0 * i as f64).collect();
+    let fast = doa(
+        &xs,
+        &ys,
+        &JuggleOptions {
+            bats: 25,
+            ..Default::default()
+        },
+    );
+    let failed: Vec<_> = fast.iter().filter(|p| p.converged_at.is_none()).collect();
+    assert!(failed.is_empty(), "{failed:?}");
+    assert!(fast.iter().all(|p| p.converged_at.is_some_and(|k| k <= 25)));
+    let paper = doa(
+        &xs,
+        &ys,
+        &JuggleOptions {
+            bats: 25,
+            method: Method::Paper,
+            ..Default::default()
+        },
+    );
+    let small_x_paper = paper
+        .iter()
+        .filter(|p| p.x <= 10.0 && p.converged_at.is_some())
+        .count();
+    assert_eq!(small_x_paper, 0, "the paper's method leaves x <= 10 empty");
+    // Each failure is explained.
+    assert!(
+        paper
+            .iter()
+            .filter(|p| p.converged_at.is_none())
+            .all(|p| p.reason.is_some())
+    );
+    eprintln!(
+        "paper converged {}/{}",
+        paper.iter().filter(|p| p.converged_at.is_some()).count(),
+        paper.len()
+    );
+}
+
+fn random_request() -> impl Strategy<Value = PlanRequest> {
+    (
+        (
+            10.0..60.0_f64,
+            10.0..65.0_f64,
+            -3.0..3.0_f64,
+            -20.0..20.0_f64,
+            -20.0..30.0_f64,
+            -10.0..10.0_f64,
+        ),
+        (
+            10.0..60.0_f64,
+            15.0..60.0_f64,
+            -3.0..3.0_f64,
+            -10.0..10.0_f64,
+            -10.0..10.0_f64,
+            -5.0..5.0_f64,
+        ),
+        prop_oneof![Just(1usize), Just(3usize)],
+        0.3..1.0_f64,
+    )
+        .prop_map(|(z, g, bats, tilt)| {
+            let mut r = PlanRequest::new(
+                DiskState::from_array([z.0, z.1, z.2, z.3, z.4, z.5]),
+                DiskState::from_array([g.0, g.1, g.2, g.3, g.4, g.5]),
+                bats,
+            );
+            r.limits = flatland_core::LimitsSpec {
+                max_abs_theta: tilt,
+                ..Default::default()
+            }
+            .validate()
+            .unwrap();
+            r
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+    /// Every plan returned as feasible satisfies every limit, checked
+    /// independently by simulating its controls.
+    #[test]
+    fn feasible_plans_satisfy_every_limit(req in random_request()) {
+        match plan(&req) {
+            Ok(p) => {
+                let t = simulate(&req.params, &req.state, &p.controls).unwrap();
+                let v = req.limits.violations(flight_times(&p.controls), &t.impacts);
+                prop_assert_eq!(p.feasible, v.is_empty(), "{:?}", v);
+                prop_assert!(p.feasible, "fast plans are feasible by construction: {:?}", v);
+                prop_assert_eq!(t.final_state, p.final_state);
+                prop_assert!(p.objective.is_finite());
+            }
+            Err(PlanError::Infeasible(_)) => {}
+            Err(e) => prop_assert!(false, "unexpected error {e}"),
+        }
+    }
+}
+
+#[test]
+fn default_limits_are_the_design_ones() {
+    let l = Limits::default().spec();
+    assert_eq!(
+        (
+            l.min_flight,
+            l.theta_dot_min,
+            l.theta_dot_max,
+            l.max_abs_theta,
+            l.max_reach
+        ),
+        (0.2, -0.5, 3.0, 0.6, 70.0)
+    );
+}

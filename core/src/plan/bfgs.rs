@@ -134,6 +134,7 @@ pub(super) fn run<const N: usize, const M: usize>(
         u,
         cost: f,
         feasible,
+        interior: false,
         iterations,
         termination,
     })
@@ -189,7 +190,7 @@ fn grid_seeds<const N: usize, const M: usize>(
         for i in 0..M {
             u[i] = linspace(axes[i].0, axes[i].1, axes[i].2, idx[i]);
         }
-        if let Some(f) = prob.eval_feasible(&SVector::from(u)) {
+        if let Some((f, _)) = prob.eval_feasible(&SVector::from(u)) {
             seeds.insert(f, &u);
         }
         count += 1;
@@ -241,19 +242,14 @@ fn heuristic_seeds<const N: usize, const M: usize>(
             y: prob.goal.y + 10.0 * (rng.next_unit() - 0.5),
             ..DiskState::default()
         };
-        let mut one = Problem::<1, 3> {
-            params: prob.params,
-            limits: prob.limits,
-            z0: prob.z0,
-            goal: sub,
-            weights: crate::objective::Weights::ONE_BAT,
-            seed_weights: crate::objective::Weights::ONE_BAT,
-            evaluations: 0,
-            budget: prob.budget.saturating_sub(prob.evaluations),
-            refused: Default::default(),
-            lower: SVector::from([prob.lower[0], prob.lower[1], prob.lower[2]]),
-            upper: SVector::from([prob.upper[0], prob.upper[1], prob.upper[2]]),
-        };
+        let mut one = Problem::<1, 3>::from_parts(
+            prob.params,
+            prob.limits,
+            prob.z0,
+            sub,
+            crate::objective::Weights::ONE_BAT,
+            prob.budget.saturating_sub(prob.evaluations),
+        );
         let mut grid = Seeds::<3>::new(1);
         grid_seeds(&mut one, opts, &mut grid, stop);
         let found = grid

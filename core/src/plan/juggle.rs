@@ -24,7 +24,11 @@ pub struct JuggleOptions {
     /// Converged: horizontal speed at the apex below this, cm/s (the
     /// vertical speed is zero at an apex by definition).
     pub velocity_tolerance: f64,
-    /// Seed each plan from the previous one (section 4.5).
+    /// Seed each apex's plan from the previous bat's controls. Off by
+    /// default: as in section 4.5, a new plan after a bat is a full (cold)
+    /// search; warm starts are for replanning within one flight, where the
+    /// state moves little. From far away the previous bat's controls are a
+    /// poor seed whose local minimum may be accepted.
     pub warm: bool,
     /// Model parameters.
     pub params: Params,
@@ -42,7 +46,7 @@ impl Default for JuggleOptions {
             apex: [35.0, 35.0],
             position_tolerance: 0.1,
             velocity_tolerance: 0.2,
-            warm: true,
+            warm: false,
             params: Params::paper(),
             limits: Limits::default(),
             planner: PlannerOptions::default(),

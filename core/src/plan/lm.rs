@@ -1,5 +1,13 @@
 //! Projected Levenberg–Marquardt on the weighted residuals, with exact
 //! Jacobians, keeping every iterate feasible.
+//!
+//! Two phases. The first minimises the objective's residuals together with
+//! margin residuals that keep the plan off the edges of the feasible region
+//! (see `problem::rows`): with 2N + 1 controls for 6 residuals there is
+//! usually room to be exact *and* interior, and an interior plan survives
+//! the perturbations a replan must absorb. If the first phase does not end
+//! exact, the second polishes the objective alone from where it stopped,
+//! so a goal reachable only at a limit's edge is still reached.
 
 use nalgebra::SVector;
 
@@ -9,6 +17,10 @@ use super::problem::{Candidate, Problem};
 /// Stop when the objective is this small: three orders of magnitude below
 /// the paper's exactness threshold, so exact plans are exact with margin.
 pub(super) const TARGET: f64 = 1e-12;
+/// Largest change of a flight time in one iteration, s.
+const MAX_DT: f64 = 0.1;
+/// Largest change of a batter velocity in one iteration, rad/s.
+const MAX_DW: f64 = 0.25;
 
 /// Run from a feasible `u0`; `None` when `u0` cannot be evaluated or breaks a
 /// limit.
@@ -18,10 +30,48 @@ pub(super) fn run<const N: usize, const M: usize>(
     max_iterations: usize,
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
-    prob.eval_feasible(&u0)?;
+    prob.margins = true;
+    let first = phase(prob, u0, max_iterations, stop);
+    // Whether a margin term is active where phase one stopped: if none is,
+    // its minimum is the objective's own and there is nothing to polish.
+    let margin_active = first
+        .as_ref()
+        .and_then(|c| prob.eval_feasible(&c.u))
+        .is_some_and(|(cost, merit)| merit > cost * (1.0 + 1e-12));
+    prob.margins = false;
+    let mut first = first?;
+    first.interior = !margin_active;
+    if first.cost <= TARGET
+        || !margin_active
+        || matches!(
+            first.termination,
+            Termination::Budget | Termination::Stopped
+        )
+    {
+        return Some(first);
+    }
+    let second = phase(prob, first.u, max_iterations, stop)?;
+    let iterations = first.iterations + second.iterations;
+    Some(Candidate {
+        iterations,
+        ..if second.cost <= first.cost {
+            second
+        } else {
+            first
+        }
+    })
+}
+
+fn phase<const N: usize, const M: usize>(
+    prob: &mut Problem<'_, N, M>,
+    u0: SVector<f64, M>,
+    max_iterations: usize,
+    stop: &mut dyn FnMut() -> bool,
+) -> Option<Candidate<M>> {
+    let (mut cost, _) = prob.eval_feasible(&u0)?;
     let (mut r, mut j) = prob.residuals_jacobian(&u0)?;
     let mut u = u0;
-    let mut cost = r.norm_squared();
+    let mut merit = r.norm_squared();
     let mut lambda = 1e-3;
     let mut iterations = 0;
     let done = |u, cost, iterations, termination| {
@@ -29,12 +79,13 @@ pub(super) fn run<const N: usize, const M: usize>(
             u,
             cost,
             feasible: true,
+            interior: true,
             iterations,
             termination,
         })
     };
     while iterations < max_iterations as u64 {
-        if cost <= TARGET {
+        if merit <= TARGET {
             return done(u, cost, iterations, Termination::Exact);
         }
         if prob.exhausted() {
@@ -44,9 +95,18 @@ pub(super) fn run<const N: usize, const M: usize>(
             return done(u, cost, iterations, Termination::Stopped);
         }
         iterations += 1;
-        let jt = j.transpose();
-        let a = jt * j;
-        let g = jt * r;
+        // J^T J and J^T r over the rows in use: margin rows are zero unless
+        // a limit is near, so most iterations see only the six objective rows.
+        let mut a = nalgebra::SMatrix::<f64, M, M>::zeros();
+        let mut g = SVector::<f64, M>::zeros();
+        for k in 0..j.nrows() {
+            let row = j.row(k);
+            if r[k] == 0.0 && row.iter().all(|v| *v == 0.0) {
+                continue;
+            }
+            a += row.transpose() * row;
+            g += row.transpose() * r[k];
+        }
         let mut accepted = None;
         while lambda < 1e12 {
             let mut m = a;
@@ -59,17 +119,50 @@ pub(super) fn run<const N: usize, const M: usize>(
                 lambda *= 10.0;
                 continue;
             };
-            let u_try = prob.project(&(u - chol.solve(&g)));
+            let mut step = -chol.solve(&g);
+            // Trust region: at most MAX_DT s on a flight and MAX_DW rad/s on
+            // a batter velocity per iteration. Gauss-Newton steps in this
+            // strongly nonlinear map otherwise jump to distant basins (and
+            // into limits), which matters most for warm starts.
+            let mut ratio: f64 = 0.0;
+            for i in 0..M {
+                let scale = if i % 2 == 0 { MAX_DT } else { MAX_DW };
+                ratio = ratio.max(step[i].abs() / scale);
+            }
+            if ratio > 1.0 {
+                step /= ratio;
+            }
+            let u_try = prob.project(&(u + step));
             if (u_try - u).norm() <= 1e-13 * (1.0 + u.norm()) {
                 return done(u, cost, iterations, Termination::Converged);
             }
             match prob.eval_feasible(&u_try) {
-                Some(c) if c < cost => {
+                Some((c, mt)) if mt < merit => {
                     accepted = Some((u_try, c));
                     lambda = (lambda * 0.3).max(1e-12);
                     break;
                 }
-                _ => lambda *= 4.0,
+                // The merit rose: damp.
+                Some(_) => lambda *= 4.0,
+                // A limit refused the step: back off along it first, so the
+                // iterate may come close to the limit rather than stall.
+                None => {
+                    let mut frac = 0.5;
+                    for _ in 0..3 {
+                        let u_short = prob.project(&(u + step * frac));
+                        if let Some((c, mt)) = prob.eval_feasible(&u_short) {
+                            if mt < merit {
+                                accepted = Some((u_short, c));
+                                break;
+                            }
+                        }
+                        frac *= 0.5;
+                    }
+                    if accepted.is_some() {
+                        break;
+                    }
+                    lambda *= 4.0;
+                }
             }
             if prob.exhausted() {
                 break;
@@ -81,16 +174,18 @@ pub(super) fn run<const N: usize, const M: usize>(
         let Some((r_new, j_new)) = prob.residuals_jacobian(&u_new) else {
             return done(u, cost, iterations, Termination::Converged);
         };
-        let decrease = cost - c_new;
+        let merit_new = r_new.norm_squared();
+        let decrease = merit - merit_new;
         u = u_new;
         r = r_new;
         j = j_new;
-        cost = r.norm_squared();
-        if decrease <= 1e-14 * cost && cost > TARGET {
+        cost = c_new;
+        merit = merit_new;
+        if decrease <= 1e-12 * merit && merit > TARGET {
             return done(u, cost, iterations, Termination::Converged);
         }
     }
-    let term = if cost <= TARGET {
+    let term = if merit <= TARGET {
         Termination::Exact
     } else {
         Termination::MaxIterations

@@ -24,6 +24,7 @@
 //! with a wall-clock deadline passes a `stop` closure that is polled
 //! between iterations ([`plan_until`]).
 
+pub mod benchset;
 mod bfgs;
 mod juggle;
 mod lm;
@@ -77,8 +78,11 @@ pub struct PlannerOptions {
     pub fast_times_multi: usize,
     /// Fast: batter-velocity candidates per bat (N >= 2).
     pub fast_rates_multi: usize,
-    /// Fast: how many of the best seeds Levenberg–Marquardt starts from.
+    /// Fast: how many of the best seeds Levenberg–Marquardt starts from
+    /// (N >= 2).
     pub fast_starts: usize,
+    /// Fast: the same for the one-bat.
+    pub fast_starts_one: usize,
     /// Most Levenberg–Marquardt or BFGS iterations per start.
     pub max_iterations: usize,
     /// Paper: points per time dimension of the N >= 2 grid (paper: 10-20).
@@ -104,10 +108,11 @@ impl Default for PlannerOptions {
         Self {
             fast_times_one: 10,
             fast_rates_one: 9,
-            fast_times_multi: 4,
-            fast_rates_multi: 4,
-            fast_starts: 16,
-            max_iterations: 100,
+            fast_times_multi: 5,
+            fast_rates_multi: 5,
+            fast_starts: 32,
+            fast_starts_one: 4,
+            max_iterations: 200,
             paper_grid_times: 10,
             paper_grid_rates: 5,
             paper_max_iterations: 300,

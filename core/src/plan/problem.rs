@@ -18,6 +18,28 @@ use crate::state::DiskState;
 /// Margin kept inside the strict batter-velocity bounds, rad/s.
 const RATE_MARGIN: f64 = 1e-6;
 
+/// Rows of the residual vector the optimiser sees: the 6 objective
+/// residuals, then per bat a margin residual each for the batter angle, the
+/// reach and the approach speed, then one per control for its box limit.
+pub(super) const ROWS: usize = 6 + 3 * super::MAX_BATS + 2 * super::MAX_BATS + 1;
+
+/// Margin residuals keep plans off the edges of the feasible region when an
+/// interior solution exists: an exact plan on a limit's edge cannot absorb a
+/// perturbation, so the next replan would fail. Each is zero inside its
+/// band and grows linearly to `MARGIN_WEIGHT` across it.
+const MARGIN_WEIGHT: f64 = 2.0;
+/// Band inside the batter-angle limit, rad.
+const THETA_BAND: f64 = 0.05;
+/// Band inside the reach limit, cm.
+const REACH_BAND: f64 = 3.0;
+/// Band of approach speed: the disk should meet the batter at least this
+/// fast along the normal, cm/s (a grazing contact is barely an impact).
+const APPROACH_BAND: f64 = 5.0;
+/// Band above the minimum flight, s.
+const FLIGHT_BAND: f64 = 0.03;
+/// Band inside the batter-velocity limits, rad/s.
+const RATE_BAND: f64 = 0.05;
+
 pub(super) struct Problem<'a, const N: usize, const M: usize> {
     pub params: &'a Params,
     pub limits: &'a Limits,
@@ -39,6 +61,11 @@ pub(super) struct Problem<'a, const N: usize, const M: usize> {
     /// (theta_dot_min, theta_dot_max).
     pub lower: SVector<f64, M>,
     pub upper: SVector<f64, M>,
+    /// Whether the margin residuals are on (the optimiser's first phase).
+    pub margins: bool,
+    /// cos of the batter-angle limit, and of the limit less its band.
+    cos_limit: f64,
+    cos_inner: f64,
 }
 
 /// A candidate solution.
@@ -47,14 +74,34 @@ pub(super) struct Candidate<const M: usize> {
     pub u: SVector<f64, M>,
     pub cost: f64,
     pub feasible: bool,
+    /// No margin band is entered: the plan keeps clear of every limit.
+    pub interior: bool,
     pub iterations: u64,
     pub termination: Termination,
 }
 
 impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
     pub fn new(req: &'a PlanRequest) -> Self {
+        Self::from_parts(
+            &req.params,
+            &req.limits,
+            req.state,
+            req.goal,
+            req.effective_weights(),
+            req.max_evaluations.unwrap_or(u64::MAX),
+        )
+    }
+
+    pub fn from_parts(
+        params: &'a Params,
+        limits: &'a Limits,
+        z0: DiskState,
+        goal: DiskState,
+        weights: Weights,
+        budget: u64,
+    ) -> Self {
         debug_assert_eq!(M, 2 * N + 1);
-        let s = req.limits.spec();
+        let s = limits.spec();
         let mut lower = SVector::<f64, M>::zeros();
         let mut upper = SVector::<f64, M>::zeros();
         for i in 0..M {
@@ -67,22 +114,82 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
             }
         }
         Self {
-            params: &req.params,
-            limits: &req.limits,
-            z0: req.state,
-            goal: req.goal,
-            weights: req.effective_weights(),
+            params,
+            limits,
+            z0,
+            goal,
+            weights,
             seed_weights: {
-                let mut c = req.effective_weights().get();
+                let mut c = weights.get();
                 c[2] = 0.0;
                 Weights::new(c).unwrap_or(Weights::ONE_BAT)
             },
             evaluations: 0,
-            budget: req.max_evaluations.unwrap_or(u64::MAX),
+            budget,
             refused: Infeasibility::default(),
             lower,
             upper,
+            margins: false,
+            cos_limit: s.max_abs_theta.min(core::f64::consts::PI).cos(),
+            cos_inner: (s.max_abs_theta - THETA_BAND).max(0.0).cos(),
         }
+    }
+
+    /// The residuals the optimiser minimises: the objective's, and (when
+    /// `margins` is on) the margin residuals. Generic so that the same code
+    /// gives values and exact derivatives.
+    #[inline]
+    pub fn rows<T: Real>(&self, u: &[T; M], fwd: &Forward<T, N>) -> [T; ROWS] {
+        let mut out = [T::cst(0.0); ROWS];
+        let r = residuals(
+            &self.weights,
+            self.params.gyration_sq(),
+            &fwd.final_state,
+            &self.goal,
+        );
+        out[..6].copy_from_slice(&r);
+        if !self.margins {
+            return out;
+        }
+        let s = self.limits.spec();
+        for (k, imp) in fwd.impacts.iter().enumerate() {
+            let row = 6 + 3 * k;
+            let c = imp.pose.cos;
+            if c.re() < self.cos_inner {
+                out[row] = (T::cst(self.cos_inner) - c)
+                    * (MARGIN_WEIGHT / (self.cos_inner - self.cos_limit).max(1e-9));
+            }
+            let inner_reach = s.max_reach - REACH_BAND;
+            if imp.pose.reach.re() > inner_reach {
+                out[row + 1] = (imp.pose.reach - inner_reach) * (MARGIN_WEIGHT / REACH_BAND);
+            }
+            // Normal velocity of the disk relative to the batter (negative
+            // when approaching), as the model computes it.
+            let w = imp.theta_dot;
+            let rel_x = imp.pre.xd + w * imp.pre.y;
+            let rel_y = imp.pre.yd - w * imp.pre.x;
+            let vn = imp.pose.cos * rel_y - imp.pose.sin * rel_x;
+            if vn.re() > -APPROACH_BAND {
+                out[row + 2] = (vn + APPROACH_BAND) * (MARGIN_WEIGHT / APPROACH_BAND);
+            }
+        }
+        for (i, &ui) in u.iter().enumerate() {
+            let row = 6 + 3 * super::MAX_BATS + i;
+            if i % 2 == 0 {
+                let inner = s.min_flight + FLIGHT_BAND;
+                if ui.re() < inner {
+                    out[row] = (T::cst(inner) - ui) * (MARGIN_WEIGHT / FLIGHT_BAND);
+                }
+            } else {
+                let (lo, hi) = (s.theta_dot_min + RATE_BAND, s.theta_dot_max - RATE_BAND);
+                if ui.re() < lo {
+                    out[row] = (T::cst(lo) - ui) * (MARGIN_WEIGHT / RATE_BAND);
+                } else if ui.re() > hi {
+                    out[row] = (ui - hi) * (MARGIN_WEIGHT / RATE_BAND);
+                }
+            }
+        }
+        out
     }
 
     pub fn exhausted(&self) -> bool {
@@ -119,12 +226,19 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
             .is_feasible(flight_times(u.as_slice()), &fwd.impacts)
     }
 
-    /// Cost of a feasible `u`; `None` (and the reason counted) otherwise.
-    pub fn eval_feasible(&mut self, u: &SVector<f64, M>) -> Option<f64> {
+    /// Cost of a feasible `u` and the merit the optimiser minimises (the
+    /// cost plus margin terms when they are on); `None` (and the reason
+    /// counted) otherwise.
+    pub fn eval_feasible(&mut self, u: &SVector<f64, M>) -> Option<(f64, f64)> {
         match self.eval(u) {
             Ok((cost, fwd)) => {
                 if self.feasible(u, &fwd) && cost.is_finite() {
-                    Some(cost)
+                    let merit = if self.margins {
+                        self.rows(&(*u).into(), &fwd).iter().map(|r| r * r).sum()
+                    } else {
+                        cost
+                    };
+                    Some((cost, merit))
                 } else {
                     let refused = &mut self.refused;
                     self.limits
@@ -141,11 +255,11 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
         }
     }
 
-    /// Weighted residuals and their exact Jacobian with respect to u.
+    /// The optimiser's residuals and their exact Jacobian with respect to u.
     pub fn residuals_jacobian(
         &mut self,
         u: &SVector<f64, M>,
-    ) -> Option<(SVector<f64, 6>, SMatrix<f64, 6, M>)> {
+    ) -> Option<(SVector<f64, ROWS>, SMatrix<f64, ROWS, M>)> {
         self.evaluations += 1;
         let mut ud = [Dual::<M>::default(); M];
         for (i, d) in ud.iter_mut().enumerate() {
@@ -153,14 +267,9 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
         }
         let z0 = DiskState::<Dual<M>>::lift(&self.z0);
         let fwd = forward(self.params, &z0, &Self::controls(&ud)).ok()?;
-        let r = residuals(
-            &self.weights,
-            self.params.gyration_sq(),
-            &fwd.final_state,
-            &self.goal,
-        );
-        let mut rv = SVector::<f64, 6>::zeros();
-        let mut j = SMatrix::<f64, 6, M>::zeros();
+        let r = self.rows(&ud, &fwd);
+        let mut rv = SVector::<f64, ROWS>::zeros();
+        let mut j = SMatrix::<f64, ROWS, M>::zeros();
         for (k, rk) in r.iter().enumerate() {
             rv[k] = rk.re;
             for i in 0..M {
@@ -254,7 +363,9 @@ fn fast_cold<const N: usize, const M: usize>(
         }
         if let Some(c) = lm::run(prob, seed, opts.max_iterations, stop) {
             best = better(best, c);
-            if c.cost <= lm::TARGET {
+            // Stop at the first exact plan clear of the limits; an exact one
+            // on a limit's edge is kept while the other seeds are tried.
+            if c.cost <= lm::TARGET && c.interior {
                 break;
             }
         }

@@ -140,10 +140,18 @@ pub(super) fn fast_seeds<const N: usize, const M: usize>(
     prob: &mut Problem<'_, N, M>,
     opts: &PlannerOptions,
 ) -> Seeds<M> {
-    let (n_t, n_w) = if N == 1 {
-        (opts.fast_times_one, opts.fast_rates_one)
+    let (n_t, n_w, starts) = if N == 1 {
+        (
+            opts.fast_times_one,
+            opts.fast_rates_one,
+            opts.fast_starts_one,
+        )
     } else {
-        (opts.fast_times_multi, opts.fast_rates_multi)
+        (
+            opts.fast_times_multi,
+            opts.fast_rates_multi,
+            opts.fast_starts,
+        )
     };
     let s = prob.limits.spec();
     let lo = (s.theta_dot_min + 1e-3).max(-0.4);
@@ -162,7 +170,7 @@ pub(super) fn fast_seeds<const N: usize, const M: usize>(
             lo + (hi - lo) * i as f64 / (n_w - 1) as f64
         };
     }
-    let mut seeds = Seeds::new(opts.fast_starts);
+    let mut seeds = Seeds::new(starts);
     let mut u = [0.0; M];
     let z0 = prob.z0;
     descend(prob, 0, &z0, &mut u, n_t, &rates[..n_w], &mut seeds);

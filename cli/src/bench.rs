@@ -1,0 +1,229 @@
+//! `flatland bench`: the planners' speed and success, both methods side by
+//! side in one run, on seeded sets of goals reachable by construction.
+
+use std::time::Instant;
+
+use clap::Args;
+use flatland_core::DiskState;
+use flatland_core::plan::{Method, Plan, PlanRequest, PlannerOptions, WarmOutcome, benchset, plan};
+use serde::Serialize;
+
+use crate::Failure;
+
+/// Measure planning speed and success.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Three-bat goals in the set (at least 40).
+    #[arg(long, default_value_t = 40)]
+    pub cases: usize,
+    /// Seed of the set.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Skip the paper method (it takes about 0.2 s a three-bat plan).
+    #[arg(long)]
+    pub fast_only: bool,
+    /// Fast: flight-time candidates per flight (N >= 2).
+    #[arg(long)]
+    pub times: Option<usize>,
+    /// Fast: batter-velocity candidates per bat (N >= 2).
+    #[arg(long)]
+    pub rates: Option<usize>,
+    /// Fast: Levenberg–Marquardt starts.
+    #[arg(long)]
+    pub starts: Option<usize>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Timing statistics, microseconds.
+#[derive(Debug, Serialize)]
+pub struct Stats {
+    /// What was timed.
+    pub name: String,
+    /// Plans timed.
+    pub count: usize,
+    /// Median solve time, us.
+    pub median_us: f64,
+    /// 90th percentile, us.
+    pub p90_us: f64,
+    /// Slowest, us.
+    pub max_us: f64,
+    /// Fraction of plans exact (g <= 1e-9).
+    pub exact_fraction: f64,
+    /// Fraction of plans feasible.
+    pub feasible_fraction: f64,
+    /// Fraction of warm starts that hit (warm rows only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warm_hit_fraction: Option<f64>,
+    /// Median model evaluations.
+    pub median_evaluations: u64,
+}
+
+fn stats(name: &str, runs: &[(f64, Plan)]) -> Stats {
+    let mut t: Vec<f64> = runs.iter().map(|(us, _)| *us).collect();
+    t.sort_by(f64::total_cmp);
+    let mut e: Vec<u64> = runs.iter().map(|(_, p)| p.evaluations).collect();
+    e.sort_unstable();
+    let n = runs.len().max(1) as f64;
+    let q = |v: &[f64], f: f64| {
+        v.get(((v.len() as f64 - 1.0) * f).round() as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    let warm = runs
+        .iter()
+        .filter(|(_, p)| p.warm != WarmOutcome::Cold)
+        .count();
+    Stats {
+        name: name.into(),
+        count: runs.len(),
+        median_us: q(&t, 0.5),
+        p90_us: q(&t, 0.9),
+        max_us: t.last().copied().unwrap_or(f64::NAN),
+        exact_fraction: runs.iter().filter(|(_, p)| p.exact).count() as f64 / n,
+        feasible_fraction: runs.iter().filter(|(_, p)| p.feasible).count() as f64 / n,
+        warm_hit_fraction: (warm > 0).then(|| {
+            runs.iter()
+                .filter(|(_, p)| p.warm == WarmOutcome::Hit)
+                .count() as f64
+                / warm as f64
+        }),
+        median_evaluations: e.get(e.len() / 2).copied().unwrap_or(0),
+    }
+}
+
+/// Solve time of one request, best of `repeats` (plans are deterministic,
+/// so repeats only remove scheduling noise).
+fn timed(req: &PlanRequest, repeats: usize) -> Option<(f64, Plan)> {
+    let mut best: Option<(f64, Plan)> = None;
+    for _ in 0..repeats {
+        let t = Instant::now();
+        let p = plan(req).ok()?;
+        let us = t.elapsed().as_secs_f64() * 1e6;
+        if best.as_ref().is_none_or(|(b, _)| us < *b) {
+            best = Some((us, p));
+        }
+    }
+    best
+}
+
+/// Run `flatland bench`.
+pub fn run(a: &BenchArgs) -> Result<(), Failure> {
+    if a.cases < 1 {
+        return Err(Failure::Input("--cases must be >= 1".into()));
+    }
+    let mut opts = PlannerOptions::default();
+    if let Some(v) = a.times {
+        opts.fast_times_multi = v;
+    }
+    if let Some(v) = a.rates {
+        opts.fast_rates_multi = v;
+    }
+    if let Some(v) = a.starts {
+        opts.fast_starts = v;
+    }
+    let mut rows = Vec::new();
+
+    // One-bat: juggle plans toward the apex (35, 35) from drops on a grid,
+    // cold; then the same 1 ms later with a 1 mm / 1 cm/s error, warm.
+    let apex = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
+    let mut rng = benchset::Rng::new(a.seed);
+    let one: Vec<PlanRequest> = (0..a.cases)
+        .map(|_| {
+            let z0 = DiskState::from_array([
+                rng.range(15.0, 60.0),
+                rng.range(20.0, 60.0),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ]);
+            let mut r = PlanRequest::new(z0, apex, 1);
+            r.options = opts;
+            r
+        })
+        .collect();
+    for method in [Method::Fast, Method::Paper] {
+        if a.fast_only && method == Method::Paper {
+            continue;
+        }
+        let mut cold = Vec::new();
+        let mut warm = Vec::new();
+        for r in &one {
+            let mut r = r.clone();
+            r.method = method;
+            let Some((us, p)) = timed(&r, 3) else {
+                continue;
+            };
+            let next = benchset::perturbed(&r, &p.controls, p.objective, 0.001, 0.1, 1.0);
+            cold.push((us, p));
+            if let Some(w) = timed(&next, 3) {
+                warm.push(w);
+            }
+        }
+        rows.push(stats(&format!("one-bat cold, {}", method.as_str()), &cold));
+        rows.push(stats(
+            &format!("one-bat warm after 1 ms, 1 mm, 1 cm/s, {}", method.as_str()),
+            &warm,
+        ));
+    }
+
+    // Three-bat: reachable goals, cold; then a warm replan 1 ms later with a
+    // 1 mm / 1 cm/s estimate error.
+    let cases = benchset::reachable(a.cases, 3, a.seed);
+    for method in [Method::Fast, Method::Paper] {
+        if a.fast_only && method == Method::Paper {
+            continue;
+        }
+        let mut cold = Vec::new();
+        let mut warm = Vec::new();
+        for c in &cases {
+            let mut r = c.request.clone();
+            r.method = method;
+            r.options = opts;
+            let Some((us, p)) = timed(&r, if method == Method::Fast { 3 } else { 1 }) else {
+                continue;
+            };
+            let next = benchset::perturbed(&r, &p.controls, p.objective, 0.001, 0.1, 1.0);
+            cold.push((us, p));
+            if let Some(w) = timed(&next, if method == Method::Fast { 3 } else { 1 }) {
+                warm.push(w);
+            }
+        }
+        rows.push(stats(
+            &format!("three-bat cold, {}", method.as_str()),
+            &cold,
+        ));
+        rows.push(stats(
+            &format!(
+                "three-bat warm after 1 ms, 1 mm, 1 cm/s, {}",
+                method.as_str()
+            ),
+            &warm,
+        ));
+    }
+    if a.json {
+        return crate::print_json(&rows);
+    }
+    println!(
+        "{:<48} {:>5} {:>11} {:>11} {:>11} {:>7} {:>7} {:>6} {:>8}",
+        "case", "n", "median us", "p90 us", "max us", "exact", "feas", "warm", "evals"
+    );
+    for s in &rows {
+        println!(
+            "{:<48} {:>5} {:>11.1} {:>11.1} {:>11.1} {:>6.1}% {:>6.1}% {:>6} {:>8}",
+            s.name,
+            s.count,
+            s.median_us,
+            s.p90_us,
+            s.max_us,
+            100.0 * s.exact_fraction,
+            100.0 * s.feasible_fraction,
+            s.warm_hit_fraction
+                .map_or("-".into(), |w| format!("{:.0}%", 100.0 * w)),
+            s.median_evaluations
+        );
+    }
+    Ok(())
+}
