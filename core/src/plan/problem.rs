@@ -15,6 +15,10 @@ use crate::params::Params;
 use crate::real::Real;
 use crate::state::DiskState;
 
+/// Further starts tried for an interior plan once an exact plan on a
+/// limit's edge is found.
+const EDGE_PATIENCE: usize = 6;
+
 /// Margin kept inside the strict batter-velocity bounds, rad/s.
 const RATE_MARGIN: f64 = 1e-6;
 
@@ -357,6 +361,9 @@ fn fast_cold<const N: usize, const M: usize>(
 ) -> Option<Candidate<M>> {
     let seeds = seeds::fast_seeds(prob, opts);
     let mut best: Option<Candidate<M>> = None;
+    // Starts left once an exact plan on a limit's edge is in hand: a few
+    // more tries for an interior one, not the whole list.
+    let mut patience = EDGE_PATIENCE;
     for seed in seeds.iter() {
         if prob.exhausted() || stop() {
             break;
@@ -364,10 +371,16 @@ fn fast_cold<const N: usize, const M: usize>(
         if let Some(c) = lm::run(prob, seed, opts.max_iterations, stop) {
             best = better(best, c);
             // Stop at the first exact plan clear of the limits; an exact one
-            // on a limit's edge is kept while the other seeds are tried.
+            // on a limit's edge is kept while a few more seeds are tried.
             if c.cost <= lm::TARGET && c.interior {
                 break;
             }
+        }
+        if best.is_some_and(|b| b.cost <= lm::TARGET) {
+            if patience == 0 {
+                break;
+            }
+            patience -= 1;
         }
     }
     best
