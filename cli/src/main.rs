@@ -13,7 +13,10 @@ mod args;
 mod bench;
 mod juggle;
 mod plan;
+mod remote;
+mod serve;
 mod simulate;
+mod zargs;
 
 /// Planning and control for batting a disk on a tilted air table.
 #[derive(Debug, Parser)]
@@ -23,6 +26,8 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once per run: the size difference between variants costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run the batting model forward: bats, impact angles, final state,
@@ -37,6 +42,8 @@ enum Command {
     Doa(juggle::DoaArgs),
     /// Planner speed and success, both methods side by side.
     Bench(bench::BenchArgs),
+    /// Serve plans on zenoh (the planning service).
+    Serve(serve::ServeArgs),
 }
 
 /// How a subcommand failed: bad input (exit 2) or anything else (exit 1).
@@ -62,7 +69,22 @@ pub fn print_json(value: &impl serde::Serialize) -> Result<(), Failure> {
     Ok(())
 }
 
+/// A multi-threaded tokio runtime for the networked subcommands.
+pub fn runtime() -> Result<tokio::runtime::Runtime, Failure> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| Failure::Other(e.into()))
+}
+
 fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Simulate(a) => simulate::run(a),
@@ -70,6 +92,7 @@ fn main() -> ExitCode {
         Command::Juggle(a) => juggle::run_juggle(a),
         Command::Doa(a) => juggle::run_doa(a),
         Command::Bench(a) => bench::run(a),
+        Command::Serve(a) => serve::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -17,7 +17,7 @@ use crate::simulate::BatReport;
 /// Plan bats that take the disk from a state to a goal.
 #[derive(Debug, Args)]
 pub struct PlanArgs {
-    /// Plan in this process (the planning service comes with `flatland serve`).
+    /// Plan in this process instead of asking the planning service.
     #[arg(long)]
     pub local: bool,
     /// Read one JSON request per line on stdin, write one reply per line.
@@ -57,10 +57,19 @@ pub struct PlanArgs {
     /// Print JSON (one object) instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Remote: warm-start stream id (successive plans on one stream are
+    /// seeded from the last).
+    #[arg(long)]
+    pub stream: Option<String>,
+    /// Remote: seconds to wait for the planner.
+    #[arg(long, default_value_t = 5.0)]
+    pub timeout: f64,
     #[command(flatten)]
     pub model: ModelArgs,
     #[command(flatten)]
     pub limits: LimitArgs,
+    #[command(flatten)]
+    pub zenoh: crate::zargs::ZenohArgs,
 }
 
 /// A plan request as JSON (a `--jsonl` line). Field names match the flags.
@@ -98,9 +107,12 @@ pub struct JsonRequest {
     /// Wall-clock budget, microseconds.
     #[serde(default)]
     pub budget_us: Option<u64>,
-    /// Search sizes.
+    /// Search sizes (local only).
     #[serde(default)]
     pub options: Option<PlannerOptions>,
+    /// Warm-start stream (remote only).
+    #[serde(default)]
+    pub stream: Option<String>,
 }
 
 /// "one", "three", or a number of bats.
@@ -176,6 +188,9 @@ pub struct PlanReport {
     pub weights: Weights,
     /// Wall time of the solve, microseconds.
     pub solve_us: f64,
+    /// Which planner answered (remote only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub planner_id: Option<String>,
 }
 
 impl PlanReport {
@@ -197,6 +212,7 @@ impl PlanReport {
             method: p.method,
             weights: p.weights,
             solve_us,
+            planner_id: None,
         }
     }
 }
@@ -260,7 +276,7 @@ pub fn timed_plan(req: &PlanRequest, budget_us: Option<u64>) -> (Result<Plan, Pl
     (result, start.elapsed().as_secs_f64() * 1e6)
 }
 
-fn flags_request(a: &PlanArgs) -> Result<JsonRequest, String> {
+pub fn flags_request(a: &PlanArgs) -> Result<JsonRequest, String> {
     let state = args::state(a.state.as_deref().unwrap_or_default(), "--state")
         .map_err(|e| e.to_string())?;
     let goal =
@@ -296,16 +312,14 @@ fn flags_request(a: &PlanArgs) -> Result<JsonRequest, String> {
         max_evaluations: a.max_evaluations,
         budget_us: a.budget_us,
         options: None,
+        stream: a.stream.clone(),
     })
 }
 
 /// Run `flatland plan`.
 pub fn run(a: &PlanArgs) -> Result<(), Failure> {
     if !a.local {
-        return Err(Failure::Input(
-            "remote planning needs a planning service; this build plans locally only: pass --local"
-                .into(),
-        ));
+        return crate::remote::run_plan(a);
     }
     if a.jsonl {
         return run_jsonl();
@@ -325,16 +339,20 @@ pub fn run(a: &PlanArgs) -> Result<(), Failure> {
 
 /// One error reply line.
 #[derive(Debug, Serialize)]
-struct ErrorReply<'a> {
+pub struct ErrorReply<'a> {
+    /// Echo of the request's id.
     #[serde(skip_serializing_if = "Option::is_none")]
-    id: Option<serde_json::Value>,
-    error: ErrorBody<'a>,
+    pub id: Option<serde_json::Value>,
+    /// The error.
+    pub error: ErrorBody<'a>,
 }
 
 #[derive(Debug, Serialize)]
-struct ErrorBody<'a> {
-    code: &'a str,
-    message: String,
+pub struct ErrorBody<'a> {
+    /// The code, as on the wire.
+    pub code: &'a str,
+    /// For people.
+    pub message: String,
 }
 
 fn run_jsonl() -> Result<(), Failure> {
@@ -377,7 +395,7 @@ fn run_jsonl() -> Result<(), Failure> {
     Ok(())
 }
 
-fn print_table(r: &PlanReport) {
+pub fn print_table(r: &PlanReport) {
     println!(
         "{} plan, {} bat(s): objective {:.3e} ({}), {}, {:?} after {} iterations, {} evaluations, {:.1} us",
         r.method.as_str(),

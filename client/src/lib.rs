@@ -1,0 +1,188 @@
+//! `flatland-client`: the async client of the Flatland planning service,
+//! for any Rust program on a zenoh network.
+//!
+//! [`Planner::connect`] wraps an open zenoh session. [`Planner::plan`]
+//! sends a `flatland.v1.PlanRequest` and returns the `Plan`, or a typed
+//! [`ClientError`]: a timeout, no planner on the network, or the planner's
+//! own refusal with its code. Before its first query the client waits until
+//! a planner's liveliness token is visible; a query that gets no reply at
+//! all (a planner restarting, or dying mid-query) is sent again while the
+//! deadline allows, so with several planners on the key, losing one loses no
+//! request.
+
+use std::time::{Duration, Instant};
+
+use flatland_proto::{self as proto, Plan, PlanReply, PlanRequest, plan_error::Code, plan_reply};
+use prost::Message;
+use zenoh::Session;
+use zenoh::query::QueryTarget;
+
+/// Client settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClientConfig {
+    /// Key-expression prefix, as the planner's.
+    pub prefix: String,
+    /// Longest wait for one attempt's reply; a slower attempt is abandoned
+    /// and the request sent again (to whichever planner answers best).
+    pub attempt_timeout: Duration,
+}
+
+impl Default for ClientConfig {
+    fn default() -> Self {
+        Self {
+            prefix: "flatland".into(),
+            attempt_timeout: Duration::from_millis(500),
+        }
+    }
+}
+
+/// Why a plan did not come back.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ClientError {
+    /// No reply within the timeout.
+    #[error("no reply within the timeout")]
+    Timeout,
+    /// No planner's liveliness token was seen within the timeout.
+    #[error("no planner on the network (no liveliness token under {0})")]
+    NoPlanner(String),
+    /// The planner refused the request.
+    #[error("planner refused the request: {code:?}: {message}")]
+    Rejected {
+        /// The planner's code.
+        code: Code,
+        /// Its message.
+        message: String,
+    },
+    /// The reply could not be decoded.
+    #[error("undecodable reply: {0}")]
+    Decode(String),
+    /// zenoh failed.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+/// A handle on the planning service.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    session: Session,
+    config: ClientConfig,
+    plan_key: String,
+    alive_key: String,
+}
+
+impl Planner {
+    /// A client on `session`. Cheap: nothing is sent until the first plan.
+    pub fn connect(session: Session, config: ClientConfig) -> Self {
+        let plan_key = format!("{}/planner/plan", config.prefix);
+        let alive_key = format!("{}/planner/alive/*", config.prefix);
+        Self {
+            session,
+            config,
+            plan_key,
+            alive_key,
+        }
+    }
+
+    /// Ids of the planners whose liveliness tokens are visible now.
+    pub async fn planners(&self) -> Result<Vec<String>, ClientError> {
+        let replies = self
+            .session
+            .liveliness()
+            .get(&self.alive_key)
+            .timeout(Duration::from_millis(200))
+            .await
+            .map_err(|e| ClientError::Zenoh(e.to_string()))?;
+        let mut out = Vec::new();
+        while let Ok(r) = replies.recv_async().await {
+            if let Ok(s) = r.result() {
+                out.push(
+                    s.key_expr()
+                        .as_str()
+                        .rsplit('/')
+                        .next()
+                        .unwrap_or_default()
+                        .to_string(),
+                );
+            }
+        }
+        Ok(out)
+    }
+
+    /// Wait until a planner is visible, or `timeout`.
+    pub async fn wait_for_planner(&self, timeout: Duration) -> Result<(), ClientError> {
+        let end = Instant::now() + timeout;
+        loop {
+            if !self.planners().await?.is_empty() {
+                return Ok(());
+            }
+            if Instant::now() >= end {
+                return Err(ClientError::NoPlanner(self.alive_key.clone()));
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
+    /// Plan, within `timeout`. The request's `deadline_us`, when 0, is set
+    /// to the time left, so the planner stops in time to answer.
+    pub async fn plan(
+        &self,
+        request: &PlanRequest,
+        timeout: Duration,
+    ) -> Result<Plan, ClientError> {
+        let end = Instant::now() + timeout;
+        self.wait_for_planner(timeout).await?;
+        loop {
+            let left = end.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(ClientError::Timeout);
+            }
+            let mut req = request.clone();
+            if req.deadline_us == 0 {
+                req.deadline_us = left.as_micros().max(1) as u64;
+            }
+            let attempt = left.min(self.config.attempt_timeout);
+            if let Some(reply) = self.attempt(&req, attempt).await? {
+                return match reply.result {
+                    Some(plan_reply::Result::Plan(p)) => Ok(p),
+                    Some(plan_reply::Result::Error(e)) => Err(ClientError::Rejected {
+                        code: Code::try_from(e.code).unwrap_or(Code::Unspecified),
+                        message: e.message,
+                    }),
+                    None => Err(ClientError::Decode("empty PlanReply".into())),
+                };
+            }
+            // No reply at all: the planner went away mid-query, or none is
+            // matching yet. Try again while time is left.
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+
+    /// One query; `None` when no planner replied.
+    async fn attempt(
+        &self,
+        req: &PlanRequest,
+        timeout: Duration,
+    ) -> Result<Option<PlanReply>, ClientError> {
+        let replies = self
+            .session
+            .get(&self.plan_key)
+            .payload(req.encode_to_vec())
+            .target(QueryTarget::BestMatching)
+            .timeout(timeout)
+            .await
+            .map_err(|e| ClientError::Zenoh(e.to_string()))?;
+        while let Ok(r) = replies.recv_async().await {
+            match r.result() {
+                Ok(sample) => {
+                    let bytes = sample.payload().to_bytes();
+                    return proto::decode::<PlanReply>(&bytes)
+                        .map(Some)
+                        .map_err(|e| ClientError::Decode(e.message));
+                }
+                Err(e) => tracing::debug!("error reply: {:?}", e.payload().to_bytes()),
+            }
+        }
+        Ok(None)
+    }
+}

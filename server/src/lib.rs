@@ -1,0 +1,388 @@
+//! `flatland-server`: the Flatland planning service on zenoh.
+//!
+//! [`run`] takes an open zenoh session, a [`ServerConfig`] and a shutdown
+//! future, and serves `<prefix>/planner/plan`: each query's payload is a
+//! `flatland.v1.PlanRequest`, each answer a `PlanReply` (a plan or a typed
+//! error). The zenoh callback does no planning: it stamps the query and
+//! hands it to a bounded queue, answering `OVERLOADED` at once when the
+//! queue is full. A pool of worker threads, one per core by default, takes
+//! queries from the queue; a query that waited past its deadline is answered
+//! `DEADLINE_EXCEEDED` without being computed, and planning stops in time to
+//! answer within the deadline.
+//!
+//! Warm starts: requests that name a stream are seeded from that stream's
+//! last feasible solution, kept in a bounded LRU cache with a time-to-live.
+//! The cache key holds everything that defines the problem but the state
+//! (stream, goal, weights, bats, method, parameters, limits), so a change of
+//! any of them starts cold and a stale seed is never reused. The shift of
+//! the warm start is the difference of the requests' state stamps, both on
+//! the sender's clock.
+//!
+//! A liveliness token `<prefix>/planner/alive/<id>` tells clients (and other
+//! planners) that this planner is up; several planners may serve one key.
+
+use std::future::Future;
+use std::num::NonZeroUsize;
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use flatland_core::plan::{Plan as CorePlan, PlanRequest as CoreRequest, WarmStart, plan_until};
+use flatland_proto::{self as proto, PlanContext, PlanReply, ValidRequest, plan_error::Code};
+use lru::LruCache;
+use prost::Message;
+use serde::{Deserialize, Serialize};
+use zenoh::query::Query;
+use zenoh::{Session, Wait};
+
+/// The service's configuration (a TOML table `[server]`, or defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServerConfig {
+    /// Key-expression prefix of every Flatland key.
+    pub prefix: String,
+    /// This planner's id in its liveliness token and replies; empty: the
+    /// zenoh session's id.
+    pub planner_id: String,
+    /// Planning threads; 0: one per core.
+    pub workers: usize,
+    /// Queries waiting for a worker before new ones are answered OVERLOADED.
+    pub queue: usize,
+    /// Warm-start streams remembered (least recently used dropped first).
+    pub cache_size: usize,
+    /// A stream's last solution is forgotten after this long, s.
+    pub cache_ttl_s: f64,
+    /// Deadline of a request that gives none, ms.
+    pub default_deadline_ms: u64,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            prefix: "flatland".into(),
+            planner_id: String::new(),
+            workers: 0,
+            queue: 64,
+            cache_size: 1024,
+            cache_ttl_s: 10.0,
+            default_deadline_ms: 1000,
+        }
+    }
+}
+
+/// Why the service could not start or run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ServerError {
+    /// A configuration value is out of range.
+    #[error("invalid server config: {0}")]
+    Config(String),
+    /// zenoh refused a declaration.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+impl ServerConfig {
+    /// Check the values.
+    pub fn validate(&self) -> Result<(), ServerError> {
+        if self.prefix.is_empty()
+            || self.prefix.contains(['*', '$', '?', '#'])
+            || self.prefix.ends_with('/')
+        {
+            return Err(ServerError::Config(format!(
+                "prefix {:?} is not a plain key expression",
+                self.prefix
+            )));
+        }
+        if self.queue == 0 || self.cache_size == 0 {
+            return Err(ServerError::Config(
+                "queue and cache_size must be >= 1".into(),
+            ));
+        }
+        if !(self.cache_ttl_s.is_finite() && self.cache_ttl_s > 0.0)
+            || self.default_deadline_ms == 0
+        {
+            return Err(ServerError::Config(
+                "cache_ttl_s and default_deadline_ms must be > 0".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The plan queryable's key.
+    pub fn plan_key(&self) -> String {
+        format!("{}/planner/plan", self.prefix)
+    }
+}
+
+/// A query waiting for a worker.
+struct Job {
+    query: Query,
+    received: Instant,
+}
+
+/// The problem a stream solves, all but the state: a cached seed is reused
+/// only for the same problem.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+struct CacheKey {
+    stream: String,
+    problem: Vec<u64>,
+}
+
+impl CacheKey {
+    fn new(stream: &str, r: &CoreRequest) -> Self {
+        let p = r.params.spec();
+        let l = r.limits.spec();
+        let mut problem: Vec<u64> = r.goal.to_array().iter().map(|v| v.to_bits()).collect();
+        problem.extend(r.effective_weights().get().iter().map(|v| v.to_bits()));
+        problem.extend([r.bats as u64, r.method as u64]);
+        problem.extend(
+            [
+                p.gravity,
+                p.radius,
+                r.params.gyration_sq(),
+                p.batter_offset,
+                p.restitution,
+                p.friction,
+            ]
+            .iter()
+            .map(|v| v.to_bits()),
+        );
+        problem.extend(
+            [
+                l.min_flight,
+                l.theta_dot_min,
+                l.theta_dot_max,
+                l.max_abs_theta,
+                l.max_reach,
+            ]
+            .iter()
+            .map(|v| v.to_bits()),
+        );
+        Self {
+            stream: stream.to_string(),
+            problem,
+        }
+    }
+}
+
+/// A stream's last solution.
+#[derive(Debug, Clone)]
+struct CacheEntry {
+    controls: Vec<f64>,
+    objective: f64,
+    state_stamp: f64,
+    stored: Instant,
+}
+
+/// What the workers share.
+struct Shared {
+    config: ServerConfig,
+    planner_id: String,
+    cache: Mutex<LruCache<CacheKey, CacheEntry>>,
+}
+
+/// Serve plans on `session` until `shutdown` completes. In-flight queries
+/// are finished before it returns.
+pub async fn run(
+    session: Session,
+    config: ServerConfig,
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), ServerError> {
+    config.validate()?;
+    let planner_id = if config.planner_id.is_empty() {
+        session.zid().to_string()
+    } else {
+        config.planner_id.clone()
+    };
+    let workers = if config.workers == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        config.workers
+    };
+    let cache_cap = NonZeroUsize::new(config.cache_size).unwrap_or(NonZeroUsize::MIN);
+    let shared = Arc::new(Shared {
+        config: config.clone(),
+        planner_id: planner_id.clone(),
+        cache: Mutex::new(LruCache::new(cache_cap)),
+    });
+    let (tx, rx) = sync_channel::<Job>(config.queue);
+    let rx = Arc::new(Mutex::new(rx));
+    let mut handles = Vec::with_capacity(workers);
+    for i in 0..workers {
+        let rx = Arc::clone(&rx);
+        let shared = Arc::clone(&shared);
+        let h = std::thread::Builder::new()
+            .name(format!("flatland-plan-{i}"))
+            .spawn(move || worker(&rx, &shared))
+            .map_err(|e| ServerError::Config(format!("cannot start a worker thread: {e}")))?;
+        handles.push(h);
+    }
+    let overload_id = planner_id.clone();
+    let queryable = session
+        .declare_queryable(config.plan_key())
+        .callback(move |query| enqueue(&tx, query, &overload_id))
+        .await
+        .map_err(|e| ServerError::Zenoh(e.to_string()))?;
+    let alive = format!("{}/planner/alive/{planner_id}", config.prefix);
+    let token = session
+        .liveliness()
+        .declare_token(&alive)
+        .await
+        .map_err(|e| ServerError::Zenoh(e.to_string()))?;
+    tracing::info!(key = %config.plan_key(), %alive, workers, queue = config.queue, "planner serving");
+    shutdown.await;
+    tracing::info!("planner shutting down");
+    // Undeclaring drops the callback and with it the queue's sender; the
+    // workers finish what is queued and stop.
+    let _ = token.undeclare().await;
+    let _ = queryable.undeclare().await;
+    let _ = tokio::task::spawn_blocking(move || {
+        for h in handles {
+            let _ = h.join();
+        }
+    })
+    .await;
+    Ok(())
+}
+
+/// The zenoh callback: stamp, queue, or refuse at once.
+fn enqueue(tx: &SyncSender<Job>, query: Query, planner_id: &str) {
+    match tx.try_send(Job {
+        query,
+        received: Instant::now(),
+    }) {
+        Ok(()) => {}
+        Err(TrySendError::Full(job)) => {
+            tracing::debug!("queue full: OVERLOADED");
+            reply(
+                &job.query,
+                &proto::error_reply(Code::Overloaded, "planner queue full", 0, planner_id),
+            );
+        }
+        Err(TrySendError::Disconnected(job)) => {
+            reply(
+                &job.query,
+                &proto::error_reply(Code::Internal, "planner shutting down", 0, planner_id),
+            );
+        }
+    }
+}
+
+fn reply(query: &Query, r: &PlanReply) {
+    if let Err(e) = query
+        .reply(query.key_expr().clone(), r.encode_to_vec())
+        .wait()
+    {
+        tracing::warn!("cannot reply: {e}");
+    }
+}
+
+fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared) {
+    loop {
+        let job = {
+            let Ok(guard) = rx.lock() else { return };
+            match guard.recv() {
+                Ok(job) => job,
+                Err(_) => return,
+            }
+        };
+        let answer = handle(&job, shared);
+        reply(&job.query, &answer);
+    }
+}
+
+/// Answer one query.
+fn handle(job: &Job, shared: &Shared) -> PlanReply {
+    let id = &shared.planner_id;
+    let bytes = job
+        .query
+        .payload()
+        .map(|p| p.to_bytes().into_owned())
+        .unwrap_or_default();
+    let req = match proto::decode_request(&bytes).and_then(|r| proto::validate_request(&r)) {
+        Ok(r) => r,
+        Err(e) => return proto::error_reply(e.code, e.message, 0, id),
+    };
+    let deadline = req
+        .deadline
+        .unwrap_or(Duration::from_millis(shared.config.default_deadline_ms));
+    let waited = job.received.elapsed();
+    if waited >= deadline {
+        return proto::error_reply(
+            Code::DeadlineExceeded,
+            format!(
+                "waited {} us in the queue, past the {} us deadline",
+                waited.as_micros(),
+                deadline.as_micros()
+            ),
+            req.request_id,
+            id,
+        );
+    }
+    plan_request(req, job.received + deadline, shared)
+}
+
+/// Plan a validated request, warm when its stream has a seed; stops at
+/// `deadline`, keeping a few percent back to send the answer.
+fn plan_request(mut req: ValidRequest, deadline: Instant, shared: &Shared) -> PlanReply {
+    let id = &shared.planner_id;
+    let key = (!req.stream_id.is_empty()).then(|| CacheKey::new(&req.stream_id, &req.core));
+    if let Some(k) = &key {
+        let ttl = Duration::from_secs_f64(shared.config.cache_ttl_s);
+        if let Ok(mut cache) = shared.cache.lock() {
+            if let Some(e) = cache.get(k) {
+                let elapsed = req.state_stamp - e.state_stamp;
+                if e.stored.elapsed() <= ttl && elapsed >= 0.0 && elapsed.is_finite() {
+                    req.core.warm = Some(WarmStart {
+                        controls: e.controls.clone(),
+                        elapsed,
+                        objective: e.objective,
+                    });
+                }
+            }
+        }
+    }
+    let start = Instant::now();
+    let stop_at = deadline
+        .checked_sub(deadline.saturating_duration_since(start) / 20)
+        .unwrap_or(deadline);
+    let mut hit_deadline = false;
+    let result = plan_until(&req.core, &mut || {
+        let late = Instant::now() >= stop_at;
+        hit_deadline |= late;
+        late
+    });
+    let solve_us = start.elapsed().as_secs_f64() * 1e6;
+    match result {
+        Ok(plan) => {
+            if let (Some(k), true) = (key, plan.feasible) {
+                remember(shared, k, &plan, req.state_stamp);
+            }
+            let ctx = PlanContext {
+                request_id: req.request_id,
+                stream_id: req.stream_id.clone(),
+                state_stamp: req.state_stamp,
+                solve_us,
+                planner_id: id.clone(),
+                hit_deadline,
+            };
+            proto::plan_reply(proto::plan_to_wire(&plan, &req.core, &ctx))
+        }
+        Err(e) => proto::error_reply(proto::error_code(&e), e.to_string(), req.request_id, id),
+    }
+}
+
+fn remember(shared: &Shared, key: CacheKey, plan: &CorePlan, state_stamp: f64) {
+    if let Ok(mut cache) = shared.cache.lock() {
+        cache.put(
+            key,
+            CacheEntry {
+                controls: plan.controls.clone(),
+                objective: plan.objective,
+                state_stamp,
+                stored: Instant::now(),
+            },
+        );
+    }
+}

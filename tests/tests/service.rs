@@ -1,0 +1,405 @@
+//! The planning service over real zenoh sessions on loopback: planners run
+//! in this process, clients talk to them through zenoh.
+//!
+//! Every session listens or connects on 127.0.0.1 only, multicast scouting
+//! is off, each test takes its own free ports, and every await is under a
+//! timeout, so a hung test fails instead of hanging CI.
+
+// Helpers here panic on the unexpected: that is a test failure.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::time::Duration;
+
+use flatland_client::{ClientConfig, ClientError, Planner};
+use flatland_proto::{self as pb, plan_error::Code, plan_reply};
+use flatland_server::ServerConfig;
+use prost::Message;
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+
+/// Await with a timeout; a hang is a failure that says where.
+macro_rules! ztimeout {
+    ($f:expr) => {
+        tokio::time::timeout(Duration::from_secs(20), $f)
+            .await
+            .expect(concat!("timed out: ", stringify!($f)))
+    };
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn zconfig(listen: &[u16], connect: &[u16]) -> zenoh::Config {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    c.insert_json5("scouting/gossip/enabled", "false").unwrap();
+    let eps = |ports: &[u16]| serde_json_like(ports);
+    c.insert_json5("listen/endpoints", &eps(listen)).unwrap();
+    c.insert_json5("connect/endpoints", &eps(connect)).unwrap();
+    c
+}
+
+fn serde_json_like(ports: &[u16]) -> String {
+    let v: Vec<String> = ports
+        .iter()
+        .map(|p| format!("\"tcp/127.0.0.1:{p}\""))
+        .collect();
+    format!("[{}]", v.join(","))
+}
+
+/// A planner running in this process.
+struct Server {
+    stop: Option<oneshot::Sender<()>>,
+    task: JoinHandle<()>,
+    session: zenoh::Session,
+}
+
+impl Server {
+    async fn start(listen: u16, connect: &[u16], config: ServerConfig) -> Self {
+        let session = ztimeout!(zenoh::open(zconfig(&[listen], connect))).unwrap();
+        let (tx, rx) = oneshot::channel::<()>();
+        let s = session.clone();
+        let task = tokio::spawn(async move {
+            flatland_server::run(s, config, async {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap();
+        });
+        Self {
+            stop: Some(tx),
+            task,
+            session,
+        }
+    }
+
+    async fn stop(mut self) {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+        }
+        ztimeout!(self.task).unwrap();
+        ztimeout!(self.session.close()).unwrap();
+    }
+}
+
+async fn client(connect: &[u16]) -> (zenoh::Session, Planner) {
+    let session = ztimeout!(zenoh::open(zconfig(&[], connect))).unwrap();
+    let planner = Planner::connect(session.clone(), ClientConfig::default());
+    (session, planner)
+}
+
+fn state(a: [f64; 6]) -> Option<pb::DiskState> {
+    Some(pb::state_to_wire(&flatland_core::DiskState::from_array(a)))
+}
+
+fn fig9() -> pb::PlanRequest {
+    pb::PlanRequest {
+        request_id: 9,
+        bats: 3,
+        state: state([40.0, 40.0, 0.0, 5.0, 20.0, 10.0]),
+        goal: state([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]),
+        weights: vec![4.0, 4.0, 400.0, 0.5, 0.5, 0.5],
+        ..Default::default()
+    }
+}
+
+fn juggle_from(z: [f64; 6], stamp: f64, stream: &str) -> pb::PlanRequest {
+    pb::PlanRequest {
+        request_id: 1,
+        stream_id: stream.into(),
+        bats: 1,
+        state: state(z),
+        state_stamp: stamp,
+        goal: state([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]),
+        ..Default::default()
+    }
+}
+
+const T: Duration = Duration::from_secs(10);
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn one_bat_and_three_bat_plans() {
+    let port = free_port();
+    let server = Server::start(port, &[], ServerConfig::default()).await;
+    let (s, planner) = client(&[port]).await;
+    let one = ztimeout!(planner.plan(&juggle_from([15.0, 60.0, 0.0, 0.0, 0.0, 0.0], 0.0, ""), T))
+        .unwrap();
+    assert!(one.feasible && one.controls.len() == 3 && one.impacts.len() == 1);
+    assert_eq!(one.warm, pb::WarmOutcome::Cold as i32);
+    let three = ztimeout!(planner.plan(&fig9(), T)).unwrap();
+    assert!(three.exact && three.feasible, "{three:?}");
+    assert_eq!(three.request_id, 9);
+    assert_eq!(three.controls.len(), 7);
+    assert!((three.valid_until - three.controls[0]).abs() < 1e-12);
+    let p = three.params.unwrap();
+    assert_eq!(
+        (p.gravity, p.restitution, p.gyration_sq),
+        (Some(-85.5), Some(0.7), Some(4.5))
+    );
+    ztimeout!(s.close()).unwrap();
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn warm_hit_on_a_stream_is_cheaper_and_as_good() {
+    let port = free_port();
+    let server = Server::start(port, &[], ServerConfig::default()).await;
+    let (s, planner) = client(&[port]).await;
+    let params = flatland_core::Params::paper();
+    let mut z = flatland_core::DiskState::from_array([15.0, 60.0, 0.0, 0.0, 0.0, 0.0]);
+    let cold = ztimeout!(planner.plan(&juggle_from(z.to_array(), 0.0, "rig-a"), T)).unwrap();
+    assert_eq!(cold.warm, pb::WarmOutcome::Cold as i32);
+    // Ten control ticks later, 1 ms apart, along the flight.
+    let mut warm_hits = 0;
+    for k in 1..=10 {
+        z = flatland_core::flight(&params, &z, 0.001);
+        let w = ztimeout!(planner.plan(&juggle_from(z.to_array(), 0.001 * k as f64, "rig-a"), T))
+            .unwrap();
+        if w.warm == pb::WarmOutcome::Hit as i32 {
+            warm_hits += 1;
+            assert!(
+                w.evaluations * 5 < cold.evaluations,
+                "warm {} cold {}",
+                w.evaluations,
+                cold.evaluations
+            );
+        }
+        assert!(w.feasible);
+        // Same problem, state moved along its own flight: the plan is as good.
+        assert!(
+            w.objective <= cold.objective * 1.01 + 1e-9,
+            "{} vs {}",
+            w.objective,
+            cold.objective
+        );
+        eprintln!(
+            "tick {k}: warm {:?} evals {} solve {:.1} us (cold {} evals {:.1} us)",
+            w.warm, w.evaluations, w.solve_us, cold.evaluations, cold.solve_us
+        );
+    }
+    assert!(warm_hits >= 9, "{warm_hits}/10 warm hits");
+    // Another stream, or a change of parameters, starts cold.
+    let other = ztimeout!(planner.plan(&juggle_from(z.to_array(), 0.011, "rig-b"), T)).unwrap();
+    assert_eq!(other.warm, pb::WarmOutcome::Cold as i32);
+    let mut changed = juggle_from(z.to_array(), 0.012, "rig-a");
+    changed.params = Some(pb::ModelParams {
+        restitution: Some(0.8),
+        ..Default::default()
+    });
+    let changed = ztimeout!(planner.plan(&changed, T)).unwrap();
+    assert_eq!(changed.warm, pb::WarmOutcome::Cold as i32);
+    ztimeout!(s.close()).unwrap();
+    server.stop().await;
+}
+
+async fn raw_query(session: &zenoh::Session, payload: Vec<u8>) -> pb::PlanReply {
+    let replies = ztimeout!(
+        session
+            .get("flatland/planner/plan")
+            .payload(payload)
+            .timeout(T)
+    )
+    .unwrap();
+    let reply = ztimeout!(replies.recv_async()).unwrap();
+    let sample = reply.result().unwrap();
+    pb::decode::<pb::PlanReply>(&sample.payload().to_bytes()).unwrap()
+}
+
+fn code_of(r: &pb::PlanReply) -> Code {
+    match &r.result {
+        Some(plan_reply::Result::Error(e)) => Code::try_from(e.code).unwrap(),
+        other => panic!("expected an error, got {other:?}"),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn bad_input_gets_typed_errors() {
+    let port = free_port();
+    let server = Server::start(port, &[], ServerConfig::default()).await;
+    let (s, planner) = client(&[port]).await;
+    ztimeout!(planner.wait_for_planner(T)).unwrap();
+    // Undecodable bytes.
+    let r = raw_query(&s, vec![0xff, 0xff, 0xff, 0x01, 0x02]).await;
+    assert_eq!(code_of(&r), Code::BadRequest);
+    // Oversized payload, refused before decoding.
+    let r = raw_query(&s, vec![0u8; pb::MAX_PAYLOAD + 1]).await;
+    assert_eq!(code_of(&r), Code::BadRequest);
+    // NaN state.
+    let mut nan = fig9();
+    nan.state.as_mut().unwrap().yd = f64::NAN;
+    let e = ztimeout!(planner.plan(&nan, T)).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ClientError::Rejected {
+                code: Code::InvalidState,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    // Missing goal, bad parameters, too many bats, negative weights.
+    let mut no_goal = fig9();
+    no_goal.goal = None;
+    assert!(matches!(
+        ztimeout!(planner.plan(&no_goal, T)),
+        Err(ClientError::Rejected {
+            code: Code::InvalidGoal,
+            ..
+        })
+    ));
+    let mut bad_params = fig9();
+    bad_params.params = Some(pb::ModelParams {
+        restitution: Some(1.5),
+        ..Default::default()
+    });
+    assert!(matches!(
+        ztimeout!(planner.plan(&bad_params, T)),
+        Err(ClientError::Rejected {
+            code: Code::InvalidParams,
+            ..
+        })
+    ));
+    let mut bats = fig9();
+    bats.bats = 7;
+    assert!(matches!(
+        ztimeout!(planner.plan(&bats, T)),
+        Err(ClientError::Rejected {
+            code: Code::BadRequest,
+            ..
+        })
+    ));
+    let mut weights = fig9();
+    weights.weights = vec![1.0, -1.0, 0.0, 0.0, 0.0, 0.0];
+    assert!(matches!(
+        ztimeout!(planner.plan(&weights, T)),
+        Err(ClientError::Rejected {
+            code: Code::BadRequest,
+            ..
+        })
+    ));
+    // Inside the batter.
+    let inside = juggle_from([2.0, 3.0, 0.0, 0.0, 0.0, 0.0], 0.0, "");
+    assert!(matches!(
+        ztimeout!(planner.plan(&inside, T)),
+        Err(ClientError::Rejected {
+            code: Code::InvalidState,
+            ..
+        })
+    ));
+    // An expired deadline is answered, not computed.
+    let mut late = fig9();
+    late.deadline_us = 1;
+    let r = raw_query(&s, late.encode_to_vec()).await;
+    assert_eq!(code_of(&r), Code::DeadlineExceeded);
+    // And the planner is still healthy.
+    assert!(ztimeout!(planner.plan(&fig9(), T)).unwrap().exact);
+    ztimeout!(s.close()).unwrap();
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn two_planners_dropping_one_loses_no_query() {
+    let (pa, pb_) = (free_port(), free_port());
+    let a = Server::start(
+        pa,
+        &[],
+        ServerConfig {
+            planner_id: "a".into(),
+            ..Default::default()
+        },
+    )
+    .await;
+    let b = Server::start(
+        pb_,
+        &[pa],
+        ServerConfig {
+            planner_id: "b".into(),
+            ..Default::default()
+        },
+    )
+    .await;
+    let (s, planner) = client(&[pa, pb_]).await;
+    // Both visible before we start.
+    for _ in 0..100 {
+        if ztimeout!(planner.planners()).unwrap().len() == 2 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(ztimeout!(planner.planners()).unwrap().len(), 2);
+    let mut answered_by = std::collections::BTreeMap::<String, usize>::new();
+    let mut a = Some(a);
+    for i in 0..40 {
+        if i == 20 {
+            // Drop planner a mid-run, while queries keep coming.
+            let a = a.take().unwrap();
+            tokio::spawn(async move { a.stop().await });
+        }
+        let mut req = juggle_from([15.0 + i as f64, 60.0, 0.0, 0.0, 0.0, 0.0], 0.0, "");
+        req.request_id = i;
+        let p = ztimeout!(planner.plan(&req, T)).unwrap_or_else(|e| panic!("query {i} lost: {e}"));
+        assert_eq!(p.request_id, i);
+        *answered_by.entry(p.planner_id).or_default() += 1;
+    }
+    eprintln!("answered by {answered_by:?}");
+    assert_eq!(answered_by.values().sum::<usize>(), 40);
+    ztimeout!(s.close()).unwrap();
+    b.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_flood_beyond_the_queue_is_refused_quickly_and_the_planner_survives() {
+    let port = free_port();
+    let config = ServerConfig {
+        workers: 1,
+        queue: 2,
+        ..Default::default()
+    };
+    let server = Server::start(port, &[], config).await;
+    let (s, planner) = client(&[port]).await;
+    ztimeout!(planner.wait_for_planner(T)).unwrap();
+    // 30 slow requests at once (the paper's three-bat, ~0.25 s each).
+    let mut slow = fig9();
+    slow.method = pb::Method::Paper as i32;
+    slow.deadline_us = 20_000_000;
+    let mut tasks = Vec::new();
+    for _ in 0..30 {
+        let (s, req) = (s.clone(), slow.clone());
+        tasks.push(tokio::spawn(async move {
+            let t = std::time::Instant::now();
+            let r = raw_query(&s, req.encode_to_vec()).await;
+            (r, t.elapsed())
+        }));
+    }
+    let mut overloaded = 0;
+    let mut planned = 0;
+    for t in tasks {
+        let (r, took) = ztimeout!(t).unwrap();
+        match &r.result {
+            Some(plan_reply::Result::Plan(_)) => planned += 1,
+            Some(plan_reply::Result::Error(e)) if e.code == Code::Overloaded as i32 => {
+                overloaded += 1;
+                // Refused from the callback, not after waiting for a worker.
+                assert!(took < Duration::from_secs(5), "OVERLOADED after {took:?}");
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+    eprintln!("planned {planned}, overloaded {overloaded}");
+    assert!(overloaded >= 20, "{overloaded} OVERLOADED of 30");
+    assert!(planned >= 1);
+    // Healthy afterwards.
+    let ok = ztimeout!(planner.plan(&juggle_from([15.0, 60.0, 0.0, 0.0, 0.0, 0.0], 0.0, ""), T))
+        .unwrap();
+    assert!(ok.feasible);
+    ztimeout!(s.close()).unwrap();
+    server.stop().await;
+}
