@@ -403,3 +403,80 @@ async fn a_flood_beyond_the_queue_is_refused_quickly_and_the_planner_survives() 
     ztimeout!(s.close()).unwrap();
     server.stop().await;
 }
+
+/// Python dependencies of the example, installed once under target/.
+fn python_deps(root: &std::path::Path) -> std::path::PathBuf {
+    let deps = root.join("target").join("pydeps");
+    let have = std::process::Command::new("python3")
+        .args(["-c", "import zenoh, google.protobuf"])
+        .env("PYTHONPATH", &deps)
+        .status()
+        .is_ok_and(|s| s.success());
+    if !have {
+        let req = root.join("examples/python/requirements.txt");
+        let status = std::process::Command::new("python3")
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+                "--target",
+            ])
+            .arg(&deps)
+            .arg("-r")
+            .arg(&req)
+            .status()
+            .expect("python3 -m pip");
+        assert!(status.success(), "pip install -r {} failed", req.display());
+    }
+    deps
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_python_example_gets_a_plan() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf();
+    let deps = tokio::task::spawn_blocking({
+        let root = root.clone();
+        move || python_deps(&root)
+    });
+    let deps = tokio::time::timeout(Duration::from_secs(600), deps)
+        .await
+        .expect("pip timed out")
+        .unwrap();
+    let port = free_port();
+    let server = Server::start(port, &[], ServerConfig::default()).await;
+    let example = root.join("examples/python");
+    let out = ztimeout!(
+        tokio::process::Command::new("python3")
+            .arg(example.join("plan.py"))
+            .args([
+                "--connect",
+                &format!("tcp/127.0.0.1:{port}"),
+                "--timeout",
+                "10"
+            ])
+            .env(
+                "PYTHONPATH",
+                format!("{}:{}", deps.display(), example.display())
+            )
+            .kill_on_drop(true)
+            .output()
+    )
+    .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    eprintln!(
+        "python stdout: {stdout}\nstderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success());
+    assert!(
+        stdout.contains("\"exact\": true") && stdout.contains("\"feasible\": true"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("CONTACT_MODE_"), "{stdout}");
+    server.stop().await;
+}
