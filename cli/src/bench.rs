@@ -10,9 +10,22 @@ use serde::Serialize;
 
 use crate::Failure;
 
-/// Measure planning speed and success.
+/// Measure planning speed and success (`bench`), or round trips through
+/// the service (`bench rtt`).
 #[derive(Debug, Args)]
 pub struct BenchArgs {
+    /// What to measure: planner (default) or rtt.
+    #[arg(default_value = "planner")]
+    pub what: String,
+    /// rtt: round trips per latency row.
+    #[arg(long, default_value_t = 2000)]
+    pub rounds: usize,
+    /// rtt: concurrent clients in the throughput run.
+    #[arg(long, default_value_t = 8)]
+    pub clients: usize,
+    /// rtt: seconds of the throughput run.
+    #[arg(long, default_value_t = 3.0)]
+    pub seconds: f64,
     /// Three-bat goals in the set (at least 40).
     #[arg(long, default_value_t = 40)]
     pub cases: usize,
@@ -110,6 +123,15 @@ fn timed(req: &PlanRequest, repeats: usize) -> Option<(f64, Plan)> {
 
 /// Run `flatland bench`.
 pub fn run(a: &BenchArgs) -> Result<(), Failure> {
+    match a.what.as_str() {
+        "planner" => {}
+        "rtt" => return crate::bench_rtt::run(a.rounds, a.clients, a.seconds, a.json),
+        other => {
+            return Err(Failure::Input(format!(
+                "bench measures planner or rtt, not {other:?}"
+            )));
+        }
+    }
     if a.cases < 1 {
         return Err(Failure::Input("--cases must be >= 1".into()));
     }

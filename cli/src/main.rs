@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 
 mod args;
 mod bench;
+mod bench_rtt;
 mod juggle;
 mod plan;
 mod remote;

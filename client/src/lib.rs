@@ -10,6 +10,8 @@
 //! deadline allows, so with several planners on the key, losing one loses no
 //! request.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use flatland_proto::{self as proto, Plan, PlanReply, PlanRequest, plan_error::Code, plan_reply};
@@ -69,6 +71,9 @@ pub struct Planner {
     config: ClientConfig,
     plan_key: String,
     alive_key: String,
+    /// A planner was seen (and answered): later plans skip the liveliness
+    /// check. Cleared when a query gets no reply at all.
+    ready: Arc<AtomicBool>,
 }
 
 impl Planner {
@@ -81,6 +86,7 @@ impl Planner {
             config,
             plan_key,
             alive_key,
+            ready: Arc::new(AtomicBool::new(false)),
         }
     }
 
@@ -131,7 +137,10 @@ impl Planner {
         timeout: Duration,
     ) -> Result<Plan, ClientError> {
         let end = Instant::now() + timeout;
-        self.wait_for_planner(timeout).await?;
+        if !self.ready.load(Ordering::Relaxed) {
+            self.wait_for_planner(timeout).await?;
+            self.ready.store(true, Ordering::Relaxed);
+        }
         loop {
             let left = end.saturating_duration_since(Instant::now());
             if left.is_zero() {
@@ -153,8 +162,14 @@ impl Planner {
                 };
             }
             // No reply at all: the planner went away mid-query, or none is
-            // matching yet. Try again while time is left.
+            // matching yet. Try again while time is left, checking first
+            // that some planner is still alive.
+            self.ready.store(false, Ordering::Relaxed);
             tokio::time::sleep(Duration::from_millis(5)).await;
+            let left = end.saturating_duration_since(Instant::now());
+            if self.wait_for_planner(left).await.is_ok() {
+                self.ready.store(true, Ordering::Relaxed);
+            }
         }
     }
 
