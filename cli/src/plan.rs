@@ -217,17 +217,9 @@ impl PlanReport {
     }
 }
 
-/// Error codes of a failed plan, as in the `--jsonl` replies.
+/// Error codes of a failed plan, as in the `--jsonl` replies: the wire's.
 pub fn error_code(e: &PlanError) -> &'static str {
-    match e {
-        PlanError::InvalidState(_) => "INVALID_STATE",
-        PlanError::InvalidGoal(_) => "INVALID_GOAL",
-        PlanError::InvalidBats(_) | PlanError::EmptyBudget(_) | PlanError::InvalidWarmStart(_) => {
-            "BAD_REQUEST"
-        }
-        PlanError::Infeasible(_) => "INFEASIBLE",
-        _ => "INTERNAL",
-    }
+    flatland_proto::error_code(e).as_str_name()
 }
 
 /// A request turned into the core's, or a (code, message) refusal.

@@ -181,12 +181,15 @@ fn plan_bad_input_exits_2() {
             "--method",
             "magic",
         ],
+        // Remote, refused before anything is sent.
         vec![
             "plan",
             "--state",
             "40,40,0,0,0,0",
             "--goal",
             "35,35,0,0,0,0",
+            "--weights",
+            "1,1",
         ],
     ] {
         let out = flatland(&args, None);

@@ -213,20 +213,6 @@ fn grid_seeds<const N: usize, const M: usize>(
     }
 }
 
-/// SplitMix64: the heuristic's subgoals come from the request's seed, so a
-/// plan is reproducible.
-struct SplitMix(u64);
-impl SplitMix {
-    fn next_unit(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// Section 4.3: one-bat plans to random stationary subgoals near the goal,
 /// extrapolated to N-bat seeds u = (t1, w1, 2 t1, w1, 2 t2, w1, ..., t2).
 fn heuristic_seeds<const N: usize, const M: usize>(
@@ -235,11 +221,12 @@ fn heuristic_seeds<const N: usize, const M: usize>(
     seeds: &mut Seeds<M>,
     stop: &mut dyn FnMut() -> bool,
 ) {
-    let mut rng = SplitMix(opts.rng_seed);
+    // The subgoals come from the request's seed, so a plan is reproducible.
+    let mut rng = super::benchset::Rng::new(opts.rng_seed);
     for _ in 0..opts.paper_heuristic_subgoals {
         let sub = DiskState {
-            x: prob.goal.x + 10.0 * (rng.next_unit() - 0.5),
-            y: prob.goal.y + 10.0 * (rng.next_unit() - 0.5),
+            x: prob.goal.x + 10.0 * (rng.unit() - 0.5),
+            y: prob.goal.y + 10.0 * (rng.unit() - 0.5),
             ..DiskState::default()
         };
         let mut one = Problem::<1, 3>::from_parts(
