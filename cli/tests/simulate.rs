@@ -3,24 +3,11 @@
 // Helpers here panic on the unexpected: that is a test failure.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::process::{Command, Output};
+mod common;
+
+use common::flatland;
 
 use serde_json::Value;
-
-fn flatland(args: &[&str]) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_flatland"))
-        .args(args)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run flatland: {e}"));
-    eprintln!(
-        "flatland {}\nstatus {:?}\nstdout {}\nstderr {}",
-        args.join(" "),
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
 
 const FIG9: [&str; 5] = [
     "simulate",
@@ -34,7 +21,7 @@ const FIG9: [&str; 5] = [
 fn figure9_json() {
     let mut args = FIG9.to_vec();
     args.push("--json");
-    let out = flatland(&args);
+    let out = flatland(&args, None);
     assert!(out.status.success());
     let v: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
     let bats = v["bats"].as_array().expect("bats");
@@ -67,7 +54,7 @@ fn figure9_json() {
 
 #[test]
 fn figure9_table() {
-    let out = flatland(&FIG9);
+    let out = flatland(&FIG9, None);
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(
@@ -79,14 +66,17 @@ fn figure9_table() {
 #[test]
 fn violations_name_each_limit() {
     // A 0.1 s final flight and a 3.5 rad/s bat: two limits broken.
-    let out = flatland(&[
-        "simulate",
-        "--state",
-        "40,40,0,5,20,10",
-        "--controls",
-        "1.189,3.5,0.1",
-        "--json",
-    ]);
+    let out = flatland(
+        &[
+            "simulate",
+            "--state",
+            "40,40,0,5,20,10",
+            "--controls",
+            "1.189,3.5,0.1",
+            "--json",
+        ],
+        None,
+    );
     assert!(out.status.success());
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["feasible"], Value::Bool(false));
@@ -167,21 +157,24 @@ fn bad_input_is_one_line_and_status_2() {
         ],
     ];
     for args in cases {
-        let out = flatland(args);
+        let out = flatland(args, None);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8(out.stderr).unwrap();
         assert_eq!(err.lines().count(), 1, "{err}");
         assert!(err.starts_with("error: "), "{err}");
         assert!(out.stdout.is_empty());
     }
-    let out = flatland(&[
-        "simulate",
-        "--state",
-        "40,40,0,5,20,10",
-        "--controls",
-        "1,0.5,1",
-        "--radius",
-        "0",
-    ]);
+    let out = flatland(
+        &[
+            "simulate",
+            "--state",
+            "40,40,0,5,20,10",
+            "--controls",
+            "1,0.5,1",
+            "--radius",
+            "0",
+        ],
+        None,
+    );
     assert_eq!(out.status.code(), Some(2));
 }
