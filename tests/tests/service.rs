@@ -410,6 +410,7 @@ fn python_deps(root: &std::path::Path) -> std::path::PathBuf {
     let have = std::process::Command::new("python3")
         .args(["-c", "import zenoh, google.protobuf"])
         .env("PYTHONPATH", &deps)
+        .stderr(std::process::Stdio::null())
         .status()
         .is_ok_and(|s| s.success());
     if !have {
