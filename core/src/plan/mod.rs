@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::limits::{Limits, Violation};
 use crate::model::{Impact, ModelError};
-use crate::objective::{EXACT, Weights};
+use crate::objective::Weights;
 use crate::params::Params;
 use crate::state::DiskState;
 
@@ -438,6 +438,3 @@ fn validate(req: &PlanRequest) -> Result<(), PlanError> {
     }
     Ok(())
 }
-
-/// The exactness threshold, re-exported for callers of this module.
-pub const EXACT_OBJECTIVE: f64 = EXACT;
