@@ -37,6 +37,8 @@ mod generated {
 }
 pub use generated::*;
 
+pub mod rig;
+
 /// Largest payload a planner or bridge decodes, bytes. A PlanRequest is a
 /// few hundred bytes; anything far larger is refused before decoding.
 pub const MAX_PAYLOAD: usize = 64 * 1024;
@@ -120,6 +122,23 @@ fn state_in(
     Ok(z)
 }
 
+/// Weights from the wire: empty for the default, or 6 numbers >= 0.
+fn weights_in(w: &[f64]) -> Result<Option<Weights>, WireError> {
+    match w.len() {
+        0 => Ok(None),
+        6 => {
+            let c: [f64; 6] = core::array::from_fn(|i| w[i]);
+            Weights::new(c)
+                .map(Some)
+                .map_err(|e| WireError::new(plan_error::Code::BadRequest, e.to_string()))
+        }
+        n => Err(WireError::new(
+            plan_error::Code::BadRequest,
+            format!("weights must be empty or 6 numbers, got {n}"),
+        )),
+    }
+}
+
 /// Model parameters from the wire, absent fields taking the paper's values.
 pub fn params_spec(p: Option<&ModelParams>) -> ParamsSpec {
     let d = ParamsSpec::default();
@@ -165,19 +184,7 @@ pub fn validate_request(r: &PlanRequest) -> Result<ValidRequest, WireError> {
             format!("bats must be 1..={}, got {bats}", core_plan::MAX_BATS),
         ));
     }
-    let weights = match r.weights.len() {
-        0 => None,
-        6 => {
-            let c: [f64; 6] = core::array::from_fn(|i| r.weights[i]);
-            Some(Weights::new(c).map_err(|e| WireError::new(Code::BadRequest, e.to_string()))?)
-        }
-        n => {
-            return Err(WireError::new(
-                Code::BadRequest,
-                format!("weights must be empty or 6 numbers, got {n}"),
-            ));
-        }
-    };
+    let weights = weights_in(&r.weights)?;
     let method = match Method::try_from(r.method) {
         Ok(Method::Unspecified | Method::Fast) => CoreMethod::Fast,
         Ok(Method::Paper) => CoreMethod::Paper,

@@ -1,0 +1,312 @@
+//! One bridge tick, with no I/O: read the rig, run the estimator and the
+//! controller, and say what to publish. The zenoh glue ([`crate::node`])
+//! and the benches drive this.
+
+use flatland_core::{Params, ParamsSpec};
+use flatland_proto::rig::{ValidGoal, ValidRigPlan, validate_goal};
+use flatland_proto::{self as proto, BatterState, Estimate, RigGoal, RigMode, RigStatus};
+use serde::{Deserialize, Serialize};
+
+use crate::control::{Controller, ControllerConfig, Phase, Refusal};
+use crate::estimator::{Estimator, EstimatorConfig};
+use crate::rig::{Frame, Joint, RigFault};
+
+/// The bridge's configuration (TOML table `[bridge]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BridgeConfig {
+    /// The rig's name in its keys, `<prefix>/rig/<rig>/...`.
+    pub rig: String,
+    /// Key-expression prefix.
+    pub prefix: String,
+    /// Control loop rate, Hz.
+    pub tick_hz: f64,
+    /// Estimates per second (at most one per camera frame, and predicted
+    /// ones when frames are missing).
+    pub estimate_hz: f64,
+    /// Status messages per second.
+    pub status_hz: f64,
+    /// No camera frame for this long: the disk is lost, estimates stop, s.
+    pub lost_after: f64,
+    /// The model the estimator predicts with (the planner's, by default).
+    pub params: ParamsSpec,
+    /// Estimator noise.
+    pub estimator: EstimatorConfig,
+    /// Controller gains, limits, watchdog.
+    pub controller: ControllerConfig,
+}
+
+impl Default for BridgeConfig {
+    fn default() -> Self {
+        Self {
+            rig: "sim".into(),
+            prefix: "flatland".into(),
+            tick_hz: 1000.0,
+            estimate_hz: 60.0,
+            status_hz: 50.0,
+            lost_after: 0.5,
+            params: ParamsSpec::default(),
+            estimator: EstimatorConfig::default(),
+            controller: ControllerConfig::default(),
+        }
+    }
+}
+
+impl BridgeConfig {
+    /// Check the values.
+    pub fn validate(&self) -> Result<Params, String> {
+        if self.rig.is_empty() || self.rig.contains(['/', '*', '$', '?', '#']) {
+            return Err(format!(
+                "rig name {:?} must be one plain key chunk",
+                self.rig
+            ));
+        }
+        if self.prefix.is_empty()
+            || self.prefix.contains(['*', '$', '?', '#'])
+            || self.prefix.ends_with('/')
+        {
+            return Err(format!(
+                "prefix {:?} is not a plain key expression",
+                self.prefix
+            ));
+        }
+        if ![
+            self.tick_hz,
+            self.estimate_hz,
+            self.status_hz,
+            self.lost_after,
+        ]
+        .iter()
+        .all(|v| v.is_finite() && *v > 0.0)
+        {
+            return Err("tick_hz, estimate_hz, status_hz and lost_after must be > 0".into());
+        }
+        self.controller.validate()?;
+        self.params.validate().map_err(|e| e.to_string())
+    }
+
+    /// `<prefix>/rig/<rig>/<what>`.
+    pub fn key(&self, what: &str) -> String {
+        format!("{}/rig/{}/{what}", self.prefix, self.rig)
+    }
+}
+
+/// What one tick produced.
+#[derive(Debug, Clone, Default)]
+pub struct TickOutput {
+    /// Torque to apply, N m.
+    pub torque: f64,
+    /// An estimate to publish.
+    pub estimate: Option<Estimate>,
+    /// A status to publish.
+    pub status: Option<RigStatus>,
+    /// The estimator registered a bat this tick.
+    pub batted: bool,
+}
+
+/// The bridge's state between ticks.
+#[derive(Debug)]
+pub struct BridgeCore {
+    cfg: BridgeConfig,
+    estimator: Estimator,
+    controller: Controller,
+    goal: ValidGoal,
+    estimate_sequence: u64,
+    status_sequence: u64,
+    last_estimate: f64,
+    last_status: f64,
+    disk_lost: bool,
+    last_joint: Option<Joint>,
+    last_refusal: Option<(f64, String)>,
+    last_torque: f64,
+    tracking_error: f64,
+    theta_desired: f64,
+}
+
+impl BridgeCore {
+    /// A bridge at rig time `now`, holding the batter.
+    pub fn new(cfg: BridgeConfig, now: f64, joint: Joint) -> Result<Self, String> {
+        let params = cfg.validate()?;
+        let estimator = Estimator::new(cfg.estimator.clone(), params);
+        let controller = Controller::new(cfg.controller.clone(), now, joint);
+        let goal = validate_goal(&RigGoal::default()).map_err(|e| e.to_string())?;
+        Ok(Self {
+            cfg,
+            estimator,
+            controller,
+            goal,
+            estimate_sequence: 0,
+            status_sequence: 0,
+            last_estimate: f64::NEG_INFINITY,
+            last_status: f64::NEG_INFINITY,
+            disk_lost: false,
+            last_joint: Some(joint),
+            last_refusal: None,
+            last_torque: 0.0,
+            tracking_error: 0.0,
+            theta_desired: joint.theta,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &BridgeConfig {
+        &self.cfg
+    }
+
+    /// The controller (phase, faults, counts).
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+
+    /// The estimator.
+    pub fn estimator(&self) -> &Estimator {
+        &self.estimator
+    }
+
+    /// The goal held.
+    pub fn goal(&self) -> &ValidGoal {
+        &self.goal
+    }
+
+    /// A new goal from a client.
+    pub fn set_goal(&mut self, goal: ValidGoal, now: f64) {
+        tracing::info!(rig = %self.cfg.rig, mode = ?goal.mode, sequence = goal.sequence, "goal");
+        self.goal = goal;
+        self.controller.set_wants_plans(self.wants_plans(), now);
+    }
+
+    fn wants_plans(&self) -> bool {
+        matches!(self.goal.mode, RigMode::Juggle | RigMode::Reach) && !self.disk_lost
+    }
+
+    /// A plan from the planner.
+    pub fn offer_plan(&mut self, plan: &ValidRigPlan, now: f64) -> Result<(), Refusal> {
+        let joint = self.last_joint.unwrap_or_default();
+        let r = self.controller.offer(plan, now, joint);
+        if let Err(e) = &r {
+            tracing::debug!(rig = %self.cfg.rig, "plan refused: {e}");
+            self.last_refusal = Some((now, e.to_string()));
+        }
+        r
+    }
+
+    /// One control tick at rig time `now`.
+    pub fn tick(
+        &mut self,
+        now: f64,
+        joint: Result<Joint, RigFault>,
+        frames: impl IntoIterator<Item = Frame>,
+    ) -> TickOutput {
+        let joint = joint.ok();
+        self.last_joint = joint.or(self.last_joint);
+        let mut batted = false;
+        if let Some(j) = joint {
+            batted = self.estimator.predict(now, j).is_some();
+        }
+        let mut fresh = false;
+        for f in frames {
+            fresh |= self.estimator.measure(&f);
+        }
+        // The disk is lost when the camera has not seen it for too long.
+        let age = self
+            .estimator
+            .last_frame()
+            .map_or(f64::INFINITY, |t| now - t);
+        let lost = age > self.cfg.lost_after;
+        if lost != self.disk_lost {
+            if lost && self.estimator.state().is_some() {
+                tracing::warn!(rig = %self.cfg.rig, "disk lost: no camera frame for {age:.2} s");
+                self.estimator.reset();
+            }
+            self.disk_lost = lost;
+            self.controller.set_wants_plans(self.wants_plans(), now);
+        }
+        let cmd = self.controller.tick(now, joint);
+        self.last_torque = cmd.torque;
+        self.theta_desired = cmd.reference.theta;
+        if let Some(j) = joint {
+            self.tracking_error = (j.theta - cmd.reference.theta).abs();
+        }
+        let mut out = TickOutput {
+            torque: cmd.torque,
+            batted,
+            ..TickOutput::default()
+        };
+        // Publish an estimate per frame, and predicted ones while frames
+        // are missing; none when the disk is lost or not yet seen enough.
+        let period = 1.0 / self.cfg.estimate_hz;
+        let due = fresh && now - self.last_estimate >= 0.5 * period
+            || now - self.last_estimate >= 1.5 * period
+            || batted;
+        if due && !lost {
+            if let Some(z) = self.estimator.state() {
+                self.estimate_sequence += 1;
+                self.last_estimate = now;
+                out.estimate = Some(Estimate {
+                    sequence: self.estimate_sequence,
+                    stamp: now,
+                    state: Some(proto::state_to_wire(&z)),
+                    measurement_age: age.max(0.0),
+                    bats: self.estimator.bats(),
+                    goal: Some(self.goal.wire.clone()),
+                });
+            }
+        }
+        if batted || now - self.last_status >= 1.0 / self.cfg.status_hz {
+            self.last_status = now;
+            out.status = Some(self.status(now, joint));
+        }
+        out
+    }
+
+    /// The status message for `now`.
+    pub fn status(&mut self, now: f64, joint: Option<Joint>) -> RigStatus {
+        self.status_sequence += 1;
+        let j = joint.or(self.last_joint).unwrap_or_default();
+        let f = self.controller.faults();
+        let mut faults = Vec::new();
+        if f.planner_silent {
+            faults.push(format!(
+                "no plan for more than {:.0} ms: holding",
+                self.cfg.controller.plan_timeout * 1e3
+            ));
+        }
+        if f.encoder {
+            faults.push("encoder silent: no torque".into());
+        }
+        if self.disk_lost && matches!(self.goal.mode, RigMode::Juggle | RigMode::Reach) {
+            faults.push(format!(
+                "disk lost: no camera frame for over {:.1} s",
+                self.cfg.lost_after
+            ));
+        }
+        if let Some((t, why)) = &self.last_refusal {
+            if now - t < 0.5 {
+                faults.push(format!("plan refused: {why}"));
+            }
+        }
+        let (applied, refused) = self.controller.counts();
+        RigStatus {
+            sequence: self.status_sequence,
+            stamp: now,
+            batter: match self.controller.phase() {
+                Phase::Hold => BatterState::Hold,
+                Phase::Tracking => BatterState::Tracking,
+                Phase::Recover => BatterState::Recover,
+            } as i32,
+            theta: j.theta,
+            theta_dot: j.theta_dot,
+            tracking_error: self.tracking_error,
+            bats: self.estimator.bats(),
+            faults,
+            plan_sequence: self.controller.plan_estimate().unwrap_or(0),
+            theta_desired: self.theta_desired,
+            torque: self.last_torque,
+            plans_applied: applied,
+            plans_refused: refused,
+            mode: self.goal.mode as i32,
+            goal_sequence: self.goal.sequence,
+            last_impact_error: self.controller.last_impact_error().unwrap_or(0.0),
+        }
+    }
+}

@@ -1,0 +1,568 @@
+//! Batter control: which plan runs, the reference it gives, the PD +
+//! feedforward torque, and the watchdog. Pure: time and readings are
+//! arguments, so the same code runs the simulator, the real rig and tests.
+//!
+//! Decisions (the paper's 4.4 says only "cubic, PD, feedforward"):
+//! - A new plan's cubic starts from the reference the batter is following
+//!   now, not the encoder, so plans arriving at 60 Hz do not inject encoder
+//!   noise into the reference; when the batter is more than
+//!   `resync_error` off that reference it starts from the encoder.
+//! - A cubic the motor cannot follow (torque, speed or angle beyond the
+//!   usable fraction of the limits) is refused, and the batter keeps its
+//!   current reference.
+//! - After the last planned bat the batter brakes to rest (RECOVER) and
+//!   waits for the next plan, which the planner sends once it sees the bat.
+//! - The watchdog: no plan message for `plan_timeout` while a goal wants
+//!   plans puts the batter into a controlled HOLD (brake to rest, stay) and
+//!   raises a fault; the next acceptable plan resumes tracking.
+
+use flatland_proto::rig::{BatTarget, ValidRigPlan};
+use serde::{Deserialize, Serialize};
+
+use crate::rig::Joint;
+use crate::traj::{Brake, Cubic, Reference, Segment};
+
+/// The motor's limits as the controller respects them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Motor inertia as the controller believes it, kg m^2.
+    pub inertia: f64,
+    /// Viscous friction as the controller believes it, N m s/rad.
+    pub damping: f64,
+    /// Torque limit, N m: never commanded beyond.
+    pub torque_max: f64,
+    /// Speed limit, rad/s.
+    pub speed_max: f64,
+    /// Angle limit (inside the hard stops), rad.
+    pub theta_max: f64,
+    /// Fraction of the torque and speed limits a planned cubic may use;
+    /// the rest is for the feedback.
+    pub usable: f64,
+    /// Braking deceleration, rad/s^2.
+    pub brake_decel: f64,
+    /// Proportional gain, 1/s^2.
+    pub kp: f64,
+    /// Derivative gain, 1/s.
+    pub kd: f64,
+    /// Start a new cubic from the encoder when this far off the reference, rad.
+    pub resync_error: f64,
+    /// No plan for this long: hold, s.
+    pub plan_timeout: f64,
+    /// A plan whose first bat is sooner than this is refused as past, s.
+    pub min_lead: f64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        // Natural frequency 50 rad/s, damping ratio 1.
+        Self {
+            inertia: 0.05,
+            damping: 0.02,
+            torque_max: 12.0,
+            speed_max: 8.0,
+            theta_max: 1.1,
+            usable: 0.7,
+            brake_decel: 60.0,
+            kp: 2500.0,
+            kd: 100.0,
+            resync_error: 0.05,
+            plan_timeout: 0.08,
+            min_lead: 0.005,
+        }
+    }
+}
+
+impl ControllerConfig {
+    /// Check the values.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = [
+            self.inertia,
+            self.torque_max,
+            self.speed_max,
+            self.theta_max,
+            self.brake_decel,
+            self.kp,
+            self.kd,
+            self.resync_error,
+            self.plan_timeout,
+        ];
+        if !pos.iter().all(|v| v.is_finite() && *v > 0.0)
+            || !(self.damping >= 0.0 && self.min_lead >= 0.0)
+            || !(self.usable > 0.0 && self.usable <= 1.0)
+        {
+            return Err(
+                "controller: gains, limits and timeouts must be positive; usable in (0, 1]".into(),
+            );
+        }
+        if self.brake_decel * self.inertia > self.torque_max * self.usable {
+            return Err("controller: brake_decel needs more torque than usable".into());
+        }
+        Ok(())
+    }
+}
+
+/// What the batter is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Phase {
+    /// Controlled hold: no plan to follow.
+    Hold,
+    /// Following a cubic to the next bat.
+    Tracking,
+    /// Just batted: braking, waiting for the next plan.
+    Recover,
+}
+
+/// Why a plan was not applied.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Refusal {
+    /// From the same or an older estimate than the plan running.
+    #[error("plan for estimate {got} is not newer than {have}")]
+    NotNewer {
+        /// Estimate of the plan running.
+        have: u64,
+        /// Estimate of the plan offered.
+        got: u64,
+    },
+    /// Its first bat is already past (or too close to reach).
+    #[error("first bat at {bat:.3} s is past (now {now:.3} s)")]
+    Past {
+        /// The bat's time.
+        bat: f64,
+        /// Now.
+        now: f64,
+    },
+    /// The batter cannot get there within the motor's limits.
+    #[error("beyond the motor: {0}")]
+    Motor(String),
+    /// The goal says hold.
+    #[error("the rig is stopped")]
+    Stopped,
+}
+
+/// Faults the controller raises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct Faults {
+    /// No plan for longer than the timeout.
+    pub planner_silent: bool,
+    /// The encoder gave no reading.
+    pub encoder: bool,
+}
+
+/// The torque and what it came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// N m, within the limit.
+    pub torque: f64,
+    /// The reference followed.
+    pub reference: Reference,
+}
+
+/// The controller.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    cfg: ControllerConfig,
+    phase: Phase,
+    segment: Segment,
+    /// Bats still ahead in the plan running, time order.
+    ahead: Vec<BatTarget>,
+    plan_estimate: Option<u64>,
+    last_plan_message: Option<f64>,
+    wants_plans: bool,
+    faults: Faults,
+    applied: u64,
+    refused: u64,
+    last_impact_error: Option<f64>,
+    last_reference: Reference,
+}
+
+impl Controller {
+    /// A controller holding the batter where it is at `now`.
+    pub fn new(cfg: ControllerConfig, now: f64, joint: Joint) -> Self {
+        let start = Reference {
+            theta: joint.theta,
+            theta_dot: joint.theta_dot,
+            theta_ddot: 0.0,
+        };
+        let brake = Brake::new(now, start, cfg.brake_decel);
+        Self {
+            cfg,
+            phase: Phase::Hold,
+            segment: Segment::Brake(brake),
+            ahead: Vec::new(),
+            plan_estimate: None,
+            last_plan_message: None,
+            wants_plans: false,
+            faults: Faults::default(),
+            applied: 0,
+            refused: 0,
+            last_impact_error: None,
+            last_reference: start,
+        }
+    }
+
+    /// The phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// Active faults.
+    pub fn faults(&self) -> Faults {
+        self.faults
+    }
+
+    /// Estimate sequence of the plan running (or last run).
+    pub fn plan_estimate(&self) -> Option<u64> {
+        self.plan_estimate
+    }
+
+    /// Plans applied and refused.
+    pub fn counts(&self) -> (u64, u64) {
+        (self.applied, self.refused)
+    }
+
+    /// |theta - planned theta| at the last bat, rad.
+    pub fn last_impact_error(&self) -> Option<f64> {
+        self.last_impact_error
+    }
+
+    /// The next bat ahead.
+    pub fn next_bat(&self) -> Option<BatTarget> {
+        self.ahead.first().copied()
+    }
+
+    /// Whether the goal wants plans (JUGGLE, REACH). When it does not, the
+    /// batter holds without a fault and plans are refused.
+    pub fn set_wants_plans(&mut self, wants: bool, now: f64) {
+        if wants && !self.wants_plans {
+            // The watchdog counts from the moment plans are wanted.
+            self.last_plan_message = Some(now);
+        }
+        if !wants && self.phase != Phase::Hold {
+            self.hold(now);
+        }
+        self.wants_plans = wants;
+        if !wants {
+            self.faults.planner_silent = false;
+        }
+    }
+
+    fn hold(&mut self, now: f64) {
+        self.segment = Segment::Brake(Brake::new(now, self.last_reference, self.cfg.brake_decel));
+        self.ahead.clear();
+        self.phase = Phase::Hold;
+    }
+
+    /// Offer a plan received at `now`, the batter at `joint`.
+    pub fn offer(&mut self, plan: &ValidRigPlan, now: f64, joint: Joint) -> Result<(), Refusal> {
+        let r = self.try_offer(plan, now, joint);
+        match &r {
+            Ok(()) => self.applied += 1,
+            Err(_) => self.refused += 1,
+        }
+        r
+    }
+
+    fn try_offer(&mut self, plan: &ValidRigPlan, now: f64, joint: Joint) -> Result<(), Refusal> {
+        if !self.wants_plans {
+            return Err(Refusal::Stopped);
+        }
+        if let Some(have) = self.plan_estimate {
+            if plan.estimate_sequence <= have {
+                return Err(Refusal::NotNewer {
+                    have,
+                    got: plan.estimate_sequence,
+                });
+            }
+        }
+        // A newer plan message means the planner is alive, whatever we do
+        // with it.
+        self.last_plan_message = Some(now);
+        let first = plan
+            .bats
+            .first()
+            .copied()
+            .ok_or(Refusal::Motor("no bats".into()))?;
+        if first.time <= now + self.cfg.min_lead {
+            return Err(Refusal::Past {
+                bat: first.time,
+                now,
+            });
+        }
+        let same_target = self.phase == Phase::Tracking
+            && self.ahead.first().is_some_and(|b| {
+                (b.time - first.time).abs() < 1e-9
+                    && (b.theta - first.theta).abs() < 1e-9
+                    && (b.theta_dot - first.theta_dot).abs() < 1e-9
+            });
+        if !same_target {
+            let cubic = self.cubic_to(now, joint, first)?;
+            self.segment = Segment::Cubic(cubic);
+        }
+        self.ahead = plan.bats.clone();
+        self.plan_estimate = Some(plan.estimate_sequence);
+        self.phase = Phase::Tracking;
+        self.faults.planner_silent = false;
+        Ok(())
+    }
+
+    fn cubic_to(&self, now: f64, joint: Joint, bat: BatTarget) -> Result<Cubic, Refusal> {
+        let mut start = self.segment.at(now);
+        if (start.theta - joint.theta).abs() > self.cfg.resync_error {
+            start = Reference {
+                theta: joint.theta,
+                theta_dot: joint.theta_dot,
+                theta_ddot: 0.0,
+            };
+        }
+        let c = Cubic::new(now, start, bat.time, bat.theta, bat.theta_dot)
+            .ok_or_else(|| Refusal::Motor("no cubic to that bat".into()))?;
+        self.motor_ok(&c)?;
+        Ok(c)
+    }
+
+    fn motor_ok(&self, c: &Cubic) -> Result<(), Refusal> {
+        let p = c.peaks();
+        let u = self.cfg.usable;
+        let torque = self.cfg.inertia * p.theta_ddot + self.cfg.damping * p.theta_dot;
+        if torque > u * self.cfg.torque_max {
+            return Err(Refusal::Motor(format!(
+                "needs {torque:.2} N m, {:.2} usable",
+                u * self.cfg.torque_max
+            )));
+        }
+        if p.theta_dot > u * self.cfg.speed_max {
+            return Err(Refusal::Motor(format!("needs {:.2} rad/s", p.theta_dot)));
+        }
+        if p.theta > self.cfg.theta_max {
+            return Err(Refusal::Motor(format!("swings to {:.3} rad", p.theta)));
+        }
+        Ok(())
+    }
+
+    /// The torque for `now`; `joint` is `None` when the encoder failed.
+    pub fn tick(&mut self, now: f64, joint: Option<Joint>) -> Command {
+        let Some(joint) = joint else {
+            // Without an encoder there is no feedback: no torque, and hold
+            // once it returns.
+            self.faults.encoder = true;
+            if self.phase != Phase::Hold {
+                self.hold(now);
+            }
+            return Command {
+                torque: 0.0,
+                reference: self.last_reference,
+            };
+        };
+        if self.faults.encoder {
+            self.faults.encoder = false;
+            self.last_reference = Reference {
+                theta: joint.theta,
+                theta_dot: joint.theta_dot,
+                theta_ddot: 0.0,
+            };
+            self.hold(now);
+        }
+        // Bats passed this tick.
+        while self.phase == Phase::Tracking && self.ahead.first().is_some_and(|b| now >= b.time) {
+            let done = self.ahead.remove(0);
+            // Where the batter was at the bat's moment, from this tick's
+            // reading.
+            let theta_at = joint.theta - joint.theta_dot * (now - done.time);
+            self.last_impact_error = Some((theta_at - done.theta).abs());
+            let at_bat = Reference {
+                theta: done.theta,
+                theta_dot: done.theta_dot,
+                theta_ddot: 0.0,
+            };
+            match self.ahead.first().copied() {
+                Some(next) => {
+                    match Cubic::new(done.time, at_bat, next.time, next.theta, next.theta_dot) {
+                        Some(c) if self.motor_ok(&c).is_ok() => self.segment = Segment::Cubic(c),
+                        _ => {
+                            self.segment =
+                                Segment::Brake(Brake::new(done.time, at_bat, self.cfg.brake_decel));
+                            self.ahead.clear();
+                            self.phase = Phase::Recover;
+                        }
+                    }
+                }
+                None => {
+                    self.segment =
+                        Segment::Brake(Brake::new(done.time, at_bat, self.cfg.brake_decel));
+                    self.phase = Phase::Recover;
+                }
+            }
+        }
+        // Watchdog.
+        if self.wants_plans
+            && self
+                .last_plan_message
+                .is_none_or(|t| now - t > self.cfg.plan_timeout)
+        {
+            if !self.faults.planner_silent {
+                tracing::warn!(
+                    now,
+                    "no plan for {:.0} ms: hold",
+                    self.cfg.plan_timeout * 1e3
+                );
+            }
+            self.faults.planner_silent = true;
+            if self.phase != Phase::Hold {
+                self.last_reference = self.segment.at(now);
+                self.hold(now);
+            }
+        }
+        let r = self.segment.at(now);
+        self.last_reference = r;
+        let c = &self.cfg;
+        let mut torque = c.inertia
+            * (r.theta_ddot
+                + c.kp * (r.theta - joint.theta)
+                + c.kd * (r.theta_dot - joint.theta_dot))
+            + c.damping * joint.theta_dot;
+        // Guards: never push further past the speed or angle limits.
+        let outward = torque * joint.theta_dot > 0.0;
+        if outward && joint.theta_dot.abs() >= 0.95 * c.speed_max {
+            torque = 0.0;
+        }
+        if joint.theta.abs() >= c.theta_max && torque * joint.theta > 0.0 {
+            torque = -joint.theta.signum() * c.brake_decel * c.inertia;
+        }
+        Command {
+            torque: if torque.is_finite() {
+                torque.clamp(-c.torque_max, c.torque_max)
+            } else {
+                0.0
+            },
+            reference: r,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn plan(seq: u64, bats: &[(f64, f64, f64)]) -> ValidRigPlan {
+        ValidRigPlan {
+            sequence: seq,
+            estimate_sequence: seq,
+            goal_sequence: 1,
+            state_stamp: 0.0,
+            bats: bats
+                .iter()
+                .map(|&(time, theta, theta_dot)| BatTarget {
+                    time,
+                    theta,
+                    theta_dot,
+                })
+                .collect(),
+            reach_bats_left: 0,
+            planner_id: "t".into(),
+        }
+    }
+
+    /// Drive an ideal motor (the controller's own model) with the controller.
+    fn drive(ctl: &mut Controller, joint: &mut Joint, from: f64, to: f64) -> f64 {
+        let mut t = from;
+        let mut worst: f64 = 0.0;
+        while t < to - 1e-12 {
+            let cmd = ctl.tick(t, Some(*joint));
+            worst = worst.max(cmd.torque.abs());
+            let a = (cmd.torque - 0.02 * joint.theta_dot) / 0.05;
+            joint.theta += joint.theta_dot * 0.001 + 0.5 * a * 1e-6;
+            joint.theta_dot += a * 0.001;
+            t += 0.001;
+        }
+        worst
+    }
+
+    #[test]
+    fn tracks_the_cubic_to_the_bat_then_recovers() {
+        let mut ctl = Controller::new(ControllerConfig::default(), 0.0, Joint::default());
+        ctl.set_wants_plans(true, 0.0);
+        let mut j = Joint::default();
+        ctl.offer(&plan(1, &[(0.5, -0.2, 1.5)]), 0.0, j).unwrap();
+        assert_eq!(ctl.phase(), Phase::Tracking);
+        // Keep the watchdog fed as the planner would.
+        for k in 0..26 {
+            let t = k as f64 * 0.02;
+            let torque = drive(&mut ctl, &mut j, t, t + 0.02);
+            assert!(torque <= 12.0);
+            let _ = ctl.offer(&plan(2 + k, &[(0.5, -0.2, 1.5)]), t + 0.02, j);
+        }
+        assert_eq!(ctl.phase(), Phase::Recover);
+        assert!(
+            ctl.last_impact_error().unwrap() < 2e-3,
+            "{:?}",
+            ctl.last_impact_error()
+        );
+        assert!(!ctl.faults().planner_silent);
+    }
+
+    #[test]
+    fn refuses_older_past_and_impossible_plans() {
+        let mut ctl = Controller::new(ControllerConfig::default(), 0.0, Joint::default());
+        let j = Joint::default();
+        assert_eq!(
+            ctl.offer(&plan(1, &[(0.5, 0.0, 0.0)]), 0.0, j),
+            Err(Refusal::Stopped)
+        );
+        ctl.set_wants_plans(true, 0.0);
+        ctl.offer(&plan(5, &[(0.5, 0.0, 0.0)]), 0.0, j).unwrap();
+        assert!(matches!(
+            ctl.offer(&plan(5, &[(0.6, 0.0, 0.0)]), 0.01, j),
+            Err(Refusal::NotNewer { .. })
+        ));
+        assert!(matches!(
+            ctl.offer(&plan(4, &[(0.6, 0.0, 0.0)]), 0.01, j),
+            Err(Refusal::NotNewer { .. })
+        ));
+        assert!(matches!(
+            ctl.offer(&plan(6, &[(0.011, 0.0, 0.0)]), 0.01, j),
+            Err(Refusal::Past { .. })
+        ));
+        // 0.5 rad in 50 ms ending at 2.9 rad/s: far beyond 12 N m on 0.05 kg m^2.
+        assert!(matches!(
+            ctl.offer(&plan(7, &[(0.06, 0.5, 2.9)]), 0.01, j),
+            Err(Refusal::Motor(_))
+        ));
+        assert_eq!(ctl.counts(), (1, 5));
+        // The plan in force is still the first.
+        assert_eq!(ctl.plan_estimate(), Some(5));
+    }
+
+    #[test]
+    fn silent_planner_holds_and_a_new_plan_resumes() {
+        let cfg = ControllerConfig::default();
+        let timeout = cfg.plan_timeout;
+        let mut ctl = Controller::new(cfg, 0.0, Joint::default());
+        ctl.set_wants_plans(true, 0.0);
+        let mut j = Joint::default();
+        ctl.offer(&plan(1, &[(0.8, 0.3, 2.0)]), 0.0, j).unwrap();
+        drive(&mut ctl, &mut j, 0.0, timeout + 0.002);
+        assert_eq!(ctl.phase(), Phase::Hold);
+        assert!(ctl.faults().planner_silent);
+        let worst = drive(&mut ctl, &mut j, timeout + 0.002, 0.4);
+        assert!(
+            worst <= 12.0 && j.theta_dot.abs() < 1e-3,
+            "held still: {j:?}"
+        );
+        ctl.offer(&plan(2, &[(0.9, 0.3, 2.0)]), 0.4, j).unwrap();
+        assert_eq!(ctl.phase(), Phase::Tracking);
+        assert!(!ctl.faults().planner_silent);
+    }
+
+    #[test]
+    fn no_encoder_no_torque() {
+        let mut ctl = Controller::new(ControllerConfig::default(), 0.0, Joint::default());
+        let c = ctl.tick(0.0, None);
+        assert_eq!(c.torque, 0.0);
+        assert!(ctl.faults().encoder);
+        ctl.tick(0.001, Some(Joint::default()));
+        assert!(!ctl.faults().encoder);
+    }
+}

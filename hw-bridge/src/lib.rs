@@ -1,0 +1,36 @@
+//! `flatland-bridge`: the rig PC side of Flatland.
+//!
+//! - [`Rig`]: what a rig gives the bridge (camera frames, an encoder, a
+//!   torque input, a clock). [`SimRig`] simulates one; [`UdpRig`] talks to
+//!   a real rig's vision and motor-driver processes over UDP.
+//! - [`Estimator`]: the disk's state from late, noisy, sometimes missing
+//!   camera frames, predicting bats from the encoder with the model.
+//! - [`Controller`]: the section 4.4 cubic to the next planned bat, PD with
+//!   feedforward, the motor's limits, and the watchdog hold.
+//! - [`BridgeCore`]: one tick of all of it, without I/O; [`run`] puts it on
+//!   zenoh with its 1 kHz loop on a thread of its own.
+//!
+//! ```
+//! use flatland_bridge::{Rig, SimConfig, SimRig};
+//! let mut rig = SimRig::new(SimConfig { speed: 0.0, ..SimConfig::default() }).unwrap();
+//! rig.wait_until(0.1);
+//! assert!(rig.next_frame().is_some()); // 60 Hz camera, 20 ms latency
+//! ```
+
+pub mod bridge;
+pub mod control;
+pub mod estimator;
+mod geom;
+pub mod node;
+pub mod rig;
+pub mod sim;
+pub mod traj;
+pub mod udp;
+
+pub use bridge::{BridgeConfig, BridgeCore, TickOutput};
+pub use control::{Controller, ControllerConfig, Phase, Refusal};
+pub use estimator::{Estimator, EstimatorConfig};
+pub use node::{BridgeError, LoopReport, Spread, run};
+pub use rig::{Frame, Joint, Rig, RigFault};
+pub use sim::{SimConfig, SimLog, SimRig};
+pub use udp::{UdpRig, UdpRigConfig};

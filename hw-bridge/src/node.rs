@@ -1,0 +1,266 @@
+//! The bridge on zenoh: the 1 kHz loop on its own thread, fed by
+//! subscriber callbacks through bounded channels it only polls, and
+//! publishing through a channel it only `try_send`s into. Nothing in the
+//! loop waits on the network.
+
+use std::future::Future;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, sync_channel};
+use std::time::Instant;
+
+use flatland_proto::rig::{ValidGoal, ValidRigPlan, decode_goal, decode_rig_plan};
+use flatland_proto::{RigGoal, RigMode};
+use prost::Message;
+use zenoh::Session;
+use zenoh::qos::CongestionControl;
+
+use crate::bridge::{BridgeConfig, BridgeCore};
+use crate::rig::{Frame, Rig};
+
+/// Why the bridge could not start.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BridgeError {
+    /// A configuration value is out of range.
+    #[error("invalid bridge config: {0}")]
+    Config(String),
+    /// zenoh refused a declaration.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+/// Percentiles of a sample, in the sample's unit.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct Spread {
+    /// How many.
+    pub count: usize,
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Spread {
+    /// From values (sorted here).
+    pub fn of(mut v: Vec<f64>) -> Self {
+        if v.is_empty() {
+            return Self::default();
+        }
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        Self {
+            count: v.len(),
+            p50: at(0.5),
+            p99: at(0.99),
+            max: v[v.len() - 1],
+        }
+    }
+}
+
+/// What the loop measured, returned when the bridge stops.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct LoopReport {
+    /// Ticks run.
+    pub ticks: u64,
+    /// |wall-clock interval between ticks - the tick period|, us.
+    pub tick_jitter_us: Spread,
+    /// Rig time from an estimate's stamp to the tick that applied the plan
+    /// answering it, ms.
+    pub estimate_to_plan_ms: Spread,
+    /// Plans applied.
+    pub plans_applied: u64,
+    /// Plans refused (older, past, beyond the motor, stopped).
+    pub plans_refused: u64,
+    /// Messages that did not decode or validate.
+    pub bad_messages: u64,
+    /// Estimates published.
+    pub estimates: u64,
+    /// Outgoing messages dropped because the publisher lagged.
+    pub dropped_outgoing: u64,
+}
+
+enum Out {
+    Estimate(Vec<u8>),
+    Status(Vec<u8>),
+}
+
+/// Run the bridge for `rig` on `session` until `shutdown` completes; then
+/// brake the batter to rest, release it, and return the loop's figures.
+pub async fn run<R: Rig + 'static>(
+    session: Session,
+    cfg: BridgeConfig,
+    mut rig: R,
+    shutdown: impl Future<Output = ()>,
+) -> Result<LoopReport, BridgeError> {
+    cfg.validate().map_err(BridgeError::Config)?;
+    let bad = Arc::new(AtomicU64::new(0));
+    let (plan_tx, plan_rx) = sync_channel::<ValidRigPlan>(64);
+    let (goal_tx, goal_rx) = sync_channel::<ValidGoal>(16);
+    let zerr = |e: zenoh::Error| BridgeError::Zenoh(e.to_string());
+    let bad_plan = Arc::clone(&bad);
+    let plans = session
+        .declare_subscriber(cfg.key("plan"))
+        .callback(move |s| match decode_rig_plan(&s.payload().to_bytes()) {
+            Ok(p) => {
+                if plan_tx.try_send(p).is_err() {
+                    tracing::warn!("plan queue full: plan dropped");
+                }
+            }
+            Err(e) => {
+                bad_plan.fetch_add(1, Ordering::Relaxed);
+                tracing::debug!("bad plan: {e}");
+            }
+        })
+        .await
+        .map_err(zerr)?;
+    let bad_goal = Arc::clone(&bad);
+    let goals = session
+        .declare_subscriber(cfg.key("goal"))
+        .callback(move |s| match decode_goal(&s.payload().to_bytes()) {
+            Ok(g) => {
+                let _ = goal_tx.try_send(g);
+            }
+            Err(e) => {
+                bad_goal.fetch_add(1, Ordering::Relaxed);
+                tracing::warn!("bad goal: {e}");
+            }
+        })
+        .await
+        .map_err(zerr)?;
+    let estimate_pub = session
+        .declare_publisher(cfg.key("estimate"))
+        .congestion_control(CongestionControl::Drop)
+        .express(true)
+        .await
+        .map_err(zerr)?;
+    let status_pub = session
+        .declare_publisher(cfg.key("status"))
+        .congestion_control(CongestionControl::Drop)
+        .await
+        .map_err(zerr)?;
+    let (out_tx, mut out_rx) = tokio::sync::mpsc::channel::<Out>(256);
+    let sender = tokio::spawn(async move {
+        while let Some(m) = out_rx.recv().await {
+            let r = match m {
+                Out::Estimate(b) => estimate_pub.put(b).await,
+                Out::Status(b) => status_pub.put(b).await,
+            };
+            if let Err(e) = r {
+                tracing::warn!("publish failed: {e}");
+            }
+        }
+    });
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop_loop = Arc::clone(&stop);
+    let now = rig.now();
+    let joint = rig.joint().unwrap_or_default();
+    let core = BridgeCore::new(cfg.clone(), now, joint).map_err(BridgeError::Config)?;
+    tracing::info!(rig = %cfg.rig, estimate = %cfg.key("estimate"), plan = %cfg.key("plan"), "bridge running");
+    let handle = std::thread::Builder::new()
+        .name(format!("flatland-bridge-{}", cfg.rig))
+        .spawn(move || control_loop(&mut rig, core, &plan_rx, &goal_rx, &out_tx, &stop_loop))
+        .map_err(|e| BridgeError::Config(format!("cannot start the loop thread: {e}")))?;
+    shutdown.await;
+    stop.store(true, Ordering::Relaxed);
+    let mut report = tokio::task::spawn_blocking(move || handle.join())
+        .await
+        .ok()
+        .and_then(Result::ok)
+        .unwrap_or_default();
+    report.bad_messages = bad.load(Ordering::Relaxed);
+    let _ = plans.undeclare().await;
+    let _ = goals.undeclare().await;
+    let _ = sender.await;
+    tracing::info!(rig = %cfg.rig, "bridge stopped");
+    Ok(report)
+}
+
+/// The 1 kHz loop. Returns when `stop` is set, after braking to rest.
+fn control_loop<R: Rig>(
+    rig: &mut R,
+    mut core: BridgeCore,
+    plans: &Receiver<ValidRigPlan>,
+    goals: &Receiver<ValidGoal>,
+    out: &tokio::sync::mpsc::Sender<Out>,
+    stop: &AtomicBool,
+) -> LoopReport {
+    let period = 1.0 / core.config().tick_hz;
+    let mut t = rig.now();
+    let mut frames: Vec<Frame> = Vec::with_capacity(8);
+    let mut jitter = Vec::with_capacity(1 << 16);
+    let mut latency = Vec::with_capacity(1 << 12);
+    let mut report = LoopReport::default();
+    let mut last_wall: Option<Instant> = None;
+    let mut stopping_since: Option<f64> = None;
+    loop {
+        t += period;
+        rig.wait_until(t);
+        let wall = Instant::now();
+        if let Some(w) = last_wall {
+            let dt = wall.duration_since(w).as_secs_f64();
+            if jitter.len() < 1 << 22 {
+                jitter.push((dt - period).abs() * 1e6);
+            }
+        }
+        last_wall = Some(wall);
+        let now = rig.now();
+        if stop.load(Ordering::Relaxed) && stopping_since.is_none() {
+            stopping_since = Some(now);
+            let hold = flatland_proto::rig::validate_goal(&RigGoal {
+                mode: RigMode::Stop as i32,
+                ..RigGoal::default()
+            });
+            if let Ok(g) = hold {
+                core.set_goal(g, now);
+            }
+        }
+        while let Ok(g) = goals.try_recv() {
+            if stopping_since.is_none() {
+                core.set_goal(g, now);
+            }
+        }
+        while let Ok(p) = plans.try_recv() {
+            if core.offer_plan(&p, now).is_ok() && latency.len() < 1 << 20 {
+                latency.push((now - p.state_stamp) * 1e3);
+            }
+        }
+        frames.clear();
+        while let Some(f) = rig.next_frame() {
+            frames.push(f);
+        }
+        let joint = rig.joint();
+        let speed = joint.as_ref().map_or(0.0, |j| j.theta_dot.abs());
+        let tick = core.tick(now, joint, frames.drain(..));
+        rig.command(tick.torque);
+        report.ticks += 1;
+        if let Some(e) = tick.estimate {
+            report.estimates += 1;
+            if out.try_send(Out::Estimate(e.encode_to_vec())).is_err() {
+                report.dropped_outgoing += 1;
+            }
+        }
+        if let Some(s) = tick.status {
+            if out.try_send(Out::Status(s.encode_to_vec())).is_err() {
+                report.dropped_outgoing += 1;
+            }
+        }
+        if let Some(since) = stopping_since {
+            if speed < 0.01 || now - since > 1.0 {
+                rig.command(0.0);
+                let mut last = core.status(now, None);
+                last.faults.push("bridge stopped".into());
+                let _ = out.try_send(Out::Status(last.encode_to_vec()));
+                break;
+            }
+        }
+    }
+    let (applied, refused) = core.controller().counts();
+    report.plans_applied = applied;
+    report.plans_refused = refused;
+    report.tick_jitter_us = Spread::of(jitter);
+    report.estimate_to_plan_ms = Spread::of(latency);
+    report
+}

@@ -1,0 +1,644 @@
+//! The simulated Flatland rig: the disk in continuous time with the
+//! project's impact model, the batter as a torque-driven motor with inertia,
+//! viscous friction, torque and speed limits and a quantised encoder, and a
+//! 60 Hz camera with noise, latency and drop-outs. Seeded: the same seed and
+//! the same commands give the same run, bit for bit.
+//!
+//! Contact is found from geometry, not assumed at a planned time: each step
+//! the simulator tracks the gap between the disk's edge and the moving
+//! batter's surface and, when it closes, finds the moment of contact by
+//! bisection on the step's exact motion (ballistic disk, constant-torque
+//! batter), then applies [`flatland_core::bat`] with the batter's angle and
+//! velocity at that moment. The disk's reaction on the batter is applied as
+//! an angular impulse on the motor (the planning model takes the batter's
+//! velocity as unchanged by the impact; the controller absorbs the kick).
+//!
+//! Left out, on purpose: the batter's own weight on the tilted table (the
+//! arm is taken as balanced about its pivot) and air-table drag on the disk.
+
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use flatland_core::plan::benchset::Rng;
+use flatland_core::{ContactMode, DiskState, Params, ParamsSpec, bat, flight};
+use serde::{Deserialize, Serialize};
+
+use crate::geom::{gaussian, on_batter, relative};
+use crate::rig::{Frame, Joint, Rig, RigFault};
+
+/// The motor and the batter arm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MotorModel {
+    /// Arm + rotor inertia about the pivot, kg m^2.
+    pub inertia: f64,
+    /// Viscous friction, N m s/rad.
+    pub damping: f64,
+    /// The amplifier's torque limit, N m: commands beyond it are clipped.
+    pub torque_max: f64,
+    /// The motor's top speed, rad/s: it cannot turn faster.
+    pub speed_max: f64,
+    /// Hard stops at +-this angle, rad.
+    pub theta_max: f64,
+    /// Encoder counts per turn.
+    pub encoder_counts: u32,
+    /// Noise of the driver's velocity estimate, rad/s (1 sigma).
+    pub velocity_noise: f64,
+    /// Batter length from the pivot, cm: contact beyond it misses.
+    pub length: f64,
+}
+
+impl Default for MotorModel {
+    fn default() -> Self {
+        Self {
+            inertia: 0.05,
+            damping: 0.02,
+            torque_max: 12.0,
+            speed_max: 8.0,
+            theta_max: 1.2,
+            encoder_counts: 1 << 17,
+            velocity_noise: 0.002,
+            length: 75.0,
+        }
+    }
+}
+
+/// The camera.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraModel {
+    /// Frames per second.
+    pub rate_hz: f64,
+    /// Exposure to delivery, s.
+    pub latency: f64,
+    /// Position noise, cm (1 sigma, each axis).
+    pub position_noise: f64,
+    /// Orientation noise, rad (1 sigma).
+    pub angle_noise: f64,
+    /// Probability that a frame is lost.
+    pub dropout: f64,
+    /// Windows [start, end) of rig time, s, in which every frame is lost.
+    pub blackouts: Vec<[f64; 2]>,
+}
+
+impl Default for CameraModel {
+    fn default() -> Self {
+        Self {
+            rate_hz: 60.0,
+            latency: 0.02,
+            position_noise: 0.1,
+            angle_noise: 0.02,
+            dropout: 0.02,
+            blackouts: Vec::new(),
+        }
+    }
+}
+
+/// Everything that defines a simulated run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// Seed of every random draw (camera noise, drop-outs, encoder noise).
+    pub seed: u64,
+    /// The disk's state at t = 0.
+    pub initial: [f64; 6],
+    /// The batter's angle at t = 0, rad.
+    pub theta0: f64,
+    /// The physics (the same model the planner uses, or a different one to
+    /// test robustness to model error).
+    pub params: ParamsSpec,
+    /// The disk's mass, kg: sets the kick the impact gives the batter.
+    pub disk_mass: f64,
+    /// Motor and arm.
+    pub motor: MotorModel,
+    /// Camera.
+    pub camera: CameraModel,
+    /// The table: the disk is lost once its centre leaves
+    /// [x_min, x_max] x [y_min, y_max], cm.
+    pub table: [f64; 4],
+    /// Physics step, s (the bridge's tick is a whole number of steps).
+    pub step: f64,
+    /// Run against the wall clock (1.0: real time; 0: as fast as possible).
+    pub speed: f64,
+    /// Record the true state every this many seconds (0: never).
+    pub record_every: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            initial: [15.0, 60.0, 0.0, 0.0, 0.0, 0.0],
+            theta0: 0.0,
+            params: ParamsSpec::default(),
+            disk_mass: 0.05,
+            motor: MotorModel::default(),
+            camera: CameraModel::default(),
+            table: [-30.0, 120.0, -40.0, 120.0],
+            step: 0.000_5,
+            speed: 1.0,
+            record_every: 0.01,
+        }
+    }
+}
+
+/// One impact as it really happened in the simulator.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SimImpact {
+    /// Rig time, s.
+    pub time: f64,
+    /// Batter angle, rad.
+    pub theta: f64,
+    /// Batter velocity, rad/s.
+    pub theta_dot: f64,
+    /// Contact distance from the pivot, cm.
+    pub along: f64,
+    /// Disk before.
+    pub pre: DiskState,
+    /// Disk after.
+    pub post: DiskState,
+    /// Slip mode.
+    pub mode: &'static str,
+}
+
+/// A sample of the true state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SimSample {
+    /// Rig time, s.
+    pub time: f64,
+    /// Disk (None once lost).
+    pub disk: Option<DiskState>,
+    /// Batter angle, rad.
+    pub theta: f64,
+    /// Batter velocity, rad/s.
+    pub theta_dot: f64,
+}
+
+/// What happened, for tests, the demo and plots.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct SimLog {
+    /// Every impact.
+    pub impacts: Vec<SimImpact>,
+    /// The apex (yd crossing zero downward) after each impact, with time.
+    pub apexes: Vec<(f64, DiskState)>,
+    /// When the disk left the table, s.
+    pub lost_at: Option<f64>,
+    /// Why it was lost.
+    pub lost_why: Option<String>,
+    /// Largest |commanded torque| after the amplifier's clip, N m.
+    pub max_torque: f64,
+    /// Largest |commanded torque| before the clip, N m (above torque_max
+    /// means the controller asked for more than the motor has).
+    pub max_torque_asked: f64,
+    /// Largest |theta_dot|, rad/s.
+    pub max_speed: f64,
+    /// Largest |theta|, rad.
+    pub max_theta: f64,
+    /// Times the motor hit its speed limit or a hard stop.
+    pub limit_hits: u64,
+    /// Camera frames captured and lost.
+    pub frames: u64,
+    /// Frames lost to drop-outs and blackouts.
+    pub frames_lost: u64,
+    /// True state samples.
+    pub samples: Vec<SimSample>,
+    /// The disk's true state now.
+    pub disk: Option<DiskState>,
+    /// Rig time now, s.
+    pub time: f64,
+}
+
+/// The simulated rig. Its log is shared, so a test or the demo can watch
+/// the truth while the bridge runs it.
+pub struct SimRig {
+    cfg: SimConfig,
+    params: Params,
+    rng: Rng,
+    t: f64,
+    disk: Option<DiskState>,
+    theta: f64,
+    omega: f64,
+    torque: f64,
+    captures: u64,
+    in_flight: VecDeque<(f64, Frame)>,
+    frame_sequence: u64,
+    next_record: f64,
+    falling_seen: bool,
+    wall_start: Instant,
+    log: Arc<Mutex<SimLog>>,
+}
+
+/// Why a simulation could not be set up.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid simulation: {0}")]
+pub struct SimError(pub String);
+
+impl SimRig {
+    /// A rig from its config, checked.
+    pub fn new(cfg: SimConfig) -> Result<Self, SimError> {
+        let params = cfg.params.validate().map_err(|e| SimError(e.to_string()))?;
+        let m = &cfg.motor;
+        let positive = [
+            m.inertia,
+            m.torque_max,
+            m.speed_max,
+            m.theta_max,
+            m.length,
+            cfg.camera.rate_hz,
+            cfg.step,
+            cfg.disk_mass,
+        ];
+        if !positive.iter().all(|v| v.is_finite() && *v > 0.0)
+            || !(m.damping >= 0.0 && m.velocity_noise >= 0.0 && m.encoder_counts > 0)
+            || !(cfg.camera.latency >= 0.0
+                && cfg.camera.position_noise >= 0.0
+                && cfg.camera.angle_noise >= 0.0
+                && (0.0..1.0).contains(&cfg.camera.dropout))
+            || !(cfg.speed >= 0.0 && cfg.record_every >= 0.0)
+        {
+            return Err(SimError(
+                "motor, camera, step and mass must be positive and finite; noise, latency, speed >= 0; dropout in [0, 1)".into(),
+            ));
+        }
+        let disk = DiskState::from_array(cfg.initial);
+        if !disk.is_finite() || relative(&params, cfg.theta0, &disk).gap <= 0.0 {
+            return Err(SimError(
+                "the initial disk state must be finite and clear of the batter".into(),
+            ));
+        }
+        if cfg.theta0.abs() >= m.theta_max {
+            return Err(SimError("theta0 is beyond the hard stops".into()));
+        }
+        let log = SimLog {
+            disk: Some(disk),
+            ..SimLog::default()
+        };
+        Ok(Self {
+            rng: Rng::new(cfg.seed),
+            params,
+            t: 0.0,
+            disk: Some(disk),
+            theta: cfg.theta0,
+            omega: 0.0,
+            torque: 0.0,
+            captures: 0,
+            in_flight: VecDeque::new(),
+            frame_sequence: 0,
+            next_record: 0.0,
+            falling_seen: false,
+            wall_start: Instant::now(),
+            log: Arc::new(Mutex::new(log)),
+            cfg,
+        })
+    }
+
+    /// The shared log.
+    pub fn log(&self) -> Arc<Mutex<SimLog>> {
+        Arc::clone(&self.log)
+    }
+
+    /// The model parameters of the physics.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    fn with_log(&self, f: impl FnOnce(&mut SimLog)) {
+        if let Ok(mut l) = self.log.lock() {
+            f(&mut l);
+        }
+    }
+
+    /// Advance the physics by `dt` (<= one step) under the held torque.
+    fn step(&mut self, dt: f64) {
+        let m = &self.cfg.motor;
+        let accel = (self.torque - m.damping * self.omega) / m.inertia;
+        let (th0, w0) = (self.theta, self.omega);
+        let batter_at = |s: f64| (th0 + w0 * s + 0.5 * accel * s * s, w0 + accel * s);
+        let mut impact = None;
+        let mut lost = None;
+        if let Some(z0) = self.disk {
+            let before = relative(&self.params, th0, &z0);
+            let (th1, _) = batter_at(dt);
+            let z1 = flight(&self.params, &z0, dt);
+            let after = relative(&self.params, th1, &z1);
+            if before.gap > 0.0 && after.gap <= 0.0 && on_batter(after.along, m.length) {
+                // Bisect for the moment the gap closes.
+                let (mut lo, mut hi) = (0.0, dt);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    let (th, _) = batter_at(mid);
+                    if relative(&self.params, th, &flight(&self.params, &z0, mid)).gap > 0.0 {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                let tc = hi;
+                let (th, w) = batter_at(tc);
+                let pre = flight(&self.params, &z0, tc);
+                match bat(&self.params, &pre, w, 1) {
+                    Ok(out) => impact = Some((tc, th, w, pre, out.post, out.mode)),
+                    Err(e) => lost = Some(format!("contact without an impact: {e}")),
+                }
+            } else if before.gap <= 0.0 && on_batter(before.along, m.length) {
+                lost = Some("the disk is through the batter".into());
+            }
+        }
+        // Motor over the step, with the impact's kick where it fell.
+        let mut w_end = w0 + accel * dt;
+        let mut th_end = th0 + w0 * dt + 0.5 * accel * dt * dt;
+        if let Some((tc, th, w, pre, post, mode)) = impact {
+            // Angular impulse on the batter: minus the disk's change of
+            // angular momentum about the pivot (kg cm^2/s -> kg m^2/s).
+            let dl = self.cfg.disk_mass
+                * ((pre.x * post.yd - pre.y * post.xd) - (pre.x * pre.yd - pre.y * pre.xd))
+                * 1e-4;
+            let w_after = w - dl / m.inertia;
+            let rest = dt - tc;
+            w_end = w_after + accel * rest;
+            th_end = th + w_after * rest + 0.5 * accel * rest * rest;
+            self.disk = Some(flight(&self.params, &post, rest));
+            self.falling_seen = false;
+            let rel = relative(&self.params, th, &pre);
+            let rec = SimImpact {
+                time: self.t + tc,
+                theta: th,
+                theta_dot: w,
+                along: rel.along,
+                pre,
+                post,
+                mode: mode_name(mode),
+            };
+            tracing::debug!(t = rec.time, theta = th, theta_dot = w, "sim impact");
+            self.with_log(|l| l.impacts.push(rec));
+        } else if let Some(z0) = self.disk {
+            let z1 = flight(&self.params, &z0, dt);
+            // Apex: yd crosses zero from above within the step.
+            if z0.yd > 0.0 && z1.yd <= 0.0 {
+                let ta = z0.yd / -self.params.gravity();
+                let apex = flight(&self.params, &z0, ta);
+                let t = self.t + ta;
+                self.with_log(|l| l.apexes.push((t, apex)));
+            }
+            self.disk = Some(z1);
+        }
+        let mut hit = false;
+        if w_end.abs() > m.speed_max {
+            w_end = w_end.signum() * m.speed_max;
+            hit = true;
+        }
+        if th_end.abs() > m.theta_max {
+            th_end = th_end.signum() * m.theta_max;
+            w_end = 0.0;
+            hit = true;
+        }
+        self.theta = th_end;
+        self.omega = w_end;
+        self.t += dt;
+        if let Some(z) = self.disk {
+            let [x0, x1, y0, y1] = self.cfg.table;
+            if !(x0..=x1).contains(&z.x) || !(y0..=y1).contains(&z.y) {
+                lost = Some(format!("left the table at ({:.1}, {:.1}) cm", z.x, z.y));
+            }
+        }
+        let (t, speed, theta) = (self.t, self.omega.abs(), self.theta.abs());
+        let disk = if lost.is_some() { None } else { self.disk };
+        self.disk = disk;
+        self.with_log(|l| {
+            l.max_speed = l.max_speed.max(speed);
+            l.max_theta = l.max_theta.max(theta);
+            l.limit_hits += u64::from(hit);
+            if let Some(why) = lost {
+                if l.lost_at.is_none() {
+                    l.lost_at = Some(t);
+                    l.lost_why = Some(why);
+                }
+            }
+            l.disk = disk;
+            l.time = t;
+        });
+    }
+
+    fn capture(&mut self) {
+        let cam = &self.cfg.camera;
+        loop {
+            let t = self.captures as f64 / cam.rate_hz;
+            if self.t + 1e-12 < t {
+                break;
+            }
+            self.captures += 1;
+            let Some(z) = self.disk else { continue };
+            // Draw every random number whether or not the frame is lost, so
+            // a blackout does not shift the noise of later frames.
+            let nx = gaussian(&mut self.rng) * cam.position_noise;
+            let ny = gaussian(&mut self.rng) * cam.position_noise;
+            let np = gaussian(&mut self.rng) * cam.angle_noise;
+            let drop = self.rng.unit() < cam.dropout
+                || cam.blackouts.iter().any(|[a, b]| (*a..*b).contains(&t));
+            self.frame_sequence += 1;
+            self.with_log(|l| {
+                l.frames += 1;
+                l.frames_lost += u64::from(drop);
+            });
+            if drop {
+                continue;
+            }
+            // The pose at exposure; the step is small, so back-date the
+            // disk by the fraction of a step since the capture time.
+            let zc = flight(&self.params, &z, t - self.t);
+            self.in_flight.push_back((
+                t + cam.latency,
+                Frame {
+                    stamp: t,
+                    x: zc.x + nx,
+                    y: zc.y + ny,
+                    phi: zc.phi + np,
+                },
+            ));
+        }
+    }
+
+    fn record(&mut self) {
+        if self.cfg.record_every <= 0.0 || self.t + 1e-12 < self.next_record {
+            return;
+        }
+        self.next_record += self.cfg.record_every;
+        let s = SimSample {
+            time: self.t,
+            disk: self.disk,
+            theta: self.theta,
+            theta_dot: self.omega,
+        };
+        self.with_log(|l| l.samples.push(s));
+    }
+}
+
+fn mode_name(m: ContactMode) -> &'static str {
+    m.as_str()
+}
+
+impl Rig for SimRig {
+    fn now(&self) -> f64 {
+        self.t
+    }
+
+    fn wait_until(&mut self, t: f64) {
+        while self.t + 1e-12 < t {
+            let dt = (t - self.t).min(self.cfg.step);
+            self.step(dt);
+            self.capture();
+            self.record();
+        }
+        if self.cfg.speed > 0.0 {
+            let wall = Duration::from_secs_f64((t / self.cfg.speed).max(0.0));
+            let elapsed = self.wall_start.elapsed();
+            if wall > elapsed {
+                std::thread::sleep(wall - elapsed);
+            }
+        }
+    }
+
+    fn joint(&mut self) -> Result<Joint, RigFault> {
+        let m = &self.cfg.motor;
+        let count = std::f64::consts::TAU / f64::from(m.encoder_counts);
+        Ok(Joint {
+            theta: (self.theta / count).round() * count,
+            theta_dot: self.omega + gaussian(&mut self.rng) * m.velocity_noise,
+        })
+    }
+
+    fn next_frame(&mut self) -> Option<Frame> {
+        match self.in_flight.front() {
+            Some((arrives, _)) if *arrives <= self.t + 1e-12 => {
+                self.in_flight.pop_front().map(|(_, f)| f)
+            }
+            _ => None,
+        }
+    }
+
+    fn command(&mut self, torque: f64) {
+        let m = &self.cfg.motor;
+        let asked = if torque.is_finite() { torque } else { 0.0 };
+        self.torque = asked.clamp(-m.torque_max, m.torque_max);
+        let (a, c) = (asked.abs(), self.torque.abs());
+        self.with_log(|l| {
+            l.max_torque_asked = l.max_torque_asked.max(a);
+            l.max_torque = l.max_torque.max(c);
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn quiet() -> SimConfig {
+        SimConfig {
+            speed: 0.0,
+            camera: CameraModel {
+                position_noise: 0.0,
+                angle_noise: 0.0,
+                dropout: 0.0,
+                ..CameraModel::default()
+            },
+            ..SimConfig::default()
+        }
+    }
+
+    #[test]
+    fn free_flight_is_ballistic_and_the_camera_runs_at_its_rate() {
+        let mut cfg = quiet();
+        cfg.initial = [40.0, 60.0, 0.3, 2.0, 5.0, 1.0];
+        let mut rig = SimRig::new(cfg.clone()).unwrap();
+        rig.wait_until(0.5);
+        let want = flight(rig.params(), &DiskState::from_array(cfg.initial), 0.5);
+        let got = rig.log().lock().unwrap().disk.unwrap();
+        for (a, b) in got.to_array().iter().zip(want.to_array()) {
+            assert!((a - b).abs() < 1e-9, "{got:?} vs {want:?}");
+        }
+        let mut frames = Vec::new();
+        while let Some(f) = rig.next_frame() {
+            frames.push(f);
+        }
+        // Exposures at 0, 1/60, ..., delivered 20 ms later: those exposed by 0.48 s.
+        assert_eq!(frames.len(), 29);
+        let f = frames[10];
+        let z = flight(rig.params(), &DiskState::from_array(cfg.initial), f.stamp);
+        assert!((f.x - z.x).abs() < 1e-9 && (f.y - z.y).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_falling_disk_bounces_off_the_still_batter_where_it_touches() {
+        let mut cfg = quiet();
+        cfg.initial = [30.0, 20.0, 0.0, 0.0, 0.0, 0.0];
+        let mut rig = SimRig::new(cfg).unwrap();
+        // Hold the batter still with no torque (no friction to fight).
+        rig.wait_until(1.0);
+        let log = rig.log();
+        let l = log.lock().unwrap();
+        let hit = l.impacts.first().copied().unwrap();
+        // Falls from y = 20 until its edge meets the surface at y = R + h = 6.
+        let t = ((20.0f64 - 6.0) * 2.0 / 85.5).sqrt();
+        assert!((hit.time - t).abs() < 1e-9, "{} vs {t}", hit.time);
+        assert!((hit.pre.y - 6.0).abs() < 1e-6);
+        // Newton's law with e on a still flat batter, no spin or slip.
+        assert!((hit.post.yd + 0.7 * hit.pre.yd).abs() < 1e-6);
+        assert!(hit.post.xd.abs() < 1e-9);
+    }
+
+    #[test]
+    fn runs_repeat_exactly_with_the_seed_and_differ_without() {
+        let run = |seed| {
+            let mut cfg = SimConfig {
+                speed: 0.0,
+                seed,
+                ..SimConfig::default()
+            };
+            cfg.camera.dropout = 0.2;
+            let mut rig = SimRig::new(cfg).unwrap();
+            rig.command(0.3);
+            rig.wait_until(0.4);
+            let mut v = Vec::new();
+            while let Some(f) = rig.next_frame() {
+                v.push((f.stamp, f.x, f.y, f.phi));
+            }
+            (v, rig.joint().unwrap().theta_dot)
+        };
+        assert_eq!(run(5), run(5));
+        assert_ne!(run(5), run(6));
+    }
+
+    #[test]
+    fn motor_never_exceeds_its_limits() {
+        let mut rig = SimRig::new(quiet()).unwrap();
+        rig.command(1e6);
+        rig.wait_until(2.0);
+        let log = rig.log();
+        let l = log.lock().unwrap();
+        assert!(l.max_torque <= 12.0 && l.max_torque_asked > 12.0);
+        assert!(l.max_speed <= 8.0 + 1e-12 && l.max_theta <= 1.2 + 1e-12);
+        assert!(l.limit_hits > 0);
+    }
+
+    #[test]
+    fn blackouts_and_bad_configs() {
+        let mut cfg = quiet();
+        cfg.camera.blackouts = vec![[0.1, 0.3]];
+        let mut rig = SimRig::new(cfg).unwrap();
+        rig.wait_until(0.5);
+        let mut stamps = Vec::new();
+        while let Some(f) = rig.next_frame() {
+            stamps.push(f.stamp);
+        }
+        assert!(stamps.iter().all(|t| !(0.1..0.3).contains(t)));
+        assert_eq!(rig.log().lock().unwrap().frames_lost, 12);
+        let mut bad = quiet();
+        bad.motor.inertia = f64::NAN;
+        assert!(SimRig::new(bad).is_err());
+        let mut inside = quiet();
+        inside.initial = [10.0, 1.0, 0.0, 0.0, 0.0, 0.0];
+        assert!(SimRig::new(inside).is_err());
+    }
+}

@@ -1,0 +1,208 @@
+//! Validation of the rig messages: what the bridge and the per-rig loop
+//! accept from the wire. Each `decode_*` refuses oversized payloads unread,
+//! then checks every number it hands on.
+
+use flatland_core::{DiskState as CoreState, Weights};
+
+use crate::{
+    CameraFrame, Estimate, JointReading, RigGoal, RigMode, RigPlan, WireError, decode,
+    plan_error::Code, state_in, weights_in,
+};
+
+/// A goal that passed validation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidGoal {
+    /// The sender's counter.
+    pub sequence: u64,
+    /// What the rig should do.
+    pub mode: RigMode,
+    /// The goal state (JUGGLE reads only x and y).
+    pub goal: CoreState,
+    /// Explicit weights, or `None` for the mode's default.
+    pub weights: Option<Weights>,
+    /// The message as received, to echo in estimates.
+    pub wire: RigGoal,
+}
+
+/// Check a RigGoal. STOP needs no goal state; the other modes need a finite one.
+pub fn validate_goal(g: &RigGoal) -> Result<ValidGoal, WireError> {
+    let mode = RigMode::try_from(g.mode)
+        .map_err(|_| WireError::new(Code::BadRequest, format!("unknown rig mode {}", g.mode)))?;
+    let goal = match mode {
+        RigMode::Unspecified | RigMode::Stop => g
+            .goal
+            .as_ref()
+            .map(crate::state_from_wire)
+            .filter(CoreState::is_finite)
+            .unwrap_or_default(),
+        RigMode::Juggle | RigMode::Reach => state_in(g.goal.as_ref(), Code::InvalidGoal, "goal")?,
+    };
+    let weights = weights_in(&g.weights)?;
+    Ok(ValidGoal {
+        sequence: g.sequence,
+        mode,
+        goal,
+        weights,
+        wire: g.clone(),
+    })
+}
+
+/// Decode and check a RigGoal.
+pub fn decode_goal(bytes: &[u8]) -> Result<ValidGoal, WireError> {
+    validate_goal(&decode::<RigGoal>(bytes)?)
+}
+
+/// An estimate that passed validation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidEstimate {
+    /// The bridge's counter.
+    pub sequence: u64,
+    /// Bridge clock, s.
+    pub stamp: f64,
+    /// The disk's state at `stamp`.
+    pub state: CoreState,
+    /// s since the last camera frame.
+    pub measurement_age: f64,
+    /// Impacts registered by the bridge.
+    pub bats: u64,
+    /// The rig's goal (mode UNSPECIFIED when the estimate carries none).
+    pub goal: ValidGoal,
+}
+
+/// Decode and check an Estimate.
+pub fn decode_estimate(bytes: &[u8]) -> Result<ValidEstimate, WireError> {
+    let e = decode::<Estimate>(bytes)?;
+    let state = state_in(e.state.as_ref(), Code::InvalidState, "state")?;
+    if !e.stamp.is_finite() || !(e.measurement_age.is_finite() && e.measurement_age >= 0.0) {
+        return Err(WireError::new(
+            Code::BadRequest,
+            "stamp and measurement_age must be finite, measurement_age >= 0",
+        ));
+    }
+    let goal = match &e.goal {
+        Some(g) => validate_goal(g)?,
+        None => validate_goal(&RigGoal::default())?,
+    };
+    Ok(ValidEstimate {
+        sequence: e.sequence,
+        stamp: e.stamp,
+        state,
+        measurement_age: e.measurement_age,
+        bats: e.bats,
+        goal,
+    })
+}
+
+/// One bat of a rig plan, as the bridge executes it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatTarget {
+    /// Impact time on the bridge's clock, s (state_stamp + the bat's time).
+    pub time: f64,
+    /// Batter angle at impact, rad.
+    pub theta: f64,
+    /// Batter velocity at impact, rad/s.
+    pub theta_dot: f64,
+}
+
+/// A rig plan that passed validation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidRigPlan {
+    /// The planner's counter.
+    pub sequence: u64,
+    /// The estimate it answers: the bridge's order of plans.
+    pub estimate_sequence: u64,
+    /// The goal it serves.
+    pub goal_sequence: u64,
+    /// The stamp of the estimate it answers, bridge clock, s.
+    pub state_stamp: f64,
+    /// Bats in time order, on the bridge's clock.
+    pub bats: Vec<BatTarget>,
+    /// REACH: bats of the three-bat still to make.
+    pub reach_bats_left: u32,
+    /// The planner that made it.
+    pub planner_id: String,
+}
+
+/// Most bats one rig plan may carry.
+const MAX_RIG_BATS: usize = 8;
+
+/// Decode and check a RigPlan: a feasible plan with finite, time-ordered
+/// bats after its state stamp.
+pub fn decode_rig_plan(bytes: &[u8]) -> Result<ValidRigPlan, WireError> {
+    let r = decode::<RigPlan>(bytes)?;
+    let p = r
+        .plan
+        .as_ref()
+        .ok_or_else(|| WireError::new(Code::BadRequest, "rig plan has no plan"))?;
+    if !p.feasible {
+        return Err(WireError::new(Code::Infeasible, "rig plan is not feasible"));
+    }
+    if p.impacts.is_empty() || p.impacts.len() > MAX_RIG_BATS {
+        return Err(WireError::new(
+            Code::BadRequest,
+            format!(
+                "rig plan must have 1..={MAX_RIG_BATS} bats, got {}",
+                p.impacts.len()
+            ),
+        ));
+    }
+    if !p.state_stamp.is_finite() {
+        return Err(WireError::new(
+            Code::BadRequest,
+            "state_stamp is not finite",
+        ));
+    }
+    let mut bats = Vec::with_capacity(p.impacts.len());
+    let mut last = 0.0;
+    for (i, b) in p.impacts.iter().enumerate() {
+        if !(b.time.is_finite() && b.theta.is_finite() && b.theta_dot.is_finite()) || b.time <= last
+        {
+            return Err(WireError::new(
+                Code::BadRequest,
+                format!(
+                    "bat {} has a non-finite or out-of-order time, angle or velocity",
+                    i + 1
+                ),
+            ));
+        }
+        last = b.time;
+        bats.push(BatTarget {
+            time: p.state_stamp + b.time,
+            theta: b.theta,
+            theta_dot: b.theta_dot,
+        });
+    }
+    Ok(ValidRigPlan {
+        sequence: r.sequence,
+        estimate_sequence: r.estimate_sequence,
+        goal_sequence: r.goal_sequence,
+        state_stamp: p.state_stamp,
+        bats,
+        reach_bats_left: r.reach_bats_left,
+        planner_id: p.planner_id.clone(),
+    })
+}
+
+/// Decode and check a camera frame (UDP from a vision process).
+pub fn decode_camera_frame(bytes: &[u8]) -> Result<CameraFrame, WireError> {
+    let f = decode::<CameraFrame>(bytes)?;
+    if ![f.x, f.y, f.phi].iter().all(|v| v.is_finite()) || !(f.age.is_finite() && f.age >= 0.0) {
+        return Err(WireError::new(
+            Code::BadRequest,
+            "camera frame: x, y, phi must be finite and age >= 0",
+        ));
+    }
+    Ok(f)
+}
+
+/// Decode and check an encoder reading (UDP from a motor driver).
+pub fn decode_joint_reading(bytes: &[u8]) -> Result<JointReading, WireError> {
+    let j = decode::<JointReading>(bytes)?;
+    if !(j.theta.is_finite() && j.theta_dot.is_finite()) {
+        return Err(WireError::new(
+            Code::BadRequest,
+            "joint reading: theta and theta_dot must be finite",
+        ));
+    }
+    Ok(j)
+}
