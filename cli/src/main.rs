@@ -15,6 +15,7 @@ mod bench_rtt;
 mod juggle;
 mod plan;
 mod remote;
+mod rig;
 mod serve;
 mod simulate;
 mod zargs;
@@ -45,6 +46,13 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Serve plans on zenoh (the planning service).
     Serve(serve::ServeArgs),
+    /// Run a rig's bridge: the simulated rig (--sim) or a real one (--udp).
+    Bridge(rig::BridgeArgs),
+    /// Set a rig's goal: juggle, reach or stop.
+    Goal(rig::GoalArgs),
+    /// The planner and a simulated bridge in one process over zenoh: a drop,
+    /// a juggle, then the paper's Figure 9 goal.
+    Demo(rig::DemoArgs),
 }
 
 /// How a subcommand failed: bad input (exit 2) or anything else (exit 1).
@@ -94,6 +102,9 @@ fn main() -> ExitCode {
         Command::Doa(a) => juggle::run_doa(a),
         Command::Bench(a) => bench::run(a),
         Command::Serve(a) => serve::run(a),
+        Command::Bridge(a) => rig::run_bridge(a),
+        Command::Goal(a) => rig::run_goal(a),
+        Command::Demo(a) => rig::run_demo(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

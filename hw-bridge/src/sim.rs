@@ -209,6 +209,39 @@ pub struct SimLog {
     pub time: f64,
 }
 
+impl SimLog {
+    /// Distance of each apex from (x, y), cm.
+    pub fn apex_errors(&self, x: f64, y: f64) -> Vec<f64> {
+        self.apexes
+            .iter()
+            .map(|(_, z)| (z.x - x).hypot(z.y - y))
+            .collect()
+    }
+
+    /// How close the true path came to the full state `goal` after rig
+    /// time `after`: (position cm, velocity cm/s, |phi| mod 2 pi rad,
+    /// |phid| rad/s) at the recorded sample where the largest of the four,
+    /// each over its tolerance in `tol`, is smallest.
+    pub fn closest_to(&self, goal: &DiskState, after: f64, tol: [f64; 4]) -> Option<[f64; 4]> {
+        self.samples
+            .iter()
+            .filter(|s| s.time >= after)
+            .filter_map(|s| s.disk)
+            .map(|z| {
+                [
+                    (z.x - goal.x).hypot(z.y - goal.y),
+                    (z.xd - goal.xd).hypot(z.yd - goal.yd),
+                    flatland_core::wrap_angle(z.phi - goal.phi).abs(),
+                    (z.phid - goal.phid).abs(),
+                ]
+            })
+            .min_by(|a, b| {
+                let score = |e: &[f64; 4]| (0..4).map(|i| e[i] / tol[i]).fold(0.0, f64::max);
+                score(a).total_cmp(&score(b))
+            })
+    }
+}
+
 /// The simulated rig. Its log is shared, so a test or the demo can watch
 /// the truth while the bridge runs it.
 pub struct SimRig {

@@ -18,6 +18,10 @@
 //! the warm start is the difference of the requests' state stamps, both on
 //! the sender's clock.
 //!
+//! Rigs: [`rig`] runs the per-rig loop of section 4.5 on
+//! `<prefix>/rig/*/estimate` -> `<prefix>/rig/<rig>/plan`, on threads of
+//! its own, apart from the query workers.
+//!
 //! A liveliness token `<prefix>/planner/alive/<id>` tells clients (and other
 //! planners) that this planner is up; several planners may serve one key.
 
@@ -34,6 +38,9 @@ use prost::Message;
 use serde::{Deserialize, Serialize};
 use zenoh::query::Query;
 use zenoh::{Session, Wait};
+
+pub mod rig;
+pub use rig::{RigLoopConfig, RigPlanner, Step};
 
 /// The service's configuration (a TOML table `[server]`, or defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -54,6 +61,8 @@ pub struct ServerConfig {
     pub cache_ttl_s: f64,
     /// Deadline of a request that gives none, ms.
     pub default_deadline_ms: u64,
+    /// The per-rig planning loop.
+    pub rig: RigLoopConfig,
 }
 
 impl Default for ServerConfig {
@@ -66,6 +75,7 @@ impl Default for ServerConfig {
             cache_size: 1024,
             cache_ttl_s: 10.0,
             default_deadline_ms: 1000,
+            rig: RigLoopConfig::default(),
         }
     }
 }
@@ -230,9 +240,21 @@ pub async fn run(
         .declare_token(&alive)
         .await
         .map_err(|e| ServerError::Zenoh(e.to_string()))?;
-    tracing::info!(key = %config.plan_key(), %alive, workers, queue = config.queue, "planner serving");
+    let rigs = if config.rig.enabled {
+        Some(
+            rig::RigLoops::start(&session, &config.prefix, &planner_id, config.rig.clone())
+                .await
+                .map_err(|e| ServerError::Zenoh(e.to_string()))?,
+        )
+    } else {
+        None
+    };
+    tracing::info!(key = %config.plan_key(), %alive, workers, queue = config.queue, rigs = config.rig.enabled, "planner serving");
     shutdown.await;
     tracing::info!("planner shutting down");
+    if let Some(r) = rigs {
+        r.stop().await;
+    }
     // Undeclaring drops the callback and with it the queue's sender; the
     // workers finish what is queued and stop.
     let _ = token.undeclare().await;

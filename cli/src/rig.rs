@@ -1,0 +1,488 @@
+//! `flatland bridge`, `flatland goal` and `flatland demo`: the rig side.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Args;
+use flatland_bridge::{BridgeConfig, LoopReport, SimConfig, SimRig, UdpRig, UdpRigConfig};
+use flatland_core::DiskState;
+use flatland_proto::{self as pb, RigGoal, RigMode, RigStatus};
+use flatland_server::ServerConfig;
+use prost::Message;
+use serde::{Deserialize, Serialize};
+
+use crate::Failure;
+use crate::zargs::{Role, ZenohArgs};
+
+/// Run a rig's bridge until Ctrl-C or SIGTERM.
+#[derive(Debug, Args)]
+pub struct BridgeArgs {
+    /// Drive the simulated rig.
+    #[arg(long, conflicts_with = "udp")]
+    pub sim: bool,
+    /// Drive a real rig through its vision and motor-driver processes over
+    /// UDP (addresses in the [udp] table of --config).
+    #[arg(long)]
+    pub udp: bool,
+    /// TOML with optional [bridge], [sim] and [udp] tables.
+    #[arg(long)]
+    pub config: Option<String>,
+    /// The rig's name (overrides the file).
+    #[arg(long)]
+    pub rig: Option<String>,
+    /// Simulated disk's start state x,y,phi,xd,yd,phid.
+    #[arg(long, allow_hyphen_values = true)]
+    pub state: Option<String>,
+    /// Seed of the simulated rig.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+/// The bridge's config file.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BridgeFile {
+    /// The bridge.
+    #[serde(default)]
+    pub bridge: BridgeConfig,
+    /// The simulated rig.
+    #[serde(default)]
+    pub sim: SimConfig,
+    /// The real rig's sockets.
+    #[serde(default)]
+    pub udp: UdpRigConfig,
+}
+
+fn load(path: Option<&str>) -> Result<BridgeFile, Failure> {
+    let Some(path) = path else {
+        return Ok(BridgeFile::default());
+    };
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading {path}"))
+        .map_err(Failure::Other)?;
+    toml::from_str(&text).map_err(|e| Failure::Input(format!("{path}: {e}")))
+}
+
+/// Run `flatland bridge`.
+pub fn run_bridge(a: &BridgeArgs) -> Result<(), Failure> {
+    if !a.sim && !a.udp {
+        return Err(Failure::Input("say --sim or --udp".into()));
+    }
+    let mut file = load(a.config.as_deref())?;
+    if let Some(r) = &a.rig {
+        file.bridge.rig = r.clone();
+    }
+    if let Some(s) = &a.state {
+        file.sim.initial = crate::args::state(s, "--state")
+            .map_err(Failure::input)?
+            .to_array();
+    }
+    if let Some(seed) = a.seed {
+        file.sim.seed = seed;
+    }
+    file.bridge.validate().map_err(Failure::Input)?;
+    let zc = a
+        .zenoh
+        .to_config(Role::Connect)
+        .map_err(|e| Failure::Input(format!("{e:#}")))?;
+    let rt = crate::runtime()?;
+    rt.block_on(async move {
+        let session = zenoh::open(zc)
+            .await
+            .map_err(|e| Failure::Other(anyhow::anyhow!("opening zenoh session: {e}")))?;
+        let report = if a.sim {
+            let rig = SimRig::new(file.sim).map_err(Failure::input)?;
+            flatland_bridge::run(
+                session.clone(),
+                file.bridge,
+                rig,
+                crate::serve::shutdown_signal(),
+            )
+            .await
+        } else {
+            let rig = UdpRig::bind(file.udp).map_err(|e| Failure::Other(e.into()))?;
+            flatland_bridge::run(
+                session.clone(),
+                file.bridge,
+                rig,
+                crate::serve::shutdown_signal(),
+            )
+            .await
+        }
+        .map_err(|e| Failure::Other(e.into()))?;
+        print_report(&report);
+        let _ = session.close().await;
+        Ok(())
+    })
+}
+
+fn print_report(r: &LoopReport) {
+    println!(
+        "loop: {} ticks, jitter p50 {:.0} us p99 {:.0} us max {:.0} us; estimate -> applied plan p50 {:.2} ms p99 {:.2} ms; plans applied {} refused {}; estimates {}; bad messages {}; dropped outgoing {}",
+        r.ticks,
+        r.tick_jitter_us.p50,
+        r.tick_jitter_us.p99,
+        r.tick_jitter_us.max,
+        r.estimate_to_plan_ms.p50,
+        r.estimate_to_plan_ms.p99,
+        r.plans_applied,
+        r.plans_refused,
+        r.estimates,
+        r.bad_messages,
+        r.dropped_outgoing
+    );
+}
+
+/// Set a rig's goal.
+#[derive(Debug, Args)]
+pub struct GoalArgs {
+    /// The rig.
+    #[arg(long, default_value = "sim")]
+    pub rig: String,
+    /// juggle, reach or stop.
+    #[arg(long)]
+    pub mode: String,
+    /// juggle: apex x,y; reach: x,y,phi,xd,yd,phid.
+    #[arg(long, allow_hyphen_values = true)]
+    pub goal: Option<String>,
+    /// Six weights (default: the mode's).
+    #[arg(long)]
+    pub weights: Option<String>,
+    /// Key prefix.
+    #[arg(long, default_value = "flatland")]
+    pub prefix: String,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+/// The goal message for a mode and numbers.
+pub fn goal_message(
+    mode: &str,
+    goal: Option<&str>,
+    weights: Option<&str>,
+    sequence: u64,
+) -> Result<RigGoal, Failure> {
+    let (mode, need) = match mode {
+        "juggle" => (RigMode::Juggle, 2),
+        "reach" => (RigMode::Reach, 6),
+        "stop" => (RigMode::Stop, 0),
+        m => {
+            return Err(Failure::Input(format!(
+                "--mode must be juggle, reach or stop, got {m:?}"
+            )));
+        }
+    };
+    let z = match goal {
+        Some(g) => crate::args::numbers(g, "--goal").map_err(Failure::input)?,
+        None => vec![],
+    };
+    if need > 0 && !(z.len() == need || z.len() == 6) {
+        return Err(Failure::Input(format!(
+            "--goal needs {need} numbers for this mode"
+        )));
+    }
+    let mut a = [0.0; 6];
+    a[..z.len().min(6)].copy_from_slice(&z[..z.len().min(6)]);
+    let weights = match weights {
+        Some(w) => crate::args::numbers(w, "--weights").map_err(Failure::input)?,
+        None => vec![],
+    };
+    let m = RigGoal {
+        sequence,
+        mode: mode as i32,
+        goal: (need > 0).then(|| pb::state_to_wire(&DiskState::from_array(a))),
+        weights,
+    };
+    flatland_proto::rig::validate_goal(&m).map_err(|e| Failure::Input(e.message))?;
+    Ok(m)
+}
+
+/// Run `flatland goal`.
+pub fn run_goal(a: &GoalArgs) -> Result<(), Failure> {
+    let seq = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(1, |d| d.as_millis() as u64);
+    let msg = goal_message(&a.mode, a.goal.as_deref(), a.weights.as_deref(), seq)?;
+    let zc = a
+        .zenoh
+        .to_config(Role::Connect)
+        .map_err(|e| Failure::Input(format!("{e:#}")))?;
+    let key = format!("{}/rig/{}/goal", a.prefix, a.rig);
+    let rt = crate::runtime()?;
+    rt.block_on(async move {
+        let session = zenoh::open(zc)
+            .await
+            .map_err(|e| Failure::Other(anyhow::anyhow!("opening zenoh session: {e}")))?;
+        session
+            .put(&key, msg.encode_to_vec())
+            .await
+            .map_err(|e| Failure::Other(anyhow::anyhow!("put {key}: {e}")))?;
+        // Give the put time to leave before the session closes.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        println!("goal {} sent to {key}", a.mode);
+        let _ = session.close().await;
+        Ok(())
+    })
+}
+
+/// The planner and a simulated bridge in one process over zenoh: a drop,
+/// a juggle, then the paper's Figure 9 goal.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Juggle this many bats before reaching.
+    #[arg(long, default_value_t = 12)]
+    pub juggle_bats: usize,
+    /// Give up the reach after this many seconds.
+    #[arg(long, default_value_t = 15.0)]
+    pub reach_seconds: f64,
+    /// Seed of the simulated rig (noise, drop-outs).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// What the demo measured.
+#[derive(Debug, Serialize)]
+pub struct DemoSummary {
+    /// Bats the simulator saw.
+    pub bats: usize,
+    /// Distance of the last five juggle apexes from (35, 35), cm.
+    pub juggle_last_apexes_cm: Vec<f64>,
+    /// Closest approach to the reach goal: position cm, velocity cm/s,
+    /// phi rad, phid rad/s.
+    pub reach_closest: Option<[f64; 4]>,
+    /// Whether the reach met (1 cm, 2 cm/s, 0.1 rad, 0.5 rad/s).
+    pub reached: bool,
+    /// Why the disk was lost, if it was.
+    pub lost: Option<String>,
+    /// Largest torque and speed against their limits.
+    pub max_torque_nm: f64,
+    /// N m.
+    pub torque_limit_nm: f64,
+    /// rad/s.
+    pub max_speed: f64,
+    /// rad/s.
+    pub speed_limit: f64,
+    /// The bridge loop's figures.
+    pub loop_report: LoopReport,
+}
+
+/// Reach tolerance: position cm, velocity cm/s, phi rad, phid rad/s.
+pub const REACH_TOLERANCE: [f64; 4] = [1.0, 2.0, 0.1, 0.5];
+
+/// Run `flatland demo`.
+pub fn run_demo(a: &DemoArgs) -> Result<(), Failure> {
+    let rt = crate::runtime()?;
+    let s = rt.block_on(demo(a, !a.json)).map_err(Failure::Other)?;
+    if a.json {
+        crate::print_json(&s)?;
+    } else {
+        println!(
+            "summary: {} bats; juggle apex errors {:.2?} cm; reach closest {} ({}); max torque {:.2}/{:.1} N m, max speed {:.2}/{:.1} rad/s{}",
+            s.bats,
+            s.juggle_last_apexes_cm,
+            s.reach_closest.map_or("-".into(), |e| format!(
+                "{:.2} cm, {:.2} cm/s, {:.3} rad, {:.2} rad/s",
+                e[0], e[1], e[2], e[3]
+            )),
+            if s.reached { "reached" } else { "not reached" },
+            s.max_torque_nm,
+            s.torque_limit_nm,
+            s.max_speed,
+            s.speed_limit,
+            s.lost
+                .as_ref()
+                .map_or(String::new(), |w| format!("; disk lost: {w}"))
+        );
+        print_report(&s.loop_report);
+    }
+    Ok(())
+}
+
+fn loopback(listen: Option<u16>, connect: Option<u16>) -> anyhow::Result<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
+        c.insert_json5(k, v)
+            .map_err(|e| anyhow::anyhow!("{k}: {e}"))
+    };
+    set(&mut c, "mode", "\"peer\"")?;
+    set(&mut c, "scouting/multicast/enabled", "false")?;
+    set(&mut c, "scouting/gossip/enabled", "false")?;
+    let eps = |p: Option<u16>| p.map_or("[]".to_string(), |p| format!("[\"tcp/127.0.0.1:{p}\"]"));
+    set(&mut c, "listen/endpoints", &eps(listen))?;
+    set(&mut c, "connect/endpoints", &eps(connect))?;
+    Ok(c)
+}
+
+/// The demo itself; prints progress when `talk`.
+pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let planner_session = zenoh::open(loopback(Some(port), None)?)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let bridge_session = zenoh::open(loopback(None, Some(port))?)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (stop_server, server_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(flatland_server::run(
+        planner_session.clone(),
+        ServerConfig {
+            workers: 1,
+            ..ServerConfig::default()
+        },
+        async {
+            let _ = server_rx.await;
+        },
+    ));
+    let sim = SimConfig {
+        seed: a.seed,
+        initial: [15.0, 60.0, 0.0, 0.0, 0.0, 0.0],
+        ..SimConfig::default()
+    };
+    let (torque_limit, speed_limit) = (sim.motor.torque_max, sim.motor.speed_max);
+    let rig = SimRig::new(sim)?;
+    let log = rig.log();
+    let cfg = BridgeConfig::default();
+    let goal_key = cfg.key("goal");
+    let status: Arc<Mutex<Option<RigStatus>>> = Arc::default();
+    let st = Arc::clone(&status);
+    let _status_sub = planner_session
+        .declare_subscriber(cfg.key("status"))
+        .callback(move |s| {
+            if let Ok(m) = flatland_proto::decode::<RigStatus>(&s.payload().to_bytes()) {
+                if let Ok(mut l) = st.lock() {
+                    *l = Some(m);
+                }
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (stop_bridge, bridge_rx) = tokio::sync::oneshot::channel::<()>();
+    let bridge = tokio::spawn(flatland_bridge::run(
+        bridge_session.clone(),
+        cfg,
+        rig,
+        async {
+            let _ = bridge_rx.await;
+        },
+    ));
+    // The bridge subscribes before it runs; give the sessions a moment to meet.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let put = |m: RigGoal| {
+        let (s, k) = (planner_session.clone(), goal_key.clone());
+        async move {
+            s.put(k, m.encode_to_vec())
+                .await
+                .map_err(|e| anyhow::anyhow!("{e}"))
+        }
+    };
+    let juggle =
+        goal_message("juggle", Some("35,35"), None, 1).map_err(|_| anyhow::anyhow!("goal"))?;
+    put(juggle).await?;
+    if talk {
+        println!("juggle: disk dropped from rest at (15, 60) cm, apex goal (35, 35) cm");
+    }
+    let fig9 = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]);
+    let mut printed = 0;
+    let mut reach_from: Option<(f64, usize)> = None;
+    let started = tokio::time::Instant::now();
+    loop {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        let l = log
+            .lock()
+            .map_err(|_| anyhow::anyhow!("sim log poisoned"))?
+            .clone();
+        let s = status
+            .lock()
+            .map_err(|_| anyhow::anyhow!("status poisoned"))?
+            .clone();
+        while printed < l.apexes.len() {
+            let (t, z) = l.apexes[printed];
+            printed += 1;
+            if talk {
+                let (impact_err, track, faults) =
+                    s.as_ref().map_or((0.0, 0.0, String::new()), |s| {
+                        (s.last_impact_error, s.tracking_error, s.faults.join("; "))
+                    });
+                let phase = if reach_from.is_some() {
+                    "reach "
+                } else {
+                    "juggle"
+                };
+                let full = (z.phi - fig9.phi, z.phid - fig9.phid);
+                println!(
+                    "{phase} t {t:6.2} s  bat {:2}  apex ({:6.2}, {:6.2}) cm  {:5.2} cm from (35, 35)  phi {:+.2} phid {:+.2} rad/s  impact error {:.4} rad  tracking {:.4} rad{}",
+                    l.impacts.len(),
+                    z.x,
+                    z.y,
+                    (z.x - 35.0).hypot(z.y - 35.0),
+                    flatland_core::wrap_angle(full.0),
+                    z.phid,
+                    impact_err,
+                    track,
+                    if faults.is_empty() {
+                        String::new()
+                    } else {
+                        format!("  [{faults}]")
+                    }
+                );
+            }
+        }
+        if l.lost_at.is_some() {
+            break;
+        }
+        match reach_from {
+            None if l.apexes.len() >= a.juggle_bats => {
+                let reach = goal_message("reach", Some("35,35,0,0,0,2"), None, 2)
+                    .map_err(|_| anyhow::anyhow!("goal"))?;
+                put(reach).await?;
+                reach_from = Some((l.time, l.impacts.len()));
+                if talk {
+                    println!("reach: three-bat to the Figure 9 goal (35, 35, 0, 0, 0, 2)");
+                }
+            }
+            Some((t0, bats0)) => {
+                let done = l.impacts.len() >= bats0 + 4 || l.time - t0 > a.reach_seconds;
+                if done {
+                    break;
+                }
+            }
+            None if started.elapsed() > Duration::from_secs(120) => break,
+            None => {}
+        }
+    }
+    let _ = stop_bridge.send(());
+    let report = bridge.await??;
+    let _ = stop_server.send(());
+    let _ = server.await?;
+    let l = log
+        .lock()
+        .map_err(|_| anyhow::anyhow!("sim log poisoned"))?
+        .clone();
+    let juggle_n = reach_from.map_or(l.apexes.len(), |_| a.juggle_bats.min(l.apexes.len()));
+    let errs = l.apex_errors(35.0, 35.0);
+    let last5 = errs[..juggle_n][juggle_n.saturating_sub(5)..].to_vec();
+    let closest = reach_from.and_then(|(t0, _)| l.closest_to(&fig9, t0, REACH_TOLERANCE));
+    let reached = closest.is_some_and(|e| (0..4).all(|i| e[i] <= REACH_TOLERANCE[i]));
+    let _ = bridge_session.close().await;
+    let _ = planner_session.close().await;
+    Ok(DemoSummary {
+        bats: l.impacts.len(),
+        juggle_last_apexes_cm: last5,
+        reach_closest: closest,
+        reached,
+        lost: l.lost_why.clone(),
+        max_torque_nm: l.max_torque,
+        torque_limit_nm: torque_limit,
+        max_speed: l.max_speed,
+        speed_limit,
+        loop_report: report,
+    })
+}

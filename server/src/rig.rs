@@ -1,0 +1,579 @@
+//! The per-rig planning loop (paper section 4.5, across the network).
+//!
+//! The server subscribes to `<prefix>/rig/*/estimate`. Each rig gets a
+//! thread of its own and a one-deep "latest estimate" slot: when planning
+//! lags, older estimates are overwritten, never queued, so the loop always
+//! plans from the newest state, and a flood of plan queries (which run on
+//! the query workers) cannot delay it. Each estimate carries the rig's goal,
+//! so a restarted or second planner plans from the estimate alone.
+//!
+//! [`RigPlanner::step`] is the loop's pure logic:
+//! - JUGGLE: a one-bat to the apex (goal.x, goal.y), warm from the plan for
+//!   the same flight (section 4.5).
+//! - REACH: a three-bat to the full goal, replanned warm on every estimate;
+//!   after each bat, the bats left (two, then one) to the same goal, warm
+//!   from the three-bat's remaining controls; when the best plan's
+//!   objective grows past `reach_replan` a fresh three-bat is planned from
+//!   the current state. After the third bat the rig juggles at
+//!   (goal.x, goal.y).
+//!
+//!   This departs from section 4.5, which tracks the three-bat's
+//!   intermediate states with one-bat subgoals. We tried that first: a
+//!   one-bat has three controls and cannot hold an intermediate state's
+//!   orientation (weight 400), so with camera noise its objective swings
+//!   past any replanning threshold and the loop hops between unrelated
+//!   three-bats. Replanning the remaining bats to the goal itself (a
+//!   shrinking horizon) keeps the same plan, warm, and optimises what the
+//!   user asked for.
+//! - Commitment (decided here; the paper is silent): within the minimum
+//!   flight time before a planned bat the batter is committed (the planner
+//!   could not honour the minimum flight of a new plan anyway), so the loop
+//!   re-sends the committed plan, answering the new estimate, instead of
+//!   replanning. It replans once the estimate shows the bat, or
+//!   `miss_window` after the bat's time if it never came.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+use flatland_core::plan::{Method, Plan as CorePlan, PlanRequest, WarmStart, plan_until};
+use flatland_core::{DiskState, Limits, Params, Weights};
+use flatland_proto::rig::{ValidEstimate, decode_estimate};
+use flatland_proto::{self as proto, PlanContext, RigMode, RigPlan};
+use prost::Message;
+use zenoh::qos::CongestionControl;
+use zenoh::{Session, Wait};
+
+/// Tuning of the per-rig loop (TOML table `[server.rig]`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RigLoopConfig {
+    /// Serve rigs at all.
+    pub enabled: bool,
+    /// Planning time per estimate, ms (the camera's period is 16.7).
+    pub budget_ms: u64,
+    /// Time for a three-bat search, ms.
+    pub three_bat_budget_ms: u64,
+    /// Accept a three-bat for REACH when its objective is at most this.
+    pub reach_accept: f64,
+    /// Replan the three-bat when a tracking one-bat's objective exceeds this.
+    pub reach_replan: f64,
+    /// After a bat, the estimate settles this long before a poor plan
+    /// counts against the three-bat, s.
+    pub reach_settle: f64,
+    /// Commit to a bat this long (plus the minimum flight) before it, s.
+    pub commit_margin: f64,
+    /// A committed bat not seen this long after its time counts as missed, s.
+    pub miss_window: f64,
+}
+
+impl Default for RigLoopConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            budget_ms: 8,
+            three_bat_budget_ms: 40,
+            reach_accept: 1e-4,
+            reach_replan: 20.0,
+            reach_settle: 0.3,
+            commit_margin: 0.03,
+            miss_window: 0.1,
+        }
+    }
+}
+
+/// A plan the rig is committed to.
+#[derive(Debug, Clone)]
+struct Committed {
+    plan: proto::Plan,
+    first_bat: f64,
+    bats_at: u64,
+    reach_bats_left: u32,
+}
+
+/// The last one-bat, to warm the next.
+#[derive(Debug, Clone)]
+struct Warm {
+    controls: Vec<f64>,
+    objective: f64,
+    stamp: f64,
+    bats_at: u64,
+    subgoal: [u64; 6],
+}
+
+/// A three-bat being tracked.
+#[derive(Debug, Clone)]
+struct Reach {
+    /// Bats registered when the three-bat started.
+    start_bats: u64,
+}
+
+/// What one estimate led to.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Step {
+    /// Nothing to plan (STOP, no goal).
+    Idle,
+    /// A new plan.
+    Planned(RigPlan),
+    /// The committed plan, re-sent for this estimate.
+    Committed(RigPlan),
+    /// No feasible plan from this estimate.
+    Failed(String),
+}
+
+/// One rig's planning state.
+#[derive(Debug)]
+pub struct RigPlanner {
+    cfg: RigLoopConfig,
+    rig: String,
+    planner_id: String,
+    params: Params,
+    limits: Limits,
+    goal_key: Option<(u64, i32, [u64; 6])>,
+    committed: Option<Committed>,
+    warm: Option<Warm>,
+    reach: Option<Reach>,
+    reach_done: bool,
+    /// When the last bat was due (the committed plan's first bat), s.
+    last_bat: Option<f64>,
+    sequence: u64,
+}
+
+fn bits(z: &DiskState) -> [u64; 6] {
+    z.to_array().map(f64::to_bits)
+}
+
+impl RigPlanner {
+    /// A planner for `rig` with the paper's model and default limits.
+    pub fn new(cfg: RigLoopConfig, rig: &str, planner_id: &str) -> Self {
+        Self {
+            cfg,
+            rig: rig.into(),
+            planner_id: planner_id.into(),
+            params: Params::paper(),
+            limits: Limits::default(),
+            goal_key: None,
+            committed: None,
+            warm: None,
+            reach: None,
+            reach_done: false,
+            last_bat: None,
+            sequence: 0,
+        }
+    }
+
+    fn reset(&mut self) {
+        self.committed = None;
+        self.warm = None;
+        self.reach = None;
+        self.reach_done = false;
+    }
+
+    /// Plan for one estimate.
+    pub fn step(&mut self, est: &ValidEstimate) -> Step {
+        let g = &est.goal;
+        if !matches!(g.mode, RigMode::Juggle | RigMode::Reach) {
+            self.reset();
+            self.goal_key = None;
+            return Step::Idle;
+        }
+        let key = (g.sequence, g.mode as i32, bits(&g.goal));
+        if self.goal_key != Some(key) {
+            self.reset();
+            self.goal_key = Some(key);
+        }
+        if let Some(c) = &self.committed {
+            let lead = self.limits.spec().min_flight + self.cfg.commit_margin;
+            if est.bats == c.bats_at {
+                if est.stamp >= c.first_bat + self.cfg.miss_window {
+                    tracing::debug!(rig = %self.rig, "committed bat not seen: replanning");
+                    self.committed = None;
+                    self.warm = None;
+                } else if est.stamp > c.first_bat - lead {
+                    let (plan, left) = (c.plan.clone(), c.reach_bats_left);
+                    return Step::Committed(self.wrap(plan, est, left));
+                }
+            } else {
+                self.last_bat = Some(c.first_bat);
+                self.committed = None;
+            }
+        }
+        let mode = g.mode;
+        let weights_for = |default: Weights| g.weights.unwrap_or(default);
+        if mode == RigMode::Reach && !self.reach_done {
+            if self.reach.is_none() {
+                if let Some(step) = self.plan_reach(est) {
+                    return step;
+                }
+            }
+            if let Some(r) = self.reach.clone() {
+                let k = est.bats.saturating_sub(r.start_bats) as usize;
+                if k >= 3 {
+                    tracing::info!(rig = %self.rig, "three-bat done: juggling at the goal");
+                    self.reach_done = true;
+                    self.reach = None;
+                } else {
+                    match self.reach_stage(est, &r, 3 - k) {
+                        Ok(step) => return step,
+                        Err(why) => {
+                            tracing::info!(rig = %self.rig, "off the three-bat ({why}): replanning it");
+                            self.reach = None;
+                        }
+                    }
+                }
+            }
+        }
+        let apex = DiskState {
+            x: g.goal.x,
+            y: g.goal.y,
+            ..DiskState::default()
+        };
+        match self.one_bat(est, apex, weights_for(Weights::ONE_BAT), 0) {
+            Ok((step, _)) => step,
+            Err(e) => Step::Failed(e),
+        }
+    }
+
+    /// Try a three-bat to the goal; on success track it and send it.
+    fn plan_reach(&mut self, est: &ValidEstimate) -> Option<Step> {
+        let mut req = PlanRequest::new(est.state, est.goal.goal, 3);
+        req.weights = Some(est.goal.weights.unwrap_or(Weights::THREE_BAT));
+        req.params = self.params;
+        req.limits = self.limits;
+        req.method = Method::Fast;
+        let (plan, solve_us, late) = timed(&req, self.cfg.three_bat_budget_ms);
+        let plan = plan
+            .ok()
+            .filter(|p| p.feasible && p.objective <= self.cfg.reach_accept)?;
+        tracing::info!(rig = %self.rig, objective = plan.objective, solve_us, "three-bat planned");
+        self.reach = Some(Reach {
+            start_bats: est.bats,
+        });
+        self.warm = Some(Warm {
+            controls: plan.controls.clone(),
+            objective: plan.objective,
+            stamp: est.stamp,
+            bats_at: est.bats,
+            subgoal: bits(&est.goal.goal),
+        });
+        Some(self.publishable(&plan, &req, est, solve_us, late, 3))
+    }
+
+    /// The `n` bats left of the three-bat, warm: from this stage's last
+    /// plan, or at a new stage from the previous stage's plan less the bat
+    /// just made, timed from that bat.
+    fn reach_stage(&mut self, est: &ValidEstimate, _r: &Reach, n: usize) -> Result<Step, String> {
+        let g = &est.goal;
+        let mut req = PlanRequest::new(est.state, g.goal, n);
+        req.weights = Some(g.weights.unwrap_or(Weights::THREE_BAT));
+        req.params = self.params;
+        req.limits = self.limits;
+        let sg = bits(&g.goal);
+        req.warm = self
+            .warm
+            .as_ref()
+            .and_then(|w| {
+                if w.subgoal != sg {
+                    return None;
+                }
+                if w.bats_at == est.bats && w.controls.len() == 2 * n + 1 {
+                    Some(WarmStart {
+                        controls: w.controls.clone(),
+                        elapsed: est.stamp - w.stamp,
+                        objective: w.objective,
+                    })
+                } else if w.controls.len() == 2 * n + 3 {
+                    let at = self.last_bat?;
+                    Some(WarmStart {
+                        controls: w.controls[2..].to_vec(),
+                        elapsed: est.stamp - at,
+                        objective: w.objective.max(1e-6),
+                    })
+                } else {
+                    None
+                }
+            })
+            .filter(|w| w.elapsed >= 0.0);
+        let (plan, solve_us, late) = timed(&req, self.cfg.budget_ms);
+        let plan = plan.map_err(|e| e.to_string())?;
+        // Right after a bat the estimate is still settling (the impact's
+        // uncertainty): judge the plan only once it has.
+        let settling = self
+            .last_bat
+            .is_some_and(|t| est.stamp - t < self.cfg.reach_settle);
+        if !plan.feasible || (plan.objective > self.cfg.reach_replan && !settling) {
+            return Err(format!("best {n}-bat objective {:.3e}", plan.objective));
+        }
+        self.warm = Some(Warm {
+            controls: plan.controls.clone(),
+            objective: plan.objective,
+            stamp: est.stamp,
+            bats_at: est.bats,
+            subgoal: sg,
+        });
+        Ok(self.publishable(&plan, &req, est, solve_us, late, n as u32))
+    }
+
+    fn one_bat(
+        &mut self,
+        est: &ValidEstimate,
+        subgoal: DiskState,
+        weights: Weights,
+        reach_left: u32,
+    ) -> Result<(Step, f64), String> {
+        let mut req = PlanRequest::new(est.state, subgoal, 1);
+        req.weights = Some(weights);
+        req.params = self.params;
+        req.limits = self.limits;
+        let sg = bits(&subgoal);
+        if let Some(w) = &self.warm {
+            let elapsed = est.stamp - w.stamp;
+            if w.bats_at == est.bats && w.subgoal == sg && elapsed >= 0.0 {
+                req.warm = Some(WarmStart {
+                    controls: w.controls.clone(),
+                    elapsed,
+                    objective: w.objective,
+                });
+            }
+        }
+        let (plan, solve_us, late) = timed(&req, self.cfg.budget_ms);
+        let plan = plan.map_err(|e| e.to_string())?;
+        if !plan.feasible {
+            return Err("no feasible one-bat".into());
+        }
+        self.warm = Some(Warm {
+            controls: plan.controls.clone(),
+            objective: plan.objective,
+            stamp: est.stamp,
+            bats_at: est.bats,
+            subgoal: sg,
+        });
+        let objective = plan.objective;
+        Ok((
+            self.publishable(&plan, &req, est, solve_us, late, reach_left),
+            objective,
+        ))
+    }
+
+    fn publishable(
+        &mut self,
+        plan: &CorePlan,
+        req: &PlanRequest,
+        est: &ValidEstimate,
+        solve_us: f64,
+        late: bool,
+        reach_left: u32,
+    ) -> Step {
+        let ctx = PlanContext {
+            request_id: est.sequence,
+            stream_id: self.rig.clone(),
+            state_stamp: est.stamp,
+            solve_us,
+            planner_id: self.planner_id.clone(),
+            hit_deadline: late,
+        };
+        let wire = proto::plan_to_wire(plan, req, &ctx);
+        self.committed = Some(Committed {
+            plan: wire.clone(),
+            first_bat: est.stamp + plan.impacts[0].time,
+            bats_at: est.bats,
+            reach_bats_left: reach_left,
+        });
+        Step::Planned(self.wrap(wire, est, reach_left))
+    }
+
+    fn wrap(&mut self, plan: proto::Plan, est: &ValidEstimate, reach_left: u32) -> RigPlan {
+        self.sequence += 1;
+        let mode = if est.goal.mode == RigMode::Reach && !self.reach_done && reach_left > 0 {
+            RigMode::Reach
+        } else {
+            RigMode::Juggle
+        };
+        RigPlan {
+            sequence: self.sequence,
+            plan: Some(plan),
+            estimate_sequence: est.sequence,
+            goal_sequence: est.goal.sequence,
+            mode: mode as i32,
+            reach_bats_left: if mode == RigMode::Reach {
+                reach_left
+            } else {
+                0
+            },
+        }
+    }
+}
+
+fn timed(
+    req: &PlanRequest,
+    budget_ms: u64,
+) -> (Result<CorePlan, flatland_core::plan::PlanError>, f64, bool) {
+    let start = Instant::now();
+    let stop_at = start + Duration::from_millis(budget_ms);
+    let mut late = false;
+    let r = plan_until(req, &mut || {
+        let l = Instant::now() >= stop_at;
+        late |= l;
+        l
+    });
+    (r, start.elapsed().as_secs_f64() * 1e6, late)
+}
+
+/// The newest estimate of one rig, overwritten when planning lags.
+#[derive(Default)]
+struct Slot {
+    latest: Mutex<Option<ValidEstimate>>,
+    ready: Condvar,
+}
+
+/// The running per-rig loops.
+pub(crate) struct RigLoops {
+    subscriber: zenoh::pubsub::Subscriber<()>,
+    stop: Arc<AtomicBool>,
+    threads: Arc<Mutex<Vec<std::thread::JoinHandle<()>>>>,
+}
+
+impl RigLoops {
+    /// Subscribe to every rig's estimates under `prefix`.
+    pub(crate) async fn start(
+        session: &Session,
+        prefix: &str,
+        planner_id: &str,
+        cfg: RigLoopConfig,
+    ) -> Result<Self, zenoh::Error> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let threads = Arc::new(Mutex::new(Vec::new()));
+        let slots: Arc<Mutex<HashMap<String, Arc<Slot>>>> = Arc::default();
+        let (s2, stop2, t2, p2, id2) = (
+            session.clone(),
+            Arc::clone(&stop),
+            Arc::clone(&threads),
+            prefix.to_string(),
+            planner_id.to_string(),
+        );
+        let subscriber = session
+            .declare_subscriber(format!("{prefix}/rig/*/estimate"))
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str();
+                let Some(rig) = key
+                    .strip_prefix(&format!("{p2}/rig/"))
+                    .and_then(|r| r.strip_suffix("/estimate"))
+                else {
+                    return;
+                };
+                let est = match decode_estimate(&sample.payload().to_bytes()) {
+                    Ok(e) => e,
+                    Err(e) => {
+                        tracing::debug!(rig, "bad estimate: {e}");
+                        return;
+                    }
+                };
+                let Ok(mut map) = slots.lock() else { return };
+                let slot = map.entry(rig.to_string()).or_insert_with(|| {
+                    let slot = Arc::new(Slot::default());
+                    let (s, st, sl, cfg) = (
+                        s2.clone(),
+                        Arc::clone(&stop2),
+                        Arc::clone(&slot),
+                        cfg.clone(),
+                    );
+                    let (rig, prefix, id) = (rig.to_string(), p2.clone(), id2.clone());
+                    match std::thread::Builder::new()
+                        .name(format!("flatland-rig-{rig}"))
+                        .spawn(move || rig_thread(&s, &prefix, &rig, &id, cfg, &sl, &st))
+                    {
+                        Ok(h) => {
+                            if let Ok(mut t) = t2.lock() {
+                                t.push(h);
+                            }
+                        }
+                        Err(e) => tracing::error!("cannot start a rig thread: {e}"),
+                    }
+                    slot
+                });
+                if let Ok(mut l) = slot.latest.lock() {
+                    // Newer estimates only (a reordered one is dropped).
+                    if l.as_ref()
+                        .is_none_or(|o| est.sequence > o.sequence || est.sequence < 2)
+                    {
+                        *l = Some(est);
+                        slot.ready.notify_one();
+                    }
+                }
+            })
+            .await?;
+        Ok(Self {
+            subscriber,
+            stop,
+            threads,
+        })
+    }
+
+    /// Stop every rig thread.
+    pub(crate) async fn stop(self) {
+        self.stop.store(true, Ordering::Relaxed);
+        let _ = self.subscriber.undeclare().await;
+        let threads = std::mem::take(&mut *self.threads.lock().unwrap_or_else(|e| e.into_inner()));
+        let _ = tokio::task::spawn_blocking(move || {
+            for t in threads {
+                let _ = t.join();
+            }
+        })
+        .await;
+    }
+}
+
+fn rig_thread(
+    session: &Session,
+    prefix: &str,
+    rig: &str,
+    planner_id: &str,
+    cfg: RigLoopConfig,
+    slot: &Slot,
+    stop: &AtomicBool,
+) {
+    let key = format!("{prefix}/rig/{rig}/plan");
+    let publisher = match session
+        .declare_publisher(key.clone())
+        .congestion_control(CongestionControl::Drop)
+        .express(true)
+        .wait()
+    {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::error!(%key, "cannot publish plans: {e}");
+            return;
+        }
+    };
+    tracing::info!(rig, %key, "rig loop started");
+    let mut planner = RigPlanner::new(cfg, rig, planner_id);
+    let mut failures = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        let est = {
+            let Ok(mut l) = slot.latest.lock() else {
+                return;
+            };
+            if l.is_none() {
+                l = match slot.ready.wait_timeout(l, Duration::from_millis(100)) {
+                    Ok((l, _)) => l,
+                    Err(_) => return,
+                };
+            }
+            l.take()
+        };
+        let Some(est) = est else { continue };
+        match planner.step(&est) {
+            Step::Planned(p) | Step::Committed(p) => {
+                if let Err(e) = publisher.put(p.encode_to_vec()).wait() {
+                    tracing::warn!(rig, "cannot publish a plan: {e}");
+                }
+            }
+            Step::Failed(why) => {
+                failures += 1;
+                tracing::debug!(rig, failures, "no plan: {why}");
+            }
+            Step::Idle => {}
+        }
+    }
+}
