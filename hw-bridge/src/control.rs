@@ -87,10 +87,12 @@ impl ControllerConfig {
             self.resync_error,
             self.plan_timeout,
         ];
-        if !pos.iter().all(|v| v.is_finite() && *v > 0.0)
-            || !(self.damping >= 0.0 && self.min_lead >= 0.0)
-            || !(self.usable > 0.0 && self.usable <= 1.0)
-        {
+        let ok = pos.iter().all(|v| v.is_finite() && *v > 0.0)
+            && self.damping >= 0.0
+            && self.min_lead >= 0.0
+            && self.usable > 0.0
+            && self.usable <= 1.0;
+        if !ok {
             return Err(
                 "controller: gains, limits and timeouts must be positive; usable in (0, 1]".into(),
             );

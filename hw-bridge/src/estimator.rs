@@ -60,7 +60,7 @@ impl Default for EstimatorConfig {
             spin_accel_density: 0.5,
             impact_velocity_sigma: 1.5,
             impact_spin_sigma: 0.3,
-            frames_to_start: 4,
+            frames_to_start: 8,
             gate_sigmas: 6.0,
             restart_after: 3,
             batter_length: 75.0,

@@ -282,14 +282,17 @@ impl SimRig {
             cfg.step,
             cfg.disk_mass,
         ];
-        if !positive.iter().all(|v| v.is_finite() && *v > 0.0)
-            || !(m.damping >= 0.0 && m.velocity_noise >= 0.0 && m.encoder_counts > 0)
-            || !(cfg.camera.latency >= 0.0
-                && cfg.camera.position_noise >= 0.0
-                && cfg.camera.angle_noise >= 0.0
-                && (0.0..1.0).contains(&cfg.camera.dropout))
-            || !(cfg.speed >= 0.0 && cfg.record_every >= 0.0)
-        {
+        let ok = positive.iter().all(|v| v.is_finite() && *v > 0.0)
+            && m.damping >= 0.0
+            && m.velocity_noise >= 0.0
+            && m.encoder_counts > 0
+            && cfg.camera.latency >= 0.0
+            && cfg.camera.position_noise >= 0.0
+            && cfg.camera.angle_noise >= 0.0
+            && (0.0..1.0).contains(&cfg.camera.dropout)
+            && cfg.speed >= 0.0
+            && cfg.record_every >= 0.0;
+        if !ok {
             return Err(SimError(
                 "motor, camera, step and mass must be positive and finite; noise, latency, speed >= 0; dropout in [0, 1)".into(),
             ));

@@ -73,7 +73,7 @@ pub struct ValidEstimate {
 pub fn decode_estimate(bytes: &[u8]) -> Result<ValidEstimate, WireError> {
     let e = decode::<Estimate>(bytes)?;
     let state = state_in(e.state.as_ref(), Code::InvalidState, "state")?;
-    if !e.stamp.is_finite() || !(e.measurement_age.is_finite() && e.measurement_age >= 0.0) {
+    if !(e.stamp.is_finite() && e.measurement_age.is_finite() && e.measurement_age >= 0.0) {
         return Err(WireError::new(
             Code::BadRequest,
             "stamp and measurement_age must be finite, measurement_age >= 0",
@@ -186,7 +186,7 @@ pub fn decode_rig_plan(bytes: &[u8]) -> Result<ValidRigPlan, WireError> {
 /// Decode and check a camera frame (UDP from a vision process).
 pub fn decode_camera_frame(bytes: &[u8]) -> Result<CameraFrame, WireError> {
     let f = decode::<CameraFrame>(bytes)?;
-    if ![f.x, f.y, f.phi].iter().all(|v| v.is_finite()) || !(f.age.is_finite() && f.age >= 0.0) {
+    if !([f.x, f.y, f.phi].iter().all(|v| v.is_finite()) && f.age.is_finite() && f.age >= 0.0) {
         return Err(WireError::new(
             Code::BadRequest,
             "camera frame: x, y, phi must be finite and age >= 0",

@@ -14,8 +14,9 @@
 //!   after each bat, the bats left (two, then one) to the same goal, warm
 //!   from the three-bat's remaining controls; when the best plan's
 //!   objective grows past `reach_replan` a fresh three-bat is planned from
-//!   the current state. After the third bat the rig juggles at
-//!   (goal.x, goal.y).
+//!   the current state. After the third bat the next three-bat starts, so
+//!   the disk keeps coming back through the goal until the goal changes;
+//!   while no three-bat is found the rig juggles at (goal.x, goal.y).
 //!
 //!   This departs from section 4.5, which tracks the three-bat's
 //!   intermediate states with one-bat subgoals. We tried that first: a
@@ -210,9 +211,13 @@ impl RigPlanner {
             if let Some(r) = self.reach.clone() {
                 let k = est.bats.saturating_sub(r.start_bats) as usize;
                 if k >= 3 {
-                    tracing::info!(rig = %self.rig, "three-bat done: juggling at the goal");
-                    self.reach_done = true;
+                    // The disk has passed the goal; the next three-bat
+                    // brings it back, so REACH keeps holding the goal.
+                    tracing::info!(rig = %self.rig, "three-bat done: planning the next");
                     self.reach = None;
+                    if let Some(step) = self.plan_reach(est) {
+                        return step;
+                    }
                 } else {
                     match self.reach_stage(est, &r, 3 - k) {
                         Ok(step) => return step,

@@ -11,4 +11,5 @@
 #[macro_use]
 mod common;
 mod closed_loop;
+mod rig;
 mod service;
