@@ -2,14 +2,16 @@
 //! controller, and say what to publish. The zenoh glue ([`crate::node`])
 //! and the benches drive this.
 
-use flatland_core::{Params, ParamsSpec};
+use flatland_core::{Params, ParamsSpec, flight};
 use flatland_proto::rig::{ValidGoal, ValidRigPlan, validate_goal};
 use flatland_proto::{self as proto, BatterState, Estimate, RigGoal, RigMode, RigStatus};
 use serde::{Deserialize, Serialize};
 
 use crate::control::{Controller, ControllerConfig, Phase, Refusal};
 use crate::estimator::{Estimator, EstimatorConfig};
+use crate::geom::{on_batter, relative};
 use crate::rig::{Frame, Joint, RigFault};
+use crate::traj::Segment;
 
 /// The bridge's configuration (TOML table `[bridge]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -108,6 +110,7 @@ pub struct TickOutput {
 #[derive(Debug)]
 pub struct BridgeCore {
     cfg: BridgeConfig,
+    params: Params,
     estimator: Estimator,
     controller: Controller,
     goal: ValidGoal,
@@ -132,6 +135,7 @@ impl BridgeCore {
         let goal = validate_goal(&RigGoal::default()).map_err(|e| e.to_string())?;
         Ok(Self {
             cfg,
+            params,
             estimator,
             controller,
             goal,
@@ -179,10 +183,32 @@ impl BridgeCore {
         matches!(self.goal.mode, RigMode::Juggle | RigMode::Reach) && !self.disk_lost
     }
 
-    /// A plan from the planner.
+    /// A plan from the planner. Refused, among other reasons, when the
+    /// batter on its way to the plan's first bat would meet the disk (as
+    /// the estimator predicts its flight) before it: the planning model
+    /// does not see the batter between bats.
     pub fn offer_plan(&mut self, plan: &ValidRigPlan, now: f64) -> Result<(), Refusal> {
         let joint = self.last_joint.unwrap_or_default();
-        let r = self.controller.offer(plan, now, joint);
+        let disk = self.estimator.state().map(|z| (self.estimator.time(), z));
+        let (params, length) = (self.params, self.cfg.estimator.batter_length);
+        let dwell = self.cfg.controller.dwell;
+        let early = |seg: &Segment, bat: f64| {
+            let (t0, z0) = disk?;
+            // From a few ticks ahead (a disk just batted is still close) to
+            // the start of the bat's window, every 2 ms.
+            let end = bat - dwell - 0.005;
+            let mut t = now + 0.005;
+            while t < end {
+                let z = flight(&params, &z0, t - t0);
+                let r = relative(&params, seg.at(t).theta, &z);
+                if r.gap <= 0.0 && on_batter(r.along, length) {
+                    return Some(t);
+                }
+                t += 0.002;
+            }
+            None
+        };
+        let r = self.controller.offer_checked(plan, now, joint, early);
         if let Err(e) = &r {
             tracing::debug!(rig = %self.cfg.rig, "plan refused: {e}");
             self.last_refusal = Some((now, e.to_string()));

@@ -10,6 +10,14 @@
 //! - A cubic the motor cannot follow (torque, speed or angle beyond the
 //!   usable fraction of the limits) is refused, and the batter keeps its
 //!   current reference.
+//! - The cubic ends `dwell` (20 ms) before the planned impact, at the
+//!   bat's velocity, and the batter keeps that velocity until `dwell`
+//!   after it. The disk never meets the batter at exactly the planned time
+//!   (the estimate is off by a millimetre or so); with the plain cubic the
+//!   batter is still accelerating at impact, and a 2 ms timing error came
+//!   out as 0.03 rad/s of batter velocity error (measured on the offline
+//!   loop), which the impact turns into cm/s. At constant velocity through
+//!   the window, an early or late contact meets the planned velocity.
 //! - After the last planned bat the batter brakes to rest (RECOVER) and
 //!   waits for the next plan, which the planner sends once it sees the bat.
 //! - The watchdog: no plan message for `plan_timeout` while a goal wants
@@ -51,6 +59,9 @@ pub struct ControllerConfig {
     pub plan_timeout: f64,
     /// A plan whose first bat is sooner than this is refused as past, s.
     pub min_lead: f64,
+    /// The batter moves at the bat's velocity for this long before and
+    /// after the planned impact, s (see the module docs).
+    pub dwell: f64,
 }
 
 impl Default for ControllerConfig {
@@ -69,6 +80,7 @@ impl Default for ControllerConfig {
             resync_error: 0.05,
             plan_timeout: 0.08,
             min_lead: 0.005,
+            dwell: 0.02,
         }
     }
 }
@@ -90,6 +102,7 @@ impl ControllerConfig {
         let ok = pos.iter().all(|v| v.is_finite() && *v > 0.0)
             && self.damping >= 0.0
             && self.min_lead >= 0.0
+            && self.dwell >= 0.0
             && self.usable > 0.0
             && self.usable <= 1.0;
         if !ok {
@@ -138,6 +151,9 @@ pub enum Refusal {
     /// The batter cannot get there within the motor's limits.
     #[error("beyond the motor: {0}")]
     Motor(String),
+    /// On its way to the bat the batter would meet the disk early.
+    #[error("the batter would meet the disk {0:.3} s early")]
+    EarlyContact(f64),
     /// The goal says hold.
     #[error("the rig is stopped")]
     Stopped,
@@ -214,6 +230,11 @@ impl Controller {
         self.faults
     }
 
+    /// The configuration.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
     /// Estimate sequence of the plan running (or last run).
     pub fn plan_estimate(&self) -> Option<u64> {
         self.plan_estimate
@@ -258,7 +279,20 @@ impl Controller {
 
     /// Offer a plan received at `now`, the batter at `joint`.
     pub fn offer(&mut self, plan: &ValidRigPlan, now: f64, joint: Joint) -> Result<(), Refusal> {
-        let r = self.try_offer(plan, now, joint);
+        self.offer_checked(plan, now, joint, |_, _| None)
+    }
+
+    /// [`Controller::offer`], with `early(cubic, bat_time)` saying when (if
+    /// ever) the batter, following the new reference, would meet the disk
+    /// before the bat; such a plan is refused.
+    pub fn offer_checked(
+        &mut self,
+        plan: &ValidRigPlan,
+        now: f64,
+        joint: Joint,
+        early: impl FnOnce(&Segment, f64) -> Option<f64>,
+    ) -> Result<(), Refusal> {
+        let r = self.try_offer(plan, now, joint, early);
         match &r {
             Ok(()) => self.applied += 1,
             Err(_) => self.refused += 1,
@@ -266,7 +300,13 @@ impl Controller {
         r
     }
 
-    fn try_offer(&mut self, plan: &ValidRigPlan, now: f64, joint: Joint) -> Result<(), Refusal> {
+    fn try_offer(
+        &mut self,
+        plan: &ValidRigPlan,
+        now: f64,
+        joint: Joint,
+        early: impl FnOnce(&Segment, f64) -> Option<f64>,
+    ) -> Result<(), Refusal> {
         if !self.wants_plans {
             return Err(Refusal::Stopped);
         }
@@ -299,8 +339,11 @@ impl Controller {
                     && (b.theta_dot - first.theta_dot).abs() < 1e-9
             });
         if !same_target {
-            let cubic = self.cubic_to(now, joint, first)?;
-            self.segment = Segment::Cubic(cubic);
+            let seg = Segment::Cubic(self.cubic_to(now, joint, first)?);
+            if let Some(t) = early(&seg, first.time) {
+                return Err(Refusal::EarlyContact(first.time - t));
+            }
+            self.segment = seg;
         }
         self.ahead = plan.bats.clone();
         self.plan_estimate = Some(plan.estimate_sequence);
@@ -318,10 +361,28 @@ impl Controller {
                 theta_ddot: 0.0,
             };
         }
-        let c = Cubic::new(now, start, bat.time, bat.theta, bat.theta_dot)
+        let c = self
+            .approach(now, start, bat)
             .ok_or_else(|| Refusal::Motor("no cubic to that bat".into()))?;
         self.motor_ok(&c)?;
         Ok(c)
+    }
+
+    /// The cubic from `start` at `t0` to the start of `bat`'s constant-
+    /// velocity window (to the bat itself when the window has begun).
+    fn approach(&self, t0: f64, start: Reference, bat: BatTarget) -> Option<Cubic> {
+        let d = self.cfg.dwell;
+        if bat.time - d > t0 + self.cfg.min_lead {
+            Cubic::new(
+                t0,
+                start,
+                bat.time - d,
+                bat.theta - bat.theta_dot * d,
+                bat.theta_dot,
+            )
+        } else {
+            Cubic::new(t0, start, bat.time, bat.theta, bat.theta_dot)
+        }
     }
 
     fn motor_ok(&self, c: &Cubic) -> Result<(), Refusal> {
@@ -367,32 +428,34 @@ impl Controller {
             self.hold(now);
         }
         // Bats passed this tick.
-        while self.phase == Phase::Tracking && self.ahead.first().is_some_and(|b| now >= b.time) {
+        let dwell = self.cfg.dwell;
+        while self.phase == Phase::Tracking
+            && self.ahead.first().is_some_and(|b| now >= b.time + dwell)
+        {
             let done = self.ahead.remove(0);
             // Where the batter was at the bat's moment, from this tick's
             // reading.
             let theta_at = joint.theta - joint.theta_dot * (now - done.time);
             self.last_impact_error = Some((theta_at - done.theta).abs());
+            // The end of the bat's constant-velocity window.
+            let after = done.time + dwell;
             let at_bat = Reference {
-                theta: done.theta,
+                theta: done.theta + done.theta_dot * dwell,
                 theta_dot: done.theta_dot,
                 theta_ddot: 0.0,
             };
             match self.ahead.first().copied() {
-                Some(next) => {
-                    match Cubic::new(done.time, at_bat, next.time, next.theta, next.theta_dot) {
-                        Some(c) if self.motor_ok(&c).is_ok() => self.segment = Segment::Cubic(c),
-                        _ => {
-                            self.segment =
-                                Segment::Brake(Brake::new(done.time, at_bat, self.cfg.brake_decel));
-                            self.ahead.clear();
-                            self.phase = Phase::Recover;
-                        }
+                Some(next) => match self.approach(after, at_bat, next) {
+                    Some(c) if self.motor_ok(&c).is_ok() => self.segment = Segment::Cubic(c),
+                    _ => {
+                        self.segment =
+                            Segment::Brake(Brake::new(after, at_bat, self.cfg.brake_decel));
+                        self.ahead.clear();
+                        self.phase = Phase::Recover;
                     }
-                }
+                },
                 None => {
-                    self.segment =
-                        Segment::Brake(Brake::new(done.time, at_bat, self.cfg.brake_decel));
+                    self.segment = Segment::Brake(Brake::new(after, at_bat, self.cfg.brake_decel));
                     self.phase = Phase::Recover;
                 }
             }
@@ -490,7 +553,7 @@ mod tests {
         ctl.offer(&plan(1, &[(0.5, -0.2, 1.5)]), 0.0, j).unwrap();
         assert_eq!(ctl.phase(), Phase::Tracking);
         // Keep the watchdog fed as the planner would.
-        for k in 0..26 {
+        for k in 0..28 {
             let t = k as f64 * 0.02;
             let torque = drive(&mut ctl, &mut j, t, t + 0.02);
             assert!(torque <= 12.0);

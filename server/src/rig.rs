@@ -300,14 +300,21 @@ impl RigPlanner {
                 }
             })
             .filter(|w| w.elapsed >= 0.0);
-        let (plan, solve_us, late) = timed(&req, self.cfg.budget_ms);
+        // The full three-bat can be exact: give its warm miss the time of a
+        // cold search, and hold it to the acceptance of a new three-bat.
+        let (budget, bar) = if n == 3 {
+            (self.cfg.three_bat_budget_ms, self.cfg.reach_accept)
+        } else {
+            (self.cfg.budget_ms, self.cfg.reach_replan)
+        };
+        let (plan, solve_us, late) = timed(&req, budget);
         let plan = plan.map_err(|e| e.to_string())?;
         // Right after a bat the estimate is still settling (the impact's
         // uncertainty): judge the plan only once it has.
         let settling = self
             .last_bat
             .is_some_and(|t| est.stamp - t < self.cfg.reach_settle);
-        if !plan.feasible || (plan.objective > self.cfg.reach_replan && !settling) {
+        if !plan.feasible || (plan.objective > bar && !settling) {
             return Err(format!("best {n}-bat objective {:.3e}", plan.objective));
         }
         self.warm = Some(Warm {

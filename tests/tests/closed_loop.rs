@@ -143,7 +143,6 @@ fn offline_drop_settles_into_a_juggle() {
 }
 
 #[test]
-#[ignore = "open in issue 5: closest pass 0.65 cm, 2.2 cm/s, 0.05 rad, 0.00 rad/s, velocity just outside 2 cm/s"]
 fn offline_reach_figure_9_goal() {
     let sim = SimConfig {
         initial: [40.0, 40.0, 0.0, 5.0, 20.0, 10.0],

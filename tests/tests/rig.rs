@@ -138,7 +138,6 @@ async fn a_drop_settles_into_a_juggle_within_20_bats() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "open in issue 5: from the Figure 9 start with camera noise the closest pass is 4.4 cm, 1.8 cm/s, 0.03 rad, 0.25 rad/s (seed 12); the demo's reach from a juggle meets the tolerance"]
 async fn from_figure_9_start_the_disk_reaches_the_goal() {
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
