@@ -14,7 +14,8 @@ use crate::Failure;
 /// the service (`bench rtt`).
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// What to measure: planner (default) or rtt.
+    /// What to measure: planner (default), rtt, or loop (the bridge's 1 kHz
+    /// loop in a juggle over zenoh: tick jitter, estimate to applied plan).
     #[arg(default_value = "planner")]
     pub what: String,
     /// rtt: round trips per latency row.
@@ -23,7 +24,7 @@ pub struct BenchArgs {
     /// rtt: concurrent clients in the throughput run.
     #[arg(long, default_value_t = 8)]
     pub clients: usize,
-    /// rtt: seconds of the throughput run.
+    /// rtt: seconds of the throughput run; loop: seconds of juggling.
     #[arg(long, default_value_t = 3.0)]
     pub seconds: f64,
     /// Three-bat goals in the set (at least 40).
@@ -126,9 +127,10 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
     match a.what.as_str() {
         "planner" => {}
         "rtt" => return crate::bench_rtt::run(a.rounds, a.clients, a.seconds, a.json),
+        "loop" => return crate::rig::bench_loop(a.seconds, a.json),
         other => {
             return Err(Failure::Input(format!(
-                "bench measures planner or rtt, not {other:?}"
+                "bench measures planner, rtt or loop, not {other:?}"
             )));
         }
     }

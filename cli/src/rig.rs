@@ -121,11 +121,13 @@ pub fn run_bridge(a: &BridgeArgs) -> Result<(), Failure> {
 
 fn print_report(r: &LoopReport) {
     println!(
-        "loop: {} ticks, jitter p50 {:.0} us p99 {:.0} us max {:.0} us; estimate -> applied plan p50 {:.2} ms p99 {:.2} ms; plans applied {} refused {}; estimates {}; bad messages {}; dropped outgoing {}",
+        "loop: {} ticks, jitter p50 {:.0} us p99 {:.0} us max {:.0} us; estimate -> plan arrival p50 {:.0} us p99 {:.0} us; estimate -> applied plan p50 {:.2} ms p99 {:.2} ms; plans applied {} refused {}; estimates {}; bad messages {}; dropped outgoing {}",
         r.ticks,
         r.tick_jitter_us.p50,
         r.tick_jitter_us.p99,
         r.tick_jitter_us.max,
+        r.estimate_to_plan_arrival_us.p50,
+        r.estimate_to_plan_arrival_us.p99,
         r.estimate_to_plan_ms.p50,
         r.estimate_to_plan_ms.p99,
         r.plans_applied,
@@ -235,15 +237,43 @@ pub struct DemoArgs {
     /// Juggle this many bats before reaching.
     #[arg(long, default_value_t = 12)]
     pub juggle_bats: usize,
-    /// Give up the reach after this many seconds.
-    #[arg(long, default_value_t = 15.0)]
+    /// Give up the reach after this many seconds (REACH plans a new
+    /// three-bat after each one that missed).
+    #[arg(long, default_value_t = 30.0)]
     pub reach_seconds: f64,
     /// Seed of the simulated rig (noise, drop-outs).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Stop after this many seconds in all.
+    #[arg(long, default_value_t = 120.0)]
+    pub seconds: f64,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `flatland bench loop`: the demo's juggle for `seconds`, quietly, and the
+/// bridge loop's timing.
+pub fn bench_loop(seconds: f64, json: bool) -> Result<(), Failure> {
+    let a = DemoArgs {
+        juggle_bats: usize::MAX,
+        reach_seconds: 0.0,
+        seed: 1,
+        seconds,
+        json,
+    };
+    let rt = crate::runtime()?;
+    let s = rt.block_on(demo(&a, false)).map_err(Failure::Other)?;
+    if json {
+        crate::print_json(&s.loop_report)?;
+    } else {
+        println!(
+            "juggle for {seconds} s, planner and simulated bridge over zenoh on loopback, {} bats",
+            s.bats
+        );
+        print_report(&s.loop_report);
+    }
+    Ok(())
 }
 
 /// What the demo measured.
@@ -448,14 +478,21 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
                     println!("reach: three-bat to the Figure 9 goal (35, 35, 0, 0, 0, 2)");
                 }
             }
-            Some((t0, bats0)) => {
-                let done = l.impacts.len() >= bats0 + 4 || l.time - t0 > a.reach_seconds;
-                if done {
+            Some((t0, _)) => {
+                let reached = l
+                    .closest_to(&fig9, t0, REACH_TOLERANCE)
+                    .is_some_and(|e| (0..4).all(|i| e[i] <= REACH_TOLERANCE[i]));
+                if reached || l.time - t0 > a.reach_seconds {
+                    if talk && reached {
+                        println!("reach: goal met at t {:.2} s", l.time);
+                    }
                     break;
                 }
             }
-            None if started.elapsed() > Duration::from_secs(120) => break,
             None => {}
+        }
+        if started.elapsed().as_secs_f64() > a.seconds {
+            break;
         }
     }
     let _ = stop_bridge.send(());

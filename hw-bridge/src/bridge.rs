@@ -124,7 +124,16 @@ pub struct BridgeCore {
     last_torque: f64,
     tracking_error: f64,
     theta_desired: f64,
+    /// (sequence, stamp) of recent estimates, to time plans against the
+    /// estimate they answer.
+    sent: [(u64, f64); SENT_KEPT],
+    /// Phase, faults and disk-lost of the last status, to send a status
+    /// as soon as any changes.
+    last_shown: Option<(Phase, crate::control::Faults, bool)>,
 }
+
+/// Estimates remembered for timing plans (two seconds at 60 Hz).
+const SENT_KEPT: usize = 128;
 
 impl BridgeCore {
     /// A bridge at rig time `now`, holding the batter.
@@ -149,6 +158,8 @@ impl BridgeCore {
             last_torque: 0.0,
             tracking_error: 0.0,
             theta_desired: joint.theta,
+            sent: [(0, f64::NAN); SENT_KEPT],
+            last_shown: None,
         })
     }
 
@@ -170,6 +181,12 @@ impl BridgeCore {
     /// The goal held.
     pub fn goal(&self) -> &ValidGoal {
         &self.goal
+    }
+
+    /// The stamp of recent estimate `sequence`, if it is still remembered.
+    pub fn estimate_stamp(&self, sequence: u64) -> Option<f64> {
+        let (s, t) = self.sent[(sequence as usize) % SENT_KEPT];
+        (s == sequence && sequence > 0).then_some(t)
     }
 
     /// A new goal from a client.
@@ -268,6 +285,8 @@ impl BridgeCore {
             if let Some(z) = self.estimator.state() {
                 self.estimate_sequence += 1;
                 self.last_estimate = now;
+                self.sent[(self.estimate_sequence as usize) % SENT_KEPT] =
+                    (self.estimate_sequence, now);
                 out.estimate = Some(Estimate {
                     sequence: self.estimate_sequence,
                     stamp: now,
@@ -278,7 +297,16 @@ impl BridgeCore {
                 });
             }
         }
-        if batted || now - self.last_status >= 1.0 / self.cfg.status_hz {
+        // A status at each bat, on every change of phase or faults, and at
+        // the status rate in between.
+        let shown = (
+            self.controller.phase(),
+            self.controller.faults(),
+            self.disk_lost,
+        );
+        let changed = self.last_shown != Some(shown);
+        if batted || changed || now - self.last_status >= 1.0 / self.cfg.status_hz {
+            self.last_shown = Some(shown);
             self.last_status = now;
             out.status = Some(self.status(now, joint));
         }

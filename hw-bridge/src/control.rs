@@ -78,7 +78,7 @@ impl Default for ControllerConfig {
             kp: 2500.0,
             kd: 100.0,
             resync_error: 0.05,
-            plan_timeout: 0.08,
+            plan_timeout: 0.06,
             min_lead: 0.005,
             dwell: 0.02,
         }

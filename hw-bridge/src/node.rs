@@ -67,9 +67,13 @@ pub struct LoopReport {
     pub ticks: u64,
     /// |wall-clock interval between ticks - the tick period|, us.
     pub tick_jitter_us: Spread,
-    /// Rig time from an estimate's stamp to the tick that applied the plan
-    /// answering it, ms.
+    /// Rig time from publishing an estimate to the tick that applied the
+    /// plan answering it (network both ways, planning, queueing), ms.
     pub estimate_to_plan_ms: Spread,
+    /// Wall time from handing an estimate to the publisher to its plan's
+    /// arrival in the subscriber callback (network both ways and the
+    /// planner), us.
+    pub estimate_to_plan_arrival_us: Spread,
     /// Plans applied.
     pub plans_applied: u64,
     /// Plans refused (older, past, beyond the motor, stopped).
@@ -97,7 +101,7 @@ pub async fn run<R: Rig + 'static>(
 ) -> Result<LoopReport, BridgeError> {
     cfg.validate().map_err(BridgeError::Config)?;
     let bad = Arc::new(AtomicU64::new(0));
-    let (plan_tx, plan_rx) = sync_channel::<ValidRigPlan>(64);
+    let (plan_tx, plan_rx) = sync_channel::<(ValidRigPlan, Instant)>(64);
     let (goal_tx, goal_rx) = sync_channel::<ValidGoal>(16);
     let zerr = |e: zenoh::Error| BridgeError::Zenoh(e.to_string());
     let bad_plan = Arc::clone(&bad);
@@ -105,7 +109,7 @@ pub async fn run<R: Rig + 'static>(
         .declare_subscriber(cfg.key("plan"))
         .callback(move |s| match decode_rig_plan(&s.payload().to_bytes()) {
             Ok(p) => {
-                if plan_tx.try_send(p).is_err() {
+                if plan_tx.try_send((p, Instant::now())).is_err() {
                     tracing::warn!("plan queue full: plan dropped");
                 }
             }
@@ -182,7 +186,7 @@ pub async fn run<R: Rig + 'static>(
 fn control_loop<R: Rig>(
     rig: &mut R,
     mut core: BridgeCore,
-    plans: &Receiver<ValidRigPlan>,
+    plans: &Receiver<(ValidRigPlan, Instant)>,
     goals: &Receiver<ValidGoal>,
     out: &tokio::sync::mpsc::Sender<Out>,
     stop: &AtomicBool,
@@ -192,6 +196,8 @@ fn control_loop<R: Rig>(
     let mut frames: Vec<Frame> = Vec::with_capacity(8);
     let mut jitter = Vec::with_capacity(1 << 16);
     let mut latency = Vec::with_capacity(1 << 12);
+    let mut arrival = Vec::with_capacity(1 << 12);
+    let mut published: Vec<(u64, Instant)> = vec![(0, Instant::now()); 128];
     let mut report = LoopReport::default();
     let mut last_wall: Option<Instant> = None;
     let mut stopping_since: Option<f64> = None;
@@ -222,9 +228,15 @@ fn control_loop<R: Rig>(
                 core.set_goal(g, now);
             }
         }
-        while let Ok(p) = plans.try_recv() {
+        while let Ok((p, received)) = plans.try_recv() {
+            let (seq, at) = published[(p.estimate_sequence as usize) % published.len()];
+            if seq == p.estimate_sequence && arrival.len() < 1 << 20 {
+                arrival.push(received.saturating_duration_since(at).as_secs_f64() * 1e6);
+            }
             if core.offer_plan(&p, now).is_ok() && latency.len() < 1 << 20 {
-                latency.push((now - p.state_stamp) * 1e3);
+                if let Some(sent) = core.estimate_stamp(p.estimate_sequence) {
+                    latency.push((now - sent) * 1e3);
+                }
             }
         }
         frames.clear();
@@ -238,6 +250,8 @@ fn control_loop<R: Rig>(
         report.ticks += 1;
         if let Some(e) = tick.estimate {
             report.estimates += 1;
+            let n = published.len();
+            published[(e.sequence as usize) % n] = (e.sequence, Instant::now());
             if out.try_send(Out::Estimate(e.encode_to_vec())).is_err() {
                 report.dropped_outgoing += 1;
             }
@@ -262,5 +276,6 @@ fn control_loop<R: Rig>(
     report.plans_refused = refused;
     report.tick_jitter_us = Spread::of(jitter);
     report.estimate_to_plan_ms = Spread::of(latency);
+    report.estimate_to_plan_arrival_us = Spread::of(arrival);
     report
 }

@@ -29,6 +29,16 @@ pub fn goal(mode: RigMode, z: [f64; 6]) -> RigGoal {
 
 /// Run rig + bridge + planner for `seconds` of rig time.
 pub fn run_offline(sim: SimConfig, goal: &RigGoal, seconds: f64) -> (SimLog, u64) {
+    run_offline_then(sim, goal, None, seconds)
+}
+
+/// [`run_offline`], switching to `then.1` once `then.0` apexes are seen.
+pub fn run_offline_then(
+    sim: SimConfig,
+    goal: &RigGoal,
+    then: Option<(usize, &RigGoal)>,
+    seconds: f64,
+) -> (SimLog, u64) {
     let mut rig = SimRig::new(SimConfig { speed: 0.0, ..sim }).unwrap();
     let log = rig.log();
     let cfg = BridgeConfig::default();
@@ -78,6 +88,12 @@ pub fn run_offline(sim: SimConfig, goal: &RigGoal, seconds: f64) -> (SimLog, u64
             }
             if let Step::Planned(p) | Step::Committed(p) = step {
                 pending.push((t + 0.002, p.encode_to_vec()));
+            }
+        }
+        if let Some((n, g)) = then {
+            if log.lock().unwrap().apexes.len() == n && core.goal().sequence != g.sequence {
+                eprintln!("{t:.3} goal switch");
+                core.set_goal(decode_goal(&g.encode_to_vec()).unwrap(), t);
             }
         }
         if log.lock().unwrap().lost_at.is_some() {
@@ -158,5 +174,25 @@ fn offline_reach_figure_9_goal() {
     assert!(
         e[0] <= 1.0 && e[1] <= 2.0 && e[2] <= 0.1 && e[3] <= 0.5,
         "{e:?}"
+    );
+}
+
+#[test]
+#[ignore = "diagnostic: the demo's reach from a juggle"]
+fn offline_reach_from_a_juggle() {
+    let g = [35.0, 35.0, 0.0, 0.0, 0.0, 2.0];
+    let mut reach = goal(RigMode::Reach, g);
+    reach.sequence = 2;
+    let (log, _) = run_offline_then(
+        SimConfig::default(),
+        &goal(RigMode::Juggle, [35.0, 35.0, 0.0, 0.0, 0.0, 0.0]),
+        Some((12, &reach)),
+        45.0,
+    );
+    let t0 = log.apexes.get(11).map_or(0.0, |a| a.0);
+    let e = closest_to(&log, g, t0);
+    eprintln!(
+        "bats {:?} closest {e:.3?}",
+        log.impacts.iter().map(|i| i.time).collect::<Vec<_>>()
     );
 }

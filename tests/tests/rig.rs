@@ -231,30 +231,29 @@ async fn a_burst_of_dropped_frames_does_not_lose_the_disk() {
         seed: 14,
         ..SimConfig::default()
     };
-    // Dark for 0.25 s twice, the second across where bats happen in a juggle.
-    sim.camera.blackouts = vec![[4.0, 4.25], [6.0, 6.25], [8.0, 8.25]];
+    // Dark for 0.35 s in every 0.8 s from t = 4 to 12: bats fall in the dark.
+    let starts: Vec<f64> = (0..10).map(|k| 4.0 + 0.8 * k as f64).collect();
+    sim.camera.blackouts = starts.iter().map(|&t| [t, t + 0.35]).collect();
     let bridge = Bridge::start(&[port], sim).await;
     bridge.goal(juggle_goal()).await;
-    let l = bridge.until(40.0, |l| l.time > 12.0).await;
+    let l = bridge.until(40.0, |l| l.time > 13.0).await;
     bridge.stop().await;
     server.stop().await;
     assert!(l.lost_at.is_none(), "{:?}", l.lost_why);
-    assert!(l.frames_lost >= 45, "{} frames lost", l.frames_lost);
+    assert!(l.frames_lost >= 200, "{} frames lost", l.frames_lost);
     let in_dark = l
         .impacts
         .iter()
-        .filter(|i| {
-            [4.0, 6.0, 8.0]
-                .iter()
-                .any(|s| (s..&(s + 0.35)).contains(&&i.time))
-        })
+        .filter(|i| starts.iter().any(|&s| (s..s + 0.35).contains(&i.time)))
         .count();
+    let after = l.impacts.iter().filter(|i| i.time > 4.0).count();
     eprintln!(
-        "{} bats, {in_dark} in or just after a blackout; apex errors {:.2?}",
+        "{} bats, {after} after t = 4 s, {in_dark} of them in the dark; apex errors {:.2?}",
         l.impacts.len(),
         l.apex_errors(35.0, 35.0)
     );
-    assert!(l.impacts.len() >= 6);
+    assert!(in_dark >= 2, "only {in_dark} bats in the dark");
+    assert!(after >= 4);
     within_limits(&l);
 }
 
