@@ -22,12 +22,12 @@ pub struct BridgeArgs {
     #[arg(long, conflicts_with = "udp")]
     pub sim: bool,
     /// Drive a real rig through its vision and motor-driver processes over
-    /// UDP (addresses in the [udp] table of --config).
+    /// UDP (addresses in the [udp] table of --rig-config).
     #[arg(long)]
     pub udp: bool,
     /// TOML with optional [bridge], [sim] and [udp] tables.
     #[arg(long)]
-    pub config: Option<String>,
+    pub rig_config: Option<String>,
     /// The rig's name (overrides the file).
     #[arg(long)]
     pub rig: Option<String>,
@@ -71,7 +71,7 @@ pub fn run_bridge(a: &BridgeArgs) -> Result<(), Failure> {
     if !a.sim && !a.udp {
         return Err(Failure::Input("say --sim or --udp".into()));
     }
-    let mut file = load(a.config.as_deref())?;
+    let mut file = load(a.rig_config.as_deref())?;
     if let Some(r) = &a.rig {
         file.bridge.rig = r.clone();
     }
@@ -145,8 +145,8 @@ pub struct GoalArgs {
     #[arg(long, default_value = "sim")]
     pub rig: String,
     /// juggle, reach or stop.
-    #[arg(long)]
-    pub mode: String,
+    #[arg(value_name = "MODE")]
+    pub rig_mode: String,
     /// juggle: apex x,y; reach: x,y,phi,xd,yd,phid.
     #[arg(long, allow_hyphen_values = true)]
     pub goal: Option<String>,
@@ -207,7 +207,7 @@ pub fn run_goal(a: &GoalArgs) -> Result<(), Failure> {
     let seq = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(1, |d| d.as_millis() as u64);
-    let msg = goal_message(&a.mode, a.goal.as_deref(), a.weights.as_deref(), seq)?;
+    let msg = goal_message(&a.rig_mode, a.goal.as_deref(), a.weights.as_deref(), seq)?;
     let zc = a
         .zenoh
         .to_config(Role::Connect)
@@ -224,7 +224,7 @@ pub fn run_goal(a: &GoalArgs) -> Result<(), Failure> {
             .map_err(|e| Failure::Other(anyhow::anyhow!("put {key}: {e}")))?;
         // Give the put time to leave before the session closes.
         tokio::time::sleep(Duration::from_millis(200)).await;
-        println!("goal {} sent to {key}", a.mode);
+        println!("goal {} sent to {key}", a.rig_mode);
         let _ = session.close().await;
         Ok(())
     })
@@ -448,15 +448,15 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
                 };
                 let full = (z.phi - fig9.phi, z.phid - fig9.phid);
                 println!(
-                    "{phase} t {t:6.2} s  bat {:2}  apex ({:6.2}, {:6.2}) cm  {:5.2} cm from (35, 35)  phi {:+.2} phid {:+.2} rad/s  impact error {:.4} rad  tracking {:.4} rad{}",
+                    "{phase} t {t:6.2} s  bat {:2}  apex ({:6.2}, {:6.2}) cm  {:5.2} cm from (35, 35)  phi {:+.2} phid {:+.2} rad/s  impact error {:.2} mrad  tracking {:.2} mrad{}",
                     l.impacts.len(),
                     z.x,
                     z.y,
                     (z.x - 35.0).hypot(z.y - 35.0),
                     flatland_core::wrap_angle(full.0),
                     z.phid,
-                    impact_err,
-                    track,
+                    impact_err * 1e3,
+                    track * 1e3,
                     if faults.is_empty() {
                         String::new()
                     } else {
