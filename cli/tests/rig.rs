@@ -22,7 +22,10 @@ fn bad_goals_and_bridge_flags_are_input_errors() {
         let out = flatland(args, None);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.lines().any(|l| l.starts_with("error: ")), "{args:?}: {err}");
+        assert!(
+            err.lines().any(|l| l.starts_with("error: ")),
+            "{args:?}: {err}"
+        );
     }
 }
 

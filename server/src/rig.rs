@@ -589,3 +589,69 @@ fn rig_thread(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use flatland_core::flight;
+    use flatland_proto::RigGoal;
+    use flatland_proto::rig::validate_goal;
+
+    fn estimate(
+        sequence: u64,
+        stamp: f64,
+        z: DiskState,
+        mode: RigMode,
+        bats: u64,
+    ) -> ValidEstimate {
+        let goal = RigGoal {
+            sequence: 1,
+            mode: mode as i32,
+            goal: Some(proto::state_to_wire(&DiskState::from_array([
+                35.0, 35.0, 0.0, 0.0, 0.0, 0.0,
+            ]))),
+            weights: vec![],
+        };
+        ValidEstimate {
+            sequence,
+            stamp,
+            state: z,
+            measurement_age: 0.0,
+            bats,
+            goal: validate_goal(&goal).unwrap(),
+        }
+    }
+
+    #[test]
+    fn juggle_replans_warm_then_commits_before_the_bat() {
+        let mut p = RigPlanner::new(RigLoopConfig::default(), "r", "test");
+        let params = Params::paper();
+        let z0 = DiskState::from_array([15.0, 60.0, 0.0, 0.0, 0.0, 0.0]);
+        let Step::Planned(first) = p.step(&estimate(1, 0.0, z0, RigMode::Juggle, 0)) else {
+            panic!("no first plan")
+        };
+        let bat_at = first.plan.as_ref().unwrap().impacts[0].time;
+        assert_eq!(first.estimate_sequence, 1);
+        // Mid-flight: a new, warm plan for the same bat.
+        let z = flight(&params, &z0, 0.3);
+        let Step::Planned(second) = p.step(&estimate(2, 0.3, z, RigMode::Juggle, 0)) else {
+            panic!("no second plan")
+        };
+        let w = second.plan.as_ref().unwrap();
+        assert_eq!(w.warm, proto::WarmOutcome::Hit as i32);
+        assert!((0.3 + w.impacts[0].time - bat_at).abs() < 0.01);
+        assert!(second.sequence > first.sequence);
+        // Within the minimum flight of the bat: the committed plan again,
+        // answering the new estimate.
+        let t = bat_at - 0.1;
+        let z = flight(&params, &z0, t);
+        let Step::Committed(c) = p.step(&estimate(3, t, z, RigMode::Juggle, 0)) else {
+            panic!("not committed")
+        };
+        assert_eq!(c.estimate_sequence, 3);
+        assert_eq!(c.plan, second.plan);
+        // STOP plans nothing.
+        assert_eq!(p.step(&estimate(4, t, z, RigMode::Stop, 0)), Step::Idle);
+    }
+}

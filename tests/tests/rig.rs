@@ -285,3 +285,71 @@ async fn stop_goal_holds_and_bad_goals_change_nothing() {
     assert_eq!(report.bad_messages, 2);
     assert_eq!(report.plans_applied, 0);
 }
+
+/// A plan as a planner would send it, for the bridge's clock `stamp`.
+fn rig_plan(
+    estimate_sequence: u64,
+    stamp: f64,
+    bat_in: f64,
+    theta: f64,
+) -> flatland_proto::RigPlan {
+    use flatland_proto as pb;
+    pb::RigPlan {
+        sequence: estimate_sequence,
+        estimate_sequence,
+        goal_sequence: 1,
+        mode: RigMode::Juggle as i32,
+        reach_bats_left: 0,
+        plan: Some(pb::Plan {
+            feasible: true,
+            state_stamp: stamp,
+            impacts: vec![pb::Bat {
+                time: bat_in,
+                theta,
+                theta_dot: 0.5,
+                ..pb::Bat::default()
+            }],
+            planner_id: "test".into(),
+            ..pb::Plan::default()
+        }),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_bridge_never_applies_an_older_plan_after_a_newer_one() {
+    // No planner: this test is the planner, sending plans out of order.
+    let port = free_port();
+    let peer = ztimeout!(zenoh::open(zconfig(&[port], &[]))).unwrap();
+    let sim = SimConfig {
+        seed: 16,
+        initial: [40.0, 100.0, 0.0, 0.0, 0.0, 0.0],
+        ..SimConfig::default()
+    };
+    let bridge = Bridge::start(&[port], sim).await;
+    bridge.goal(juggle_goal()).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let now = bridge.statuses.lock().unwrap().last().unwrap().stamp;
+    let put = |p: flatland_proto::RigPlan| {
+        let peer = peer.clone();
+        async move { ztimeout!(peer.put("flatland/rig/sim/plan", p.encode_to_vec())).unwrap() }
+    };
+    // Bats at 0.6 s: the disk, falling from 100 cm, is far above the
+    // batter until well after (the bridge refuses a plan whose approach
+    // would meet the disk early).
+    put(rig_plan(50, now, 0.6, 0.1)).await;
+    tokio::time::sleep(Duration::from_millis(30)).await;
+    put(rig_plan(40, now, 0.6, -0.2)).await; // older
+    put(rig_plan(50, now, 0.6, -0.2)).await; // duplicate
+    put(rig_plan(51, now, 0.001, 0.0)).await; // its bat is already past
+    ztimeout!(peer.put("flatland/rig/sim/plan", vec![1u8, 2, 3])).unwrap(); // garbage
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let last = bridge.statuses.lock().unwrap().last().cloned().unwrap();
+    let report = bridge.stop().await;
+    let _ = peer.close().await;
+    // The plan in force is the first one; with no more plans the watchdog
+    // holds, which does not make an older plan acceptable.
+    assert_eq!(last.plan_sequence, 50, "{last:?}");
+    assert_eq!(report.plans_applied, 1, "{report:?}");
+    assert_eq!(report.plans_refused, 3, "{report:?}");
+    assert_eq!(report.bad_messages, 1, "{report:?}");
+}
