@@ -353,3 +353,121 @@ async fn the_bridge_never_applies_an_older_plan_after_a_newer_one() {
     assert_eq!(report.plans_refused, 3, "{report:?}");
     assert_eq!(report.bad_messages, 1, "{report:?}");
 }
+
+/// The simulated rig behind the real rig's UDP wire: a fake vision process
+/// and a fake motor driver on loopback, as a lab's processes would be.
+fn udp_peers(
+    sim: SimConfig,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+) -> (
+    flatland_bridge::UdpRigConfig,
+    Arc<Mutex<SimLog>>,
+    std::thread::JoinHandle<()>,
+) {
+    use flatland_bridge::Rig;
+    use flatland_proto::{CameraFrame, JointReading, MotorCommand};
+    use std::net::UdpSocket;
+    let driver = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let vision = UdpSocket::bind("127.0.0.1:0").unwrap();
+    driver.set_nonblocking(true).unwrap();
+    // The bridge's two sockets: take free ports and hand them over.
+    let camera_listen = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let motor_listen = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let cfg = flatland_bridge::UdpRigConfig {
+        camera_listen,
+        motor_listen,
+        motor_driver: driver.local_addr().unwrap(),
+        ..flatland_bridge::UdpRigConfig::default()
+    };
+    let mut rig = SimRig::new(sim).unwrap();
+    let log = rig.log();
+    let handle = std::thread::spawn(move || {
+        let mut buf = [0u8; 512];
+        let (mut t, mut seq, mut frame_seq) = (0.0, 0u64, 0u64);
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            t += 0.001;
+            rig.wait_until(t);
+            while let Ok((n, _)) = driver.recv_from(&mut buf) {
+                if let Ok(c) = MotorCommand::decode(&buf[..n]) {
+                    rig.command(c.torque);
+                }
+            }
+            let j = rig.joint().unwrap();
+            seq += 1;
+            let r = JointReading {
+                sequence: seq,
+                theta: j.theta,
+                theta_dot: j.theta_dot,
+            };
+            let _ = driver.send_to(&r.encode_to_vec(), motor_listen);
+            while let Some(f) = rig.next_frame() {
+                frame_seq += 1;
+                let m = CameraFrame {
+                    sequence: frame_seq,
+                    age: rig.now() - f.stamp,
+                    x: f.x,
+                    y: f.y,
+                    phi: f.phi,
+                };
+                let _ = vision.send_to(&m.encode_to_vec(), camera_listen);
+            }
+        }
+    });
+    (cfg, log, handle)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_real_rig_wire_juggles_through_fake_vision_and_driver_processes() {
+    let port = free_port();
+    let server = Server::start(port, &[], ServerConfig::default()).await;
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (udp, log, peers) = udp_peers(
+        SimConfig {
+            seed: 17,
+            ..SimConfig::default()
+        },
+        Arc::clone(&stop),
+    );
+    let session = ztimeout!(zenoh::open(zconfig(&[], &[port]))).unwrap();
+    let rig = flatland_bridge::UdpRig::bind(udp).unwrap();
+    let (tx, rx) = oneshot::channel::<()>();
+    let s = session.clone();
+    let bridge = tokio::spawn(async move {
+        flatland_bridge::run(s, BridgeConfig::default(), rig, async {
+            let _ = rx.await;
+        })
+        .await
+        .unwrap()
+    });
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    ztimeout!(session.put("flatland/rig/sim/goal", juggle_goal().encode_to_vec())).unwrap();
+    let t0 = tokio::time::Instant::now();
+    while log.lock().unwrap().apexes.len() < 6
+        && log.lock().unwrap().lost_at.is_none()
+        && t0.elapsed() < Duration::from_secs(30)
+    {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let _ = tx.send(());
+    let report = ztimeout!(bridge).unwrap();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    peers.join().unwrap();
+    let _ = session.close().await;
+    server.stop().await;
+    let l = log.lock().unwrap().clone();
+    eprintln!(
+        "over UDP: apex errors {:.2?}; {report:?}",
+        l.apex_errors(35.0, 35.0)
+    );
+    assert!(l.lost_at.is_none(), "{:?}", l.lost_why);
+    assert!(l.apexes.len() >= 6);
+    let e = l.apex_errors(35.0, 35.0);
+    assert!(e[3..].iter().all(|d| *d < 1.5), "{e:?}");
+    within_limits(&l);
+}
