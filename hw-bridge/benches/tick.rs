@@ -45,6 +45,7 @@ fn core() -> BridgeCore {
         }],
         reach_bats_left: 0,
         planner_id: "bench".into(),
+        bridge_epoch: c.epoch(),
     };
     let _ = c.offer_plan(&plan, 0.2);
     c

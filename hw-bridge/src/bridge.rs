@@ -130,6 +130,10 @@ pub struct BridgeCore {
     /// Phase, faults and disk-lost of the last status, to send a status
     /// as soon as any changes.
     last_shown: Option<(Phase, crate::control::Faults, bool)>,
+    /// Random per run, echoed by plans.
+    epoch: u64,
+    /// Plans refused before the controller saw them (another epoch).
+    refused_other: u64,
 }
 
 /// Estimates remembered for timing plans (two seconds at 60 Hz).
@@ -160,6 +164,8 @@ impl BridgeCore {
             theta_desired: joint.theta,
             sent: [(0, f64::NAN); SENT_KEPT],
             last_shown: None,
+            epoch: fresh_epoch(),
+            refused_other: 0,
         })
     }
 
@@ -200,11 +206,28 @@ impl BridgeCore {
         matches!(self.goal.mode, RigMode::Juggle | RigMode::Reach) && !self.disk_lost
     }
 
+    /// Plans applied and refused.
+    pub fn counts(&self) -> (u64, u64) {
+        let (a, r) = self.controller.counts();
+        (a, r + self.refused_other)
+    }
+
+    /// This bridge run's epoch.
+    pub fn epoch(&self) -> u64 {
+        self.epoch
+    }
+
     /// A plan from the planner. Refused, among other reasons, when the
     /// batter on its way to the plan's first bat would meet the disk (as
     /// the estimator predicts its flight) before it: the planning model
     /// does not see the batter between bats.
     pub fn offer_plan(&mut self, plan: &ValidRigPlan, now: f64) -> Result<(), Refusal> {
+        if plan.bridge_epoch != self.epoch {
+            let e = Refusal::OtherEpoch(plan.bridge_epoch);
+            self.refused_other += 1;
+            self.last_refusal = Some((now, e.to_string()));
+            return Err(e);
+        }
         let joint = self.last_joint.unwrap_or_default();
         let disk = self.estimator.state().map(|z| (self.estimator.time(), z));
         let (params, length) = (self.params, self.cfg.estimator.batter_length);
@@ -294,6 +317,7 @@ impl BridgeCore {
                     measurement_age: age.max(0.0),
                     bats: self.estimator.bats(),
                     goal: Some(self.goal.wire.clone()),
+                    bridge_epoch: self.epoch,
                 });
             }
         }
@@ -339,7 +363,7 @@ impl BridgeCore {
                 faults.push(format!("plan refused: {why}"));
             }
         }
-        let (applied, refused) = self.controller.counts();
+        let (applied, refused) = self.counts();
         RigStatus {
             sequence: self.status_sequence,
             stamp: now,
@@ -361,6 +385,20 @@ impl BridgeCore {
             mode: self.goal.mode as i32,
             goal_sequence: self.goal.sequence,
             last_impact_error: self.controller.last_impact_error().unwrap_or(0.0),
+            bridge_epoch: self.epoch,
         }
     }
+}
+
+/// A number unlikely to repeat across runs: the wall clock's nanoseconds
+/// mixed with the process id and a hasher's random keys.
+fn fresh_epoch() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    h.write_u64(nanos);
+    h.write_u32(std::process::id());
+    h.finish().max(1)
 }

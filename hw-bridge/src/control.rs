@@ -157,6 +157,9 @@ pub enum Refusal {
     /// The goal says hold.
     #[error("the rig is stopped")]
     Stopped,
+    /// Answers an estimate of another bridge run (a restart).
+    #[error("plan for bridge epoch {0}, not this run's")]
+    OtherEpoch(u64),
 }
 
 /// Faults the controller raises.
@@ -527,6 +530,7 @@ mod tests {
                 .collect(),
             reach_bats_left: 0,
             planner_id: "t".into(),
+            bridge_epoch: 0,
         }
     }
 

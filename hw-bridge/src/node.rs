@@ -271,7 +271,7 @@ fn control_loop<R: Rig>(
             }
         }
     }
-    let (applied, refused) = core.controller().counts();
+    let (applied, refused) = core.counts();
     report.plans_applied = applied;
     report.plans_refused = refused;
     report.tick_jitter_us = Spread::of(jitter);

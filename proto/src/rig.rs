@@ -65,6 +65,8 @@ pub struct ValidEstimate {
     pub measurement_age: f64,
     /// Impacts registered by the bridge.
     pub bats: u64,
+    /// The bridge's run.
+    pub bridge_epoch: u64,
     /// The rig's goal (mode UNSPECIFIED when the estimate carries none).
     pub goal: ValidGoal,
 }
@@ -89,6 +91,7 @@ pub fn decode_estimate(bytes: &[u8]) -> Result<ValidEstimate, WireError> {
         state,
         measurement_age: e.measurement_age,
         bats: e.bats,
+        bridge_epoch: e.bridge_epoch,
         goal,
     })
 }
@@ -121,6 +124,8 @@ pub struct ValidRigPlan {
     pub reach_bats_left: u32,
     /// The planner that made it.
     pub planner_id: String,
+    /// The bridge run whose estimate it answers.
+    pub bridge_epoch: u64,
 }
 
 /// Most bats one rig plan may carry.
@@ -180,6 +185,7 @@ pub fn decode_rig_plan(bytes: &[u8]) -> Result<ValidRigPlan, WireError> {
         bats,
         reach_bats_left: r.reach_bats_left,
         planner_id: p.planner_id.clone(),
+        bridge_epoch: r.bridge_epoch,
     })
 }
 

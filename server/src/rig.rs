@@ -138,6 +138,8 @@ pub struct RigPlanner {
     reach_done: bool,
     /// When the last bat was due (the committed plan's first bat), s.
     last_bat: Option<f64>,
+    /// The bridge run the state belongs to.
+    epoch: Option<u64>,
     sequence: u64,
 }
 
@@ -160,6 +162,7 @@ impl RigPlanner {
             reach: None,
             reach_done: false,
             last_bat: None,
+            epoch: None,
             sequence: 0,
         }
     }
@@ -180,6 +183,11 @@ impl RigPlanner {
             return Step::Idle;
         }
         let key = (g.sequence, g.mode as i32, bits(&g.goal));
+        if self.epoch != Some(est.bridge_epoch) {
+            // A restarted bridge: its clock and counters began again.
+            self.epoch = Some(est.bridge_epoch);
+            self.goal_key = None;
+        }
         if self.goal_key != Some(key) {
             self.reset();
             self.goal_key = Some(key);
@@ -413,6 +421,7 @@ impl RigPlanner {
             } else {
                 0
             },
+            bridge_epoch: est.bridge_epoch,
         }
     }
 }
@@ -619,6 +628,7 @@ mod tests {
             state: z,
             measurement_age: 0.0,
             bats,
+            bridge_epoch: 9,
             goal: validate_goal(&goal).unwrap(),
         }
     }
@@ -650,6 +660,7 @@ mod tests {
             panic!("not committed")
         };
         assert_eq!(c.estimate_sequence, 3);
+        assert_eq!(c.bridge_epoch, 9);
         assert_eq!(c.plan, second.plan);
         // STOP plans nothing.
         assert_eq!(p.step(&estimate(4, t, z, RigMode::Stop, 0)), Step::Idle);

@@ -100,7 +100,7 @@ pub fn run_offline_then(
             break;
         }
     }
-    let refused = core.controller().counts().1;
+    let refused = core.counts().1;
     let l = log.lock().unwrap().clone();
     (l, refused)
 }

@@ -288,6 +288,7 @@ async fn stop_goal_holds_and_bad_goals_change_nothing() {
 
 /// A plan as a planner would send it, for the bridge's clock `stamp`.
 fn rig_plan(
+    epoch: u64,
     estimate_sequence: u64,
     stamp: f64,
     bat_in: f64,
@@ -300,6 +301,7 @@ fn rig_plan(
         goal_sequence: 1,
         mode: RigMode::Juggle as i32,
         reach_bats_left: 0,
+        bridge_epoch: epoch,
         plan: Some(pb::Plan {
             feasible: true,
             state_stamp: stamp,
@@ -328,7 +330,11 @@ async fn the_bridge_never_applies_an_older_plan_after_a_newer_one() {
     let bridge = Bridge::start(&[port], sim).await;
     bridge.goal(juggle_goal()).await;
     tokio::time::sleep(Duration::from_millis(200)).await;
-    let now = bridge.statuses.lock().unwrap().last().unwrap().stamp;
+    let (now, epoch) = {
+        let s = bridge.statuses.lock().unwrap();
+        let last = s.last().unwrap();
+        (last.stamp, last.bridge_epoch)
+    };
     let put = |p: flatland_proto::RigPlan| {
         let peer = peer.clone();
         async move { ztimeout!(peer.put("flatland/rig/sim/plan", p.encode_to_vec())).unwrap() }
@@ -336,11 +342,12 @@ async fn the_bridge_never_applies_an_older_plan_after_a_newer_one() {
     // Bats at 0.6 s: the disk, falling from 100 cm, is far above the
     // batter until well after (the bridge refuses a plan whose approach
     // would meet the disk early).
-    put(rig_plan(50, now, 0.6, 0.1)).await;
+    put(rig_plan(epoch, 50, now, 0.6, 0.1)).await;
     tokio::time::sleep(Duration::from_millis(30)).await;
-    put(rig_plan(40, now, 0.6, -0.2)).await; // older
-    put(rig_plan(50, now, 0.6, -0.2)).await; // duplicate
-    put(rig_plan(51, now, 0.001, 0.0)).await; // its bat is already past
+    put(rig_plan(epoch, 40, now, 0.6, -0.2)).await; // older
+    put(rig_plan(epoch, 50, now, 0.6, -0.2)).await; // duplicate
+    put(rig_plan(epoch, 51, now, 0.001, 0.0)).await; // its bat is already past
+    put(rig_plan(epoch ^ 1, 60, now, 0.6, 0.0)).await; // another bridge run's
     ztimeout!(peer.put("flatland/rig/sim/plan", vec![1u8, 2, 3])).unwrap(); // garbage
     tokio::time::sleep(Duration::from_millis(100)).await;
     let last = bridge.statuses.lock().unwrap().last().cloned().unwrap();
@@ -350,7 +357,7 @@ async fn the_bridge_never_applies_an_older_plan_after_a_newer_one() {
     // holds, which does not make an older plan acceptable.
     assert_eq!(last.plan_sequence, 50, "{last:?}");
     assert_eq!(report.plans_applied, 1, "{report:?}");
-    assert_eq!(report.plans_refused, 3, "{report:?}");
+    assert_eq!(report.plans_refused, 4, "{report:?}");
     assert_eq!(report.bad_messages, 1, "{report:?}");
 }
 
