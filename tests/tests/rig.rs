@@ -208,14 +208,22 @@ async fn planner_loss_holds_within_100_ms_and_a_new_planner_resumes() {
     let bats_then = l.impacts.len();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let l = bridge
-        .until(30.0, |l| l.impacts.len() >= bats_then + 4)
+        .until(40.0, |l| l.impacts.len() >= bats_then + 9)
         .await;
     let statuses = bridge.statuses.lock().unwrap().clone();
     bridge.stop().await;
     server.stop().await;
-    if l.lost_at.is_none() {
-        assert!(l.impacts.len() >= bats_then + 4, "no juggle after restart");
-    }
+    eprintln!(
+        "after the restart: {} bats (from {bats_then}), lost {:?}, apex errors {:.2?}",
+        l.impacts.len(),
+        l.lost_why,
+        l.apex_errors(35.0, 35.0)
+    );
+    assert!(l.lost_at.is_none(), "{:?}", l.lost_why);
+    assert!(l.impacts.len() >= bats_then + 9, "no juggle after restart");
+    // Back in the juggle: the last three apexes near the goal again.
+    let e = l.apex_errors(35.0, 35.0);
+    assert!(e[e.len() - 3..].iter().all(|d| *d < 1.5), "{e:?}");
     let resumed = statuses
         .iter()
         .any(|s| s.stamp > stopped_at + 0.1 && s.batter == BatterState::Tracking as i32);
