@@ -12,6 +12,7 @@ use clap::{Parser, Subcommand};
 mod args;
 mod bench;
 mod bench_rtt;
+mod figures;
 mod juggle;
 mod plan;
 mod remote;
@@ -48,6 +49,8 @@ enum Command {
     Serve(serve::ServeArgs),
     /// Run a rig's bridge: the simulated rig (--sim) or a real one (--udp).
     Bridge(rig::BridgeArgs),
+    /// The paper's Figures 5 to 11 from our planner and model, as PNG and SVG.
+    Figures(figures::FiguresArgs),
     /// Set a rig's goal: juggle, reach or stop.
     Goal(rig::GoalArgs),
     /// The planner and a simulated bridge in one process over zenoh: a drop,
@@ -104,6 +107,7 @@ fn main() -> ExitCode {
         Command::Serve(a) => serve::run(a),
         Command::Bridge(a) => rig::run_bridge(a),
         Command::Goal(a) => rig::run_goal(a),
+        Command::Figures(a) => figures::run(a),
         Command::Demo(a) => rig::run_demo(a),
     };
     match result {

@@ -40,3 +40,33 @@ fn bench_loop_reports_the_loop_timing() {
     assert!(v["plans_applied"].as_u64().unwrap() >= 10, "{v}");
     assert_eq!(v["bad_messages"].as_u64(), Some(0));
 }
+
+#[test]
+fn figures_writes_every_image() {
+    let dir = std::env::temp_dir().join(format!("flatland-cli-figures-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let out = flatland(&["figures", "--out", d, "--grid", "20"], None);
+    assert_eq!(out.status.code(), Some(0));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("156/156") && text.contains("119/156"),
+        "{text}"
+    );
+    for n in 5..=11 {
+        for ext in ["png", "svg"] {
+            let f = dir.join(format!("figure{n}.{ext}"));
+            assert!(
+                std::fs::metadata(&f)
+                    .map(|m| m.len() > 1000)
+                    .unwrap_or(false),
+                "{}",
+                f.display()
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(
+        flatland(&["figures", "--grid", "3"], None).status.code(),
+        Some(2)
+    );
+}

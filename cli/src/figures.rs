@@ -1,0 +1,77 @@
+//! `flatland figures`: the paper's figures from our code, as PNG and SVG.
+
+use clap::Args;
+use flatland_core::Weights;
+use flatland_core::plan::Method;
+use flatland_figures::data;
+
+use crate::Failure;
+
+/// Write Figures 5 to 11 into a directory.
+#[derive(Debug, Args)]
+pub struct FiguresArgs {
+    /// Output directory (made if missing).
+    #[arg(long, default_value = "docs/figures")]
+    pub out: String,
+    /// Points per side of the contour grids.
+    #[arg(long, default_value_t = 240)]
+    pub grid: usize,
+}
+
+/// Run `flatland figures`.
+pub fn run(a: &FiguresArgs) -> Result<(), Failure> {
+    if a.grid < 10 || a.grid > 2000 {
+        return Err(Failure::Input("--grid must be 10..=2000".into()));
+    }
+    let fig5 = data::objective_map(Weights::ONE_BAT, a.grid);
+    let fig6 = data::objective_map(Weights::THREE_BAT, a.grid);
+    for (n, m) in [(5, &fig5), (6, &fig6)] {
+        println!(
+            "figure {n}: minimum g = {:.4e} at t1 = {:.4} s, t2 = {:.4} s",
+            m.min.2, m.min.0, m.min.1
+        );
+    }
+    let juggle = data::juggle_figure(20);
+    let last = juggle.0.apexes.last();
+    println!(
+        "figure 7: {} bats, converged from bat {:?}, last apex {:.4} cm from (35, 35)",
+        juggle.0.apexes.len(),
+        juggle.0.converged_at,
+        last.map_or(f64::NAN, |l| l.position_error)
+    );
+    let fast = data::doa_figure(Method::Fast, 25);
+    let paper = data::doa_figure(Method::Paper, 25);
+    for (name, m) in [("ours", &fast), ("paper's", &paper)] {
+        println!(
+            "figure 8, {name} method: {}/{} drops converge within 25 bats",
+            m.iter().filter(|p| p.converged_at.is_some()).count(),
+            m.len()
+        );
+    }
+    let three = data::three_bat_figure().map_err(|e| Failure::Other(e.into()))?;
+    let imp: Vec<String> = three
+        .0
+        .impacts
+        .iter()
+        .map(|i| format!("t {:.3} s theta {:.5}", i.time, i.theta()))
+        .collect();
+    println!(
+        "figures 9-11: three-bat g = {:.2e}, bats {}",
+        three.0.objective,
+        imp.join("; ")
+    );
+    let files = flatland_figures::write_all(
+        std::path::Path::new(&a.out),
+        &fig5,
+        &fig6,
+        &juggle,
+        &fast,
+        &paper,
+        &three,
+    )
+    .map_err(|e| Failure::Other(e.into()))?;
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,156 @@
+//! The data behind each figure, checked against the paper's claims (not
+//! pixels), and the files written.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use flatland_core::Weights;
+use flatland_core::plan::Method;
+use flatland_figures::data::{self, CONTOUR_START, CONTOUR_THETA_DOT, GOAL};
+
+fn g_at(w: &Weights, t1: f64, t2: f64) -> f64 {
+    data::one_bat_objective(
+        w,
+        &flatland_core::DiskState::from_array(CONTOUR_START),
+        [t1, CONTOUR_THETA_DOT, t2],
+    )
+}
+
+#[test]
+fn contour_minimum_is_the_lowest_point_and_a_local_minimum() {
+    for w in [Weights::ONE_BAT, Weights::THREE_BAT] {
+        let m = data::objective_map(w, 60);
+        let (t1, t2, g) = m.min;
+        let lowest =
+            m.g.iter()
+                .flatten()
+                .filter(|v| v.is_finite())
+                .fold(f64::INFINITY, |a, b| a.min(*b));
+        assert!(g <= lowest, "refined {g} above the grid's {lowest}");
+        for (d1, d2) in [(1e-3, 0.0), (-1e-3, 0.0), (0.0, 1e-3), (0.0, -1e-3)] {
+            assert!(
+                g_at(&w, t1 + d1, t2 + d2) >= g - 1e-9,
+                "not a local minimum at ({t1}, {t2})"
+            );
+        }
+        assert!((g - g_at(&w, t1, t2)).abs() < 1e-9);
+    }
+    // The angular weights move the minimum (Figures 5 and 6 differ).
+    let (a, b) = (
+        data::objective_map(Weights::ONE_BAT, 60).min,
+        data::objective_map(Weights::THREE_BAT, 60).min,
+    );
+    assert!((a.1 - b.1).abs() > 0.1, "{a:?} vs {b:?}");
+}
+
+#[test]
+fn figure_6_has_the_mod_2pi_ridges() {
+    // phi is compared mod 2 pi: where the final phi passes goal + pi the
+    // orientation term folds, and g has a ridge (a local maximum along
+    // t2). Without the angular weights (Figure 5) there are none.
+    let ridges = |w: &Weights| {
+        let mut n = 0;
+        for t1 in [1.3, 1.5, 1.7, 1.9] {
+            let g: Vec<f64> = (0..600)
+                .map(|k| g_at(w, t1, 0.2 + 1.8 * k as f64 / 600.0))
+                .collect();
+            n += g.windows(3).filter(|v| v[1] > v[0] && v[1] > v[2]).count();
+        }
+        n
+    };
+    let (five, six) = (ridges(&Weights::ONE_BAT), ridges(&Weights::THREE_BAT));
+    assert!(
+        six >= 4 && six > five,
+        "ridges: figure 5 {five}, figure 6 {six}"
+    );
+}
+
+#[test]
+fn figure_7_converges_to_the_apex() {
+    let (r, path) = data::juggle_figure(20);
+    assert_eq!(r.apexes.len(), 20);
+    let last = r.apexes.last().unwrap();
+    assert!(last.position_error < 0.01, "{}", last.position_error);
+    assert!(
+        r.converged_at.is_some_and(|k| k <= 15),
+        "{:?}",
+        r.converged_at
+    );
+    assert_eq!(path.bats.len(), 20);
+    let z0 = path.z[0];
+    assert!((z0.x - 15.0).abs() < 1e-12 && (z0.y - 60.0).abs() < 1e-12);
+    // The path is continuous: no jumps between samples.
+    for w in path.z.windows(2) {
+        assert!((w[1].x - w[0].x).hypot(w[1].y - w[0].y) < 2.0);
+    }
+}
+
+#[test]
+fn figure_8_counts_and_the_empty_small_x_columns() {
+    let fast = data::doa_figure(Method::Fast, 25);
+    let paper = data::doa_figure(Method::Paper, 25);
+    assert_eq!(fast.len(), 156);
+    assert_eq!(
+        fast.iter().filter(|p| p.converged_at.is_some()).count(),
+        156
+    );
+    assert_eq!(
+        paper.iter().filter(|p| p.converged_at.is_some()).count(),
+        119
+    );
+    // The paper: "the empty region to the left (small x values)".
+    assert!(
+        paper
+            .iter()
+            .filter(|p| p.x <= 10.0)
+            .all(|p| p.converged_at.is_none())
+    );
+    assert!(
+        paper
+            .iter()
+            .filter(|p| p.converged_at.is_none())
+            .all(|p| p.reason.is_some())
+    );
+}
+
+#[test]
+fn figures_9_to_11_are_the_papers_three_bat() {
+    let (p, path) = data::three_bat_figure().unwrap();
+    assert!(p.exact && p.feasible);
+    let table = [(1.189, -0.05764), (3.710, 0.11841), (4.988, -0.10128)];
+    for (imp, (t, th)) in p.impacts.iter().zip(table) {
+        assert!((imp.time - t).abs() < 2e-3, "{} vs {t}", imp.time);
+        assert!((imp.theta() - th).abs() < 2e-3, "{} vs {th}", imp.theta());
+    }
+    let end = path.z.last().unwrap().to_array();
+    for i in [0, 1, 3, 4, 5] {
+        assert!((end[i] - GOAL[i]).abs() < 1e-3, "{i}: {end:?}");
+    }
+    assert!(flatland_core::wrap_angle(end[2] - GOAL[2]).abs() < 1e-3);
+}
+
+#[test]
+fn every_figure_is_written_as_png_and_svg() {
+    let dir = std::env::temp_dir().join(format!("flatland-figures-{}", std::process::id()));
+    let fig5 = data::objective_map(Weights::ONE_BAT, 30);
+    let fig6 = data::objective_map(Weights::THREE_BAT, 30);
+    let juggle = data::juggle_figure(5);
+    let fast = data::doa_figure(Method::Fast, 3);
+    let three = data::three_bat_figure().unwrap();
+    let files =
+        flatland_figures::write_all(&dir, &fig5, &fig6, &juggle, &fast, &fast, &three).unwrap();
+    assert_eq!(files.len(), 14);
+    for f in &files {
+        let bytes = std::fs::read(f).unwrap();
+        if f.extension().unwrap() == "png" {
+            assert_eq!(&bytes[1..4], b"PNG", "{}", f.display());
+        } else {
+            let text = String::from_utf8(bytes).unwrap();
+            assert!(
+                text.contains("<svg") && text.contains("<text"),
+                "{}",
+                f.display()
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
