@@ -51,6 +51,8 @@ enum Command {
     Bridge(rig::BridgeArgs),
     /// The paper's Figures 5 to 11 from our planner and model, as PNG and SVG.
     Figures(figures::FiguresArgs),
+    /// Draw a run recorded by `flatland demo --record FILE`.
+    Plot(rig::PlotArgs),
     /// Set a rig's goal: juggle, reach or stop.
     Goal(rig::GoalArgs),
     /// The planner and a simulated bridge in one process over zenoh: a drop,
@@ -108,6 +110,7 @@ fn main() -> ExitCode {
         Command::Bridge(a) => rig::run_bridge(a),
         Command::Goal(a) => rig::run_goal(a),
         Command::Figures(a) => figures::run(a),
+        Command::Plot(a) => rig::run_plot(a),
         Command::Demo(a) => rig::run_demo(a),
     };
     match result {

@@ -12,6 +12,8 @@ use flatland_server::ServerConfig;
 use prost::Message;
 use serde::{Deserialize, Serialize};
 
+use flatland_figures::record::Line;
+
 use crate::Failure;
 use crate::zargs::{Role, ZenohArgs};
 
@@ -247,6 +249,10 @@ pub struct DemoArgs {
     /// Stop after this many seconds in all.
     #[arg(long, default_value_t = 120.0)]
     pub seconds: f64,
+    /// Record the run (estimates, plans, status, truth, bats) as JSON lines
+    /// into this file (docs/record.md); `flatland plot FILE` draws it.
+    #[arg(long)]
+    pub record: Option<String>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -261,6 +267,7 @@ pub fn bench_loop(seconds: f64, json: bool) -> Result<(), Failure> {
         seed: 1,
         seconds,
         json,
+        record: None,
     };
     let rt = crate::runtime()?;
     let s = rt.block_on(demo(&a, false)).map_err(Failure::Other)?;
@@ -394,6 +401,11 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
         })
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let recorded: Arc<Mutex<Vec<Line>>> = Arc::default();
+    let mut _recorders = Vec::new();
+    if a.record.is_some() {
+        _recorders = record_subscribers(&planner_session, &cfg, &recorded).await?;
+    }
     let (stop_bridge, bridge_rx) = tokio::sync::oneshot::channel::<()>();
     let bridge = tokio::spawn(flatland_bridge::run(
         bridge_session.clone(),
@@ -416,12 +428,24 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
     let juggle =
         goal_message("juggle", Some("35,35"), None, 1).map_err(|_| anyhow::anyhow!("goal"))?;
     put(juggle).await?;
+    let goal_line = |mode: &str, g: [f64; 6]| {
+        let t = log.lock().map_or(0.0, |l| l.time);
+        if let Ok(mut r) = recorded.lock() {
+            r.push(Line::Goal {
+                t,
+                mode: mode.into(),
+                goal: g,
+            });
+        }
+    };
+    goal_line("juggle", [35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
     if talk {
         println!("juggle: disk dropped from rest at (15, 60) cm, apex goal (35, 35) cm");
     }
     let fig9 = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]);
     let mut printed = 0;
     let mut reach_from: Option<(f64, usize)> = None;
+    let mut met_at: Option<f64> = None;
     let started = tokio::time::Instant::now();
     loop {
         tokio::time::sleep(Duration::from_millis(20)).await;
@@ -473,6 +497,7 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
                 let reach = goal_message("reach", Some("35,35,0,0,0,2"), None, 2)
                     .map_err(|_| anyhow::anyhow!("goal"))?;
                 put(reach).await?;
+                goal_line("reach", fig9.to_array());
                 reach_from = Some((l.time, l.impacts.len()));
                 if talk {
                     println!("reach: three-bat to the Figure 9 goal (35, 35, 0, 0, 0, 2)");
@@ -482,10 +507,14 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
                 let reached = l
                     .closest_to(&fig9, t0, REACH_TOLERANCE)
                     .is_some_and(|e| (0..4).all(|i| e[i] <= REACH_TOLERANCE[i]));
-                if reached || l.time - t0 > a.reach_seconds {
-                    if talk && reached {
+                if reached && met_at.is_none() {
+                    met_at = Some(l.time);
+                    if talk {
                         println!("reach: goal met at t {:.2} s", l.time);
                     }
+                }
+                // Run on half a second past the goal, to its apex.
+                if met_at.is_some_and(|m| l.time > m + 0.5) || l.time - t0 > a.reach_seconds {
                     break;
                 }
             }
@@ -503,6 +532,9 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
         .lock()
         .map_err(|_| anyhow::anyhow!("sim log poisoned"))?
         .clone();
+    if let Some(path) = &a.record {
+        write_record(path, &recorded, &l, talk)?;
+    }
     let juggle_n = reach_from.map_or(l.apexes.len(), |_| a.juggle_bats.min(l.apexes.len()));
     let errs = l.apex_errors(35.0, 35.0);
     let last5 = errs[..juggle_n][juggle_n.saturating_sub(5)..].to_vec();
@@ -522,4 +554,176 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
         speed_limit,
         loop_report: report,
     })
+}
+
+/// The messages recorded, the simulator's truth, in time order, as JSON lines.
+fn write_record(
+    path: &str,
+    recorded: &Mutex<Vec<Line>>,
+    l: &flatland_bridge::SimLog,
+    talk: bool,
+) -> anyhow::Result<()> {
+    let mut lines = recorded
+        .lock()
+        .map_err(|_| anyhow::anyhow!("record poisoned"))?
+        .clone();
+    lines.extend(l.samples.iter().map(|s| Line::Truth {
+        t: s.time,
+        disk: s.disk.map(|z| z.to_array()),
+        theta: s.theta,
+    }));
+    lines.extend(l.impacts.iter().map(|i| Line::Bat {
+        t: i.time,
+        theta: i.theta,
+        theta_dot: i.theta_dot,
+        pre: i.pre.to_array(),
+        post: i.post.to_array(),
+    }));
+    lines.extend(l.apexes.iter().map(|(t, z)| Line::Apex {
+        t: *t,
+        state: z.to_array(),
+    }));
+    lines.sort_by(|x, y| line_time(x).total_cmp(&line_time(y)));
+    let mut text = String::new();
+    for line in &lines {
+        text.push_str(&serde_json::to_string(line)?);
+        text.push('\n');
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {path}"))?;
+    if talk {
+        println!("recorded {} lines to {path}", lines.len());
+    }
+    Ok(())
+}
+
+fn line_time(l: &Line) -> f64 {
+    match l {
+        Line::Goal { t, .. }
+        | Line::Estimate { t, .. }
+        | Line::Plan { t, .. }
+        | Line::Status { t, .. }
+        | Line::Truth { t, .. }
+        | Line::Bat { t, .. }
+        | Line::Apex { t, .. } => *t,
+    }
+}
+
+/// Subscribers that turn the rig's messages into record lines.
+async fn record_subscribers(
+    session: &zenoh::Session,
+    cfg: &BridgeConfig,
+    out: &Arc<Mutex<Vec<Line>>>,
+) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
+    let push = |out: &Arc<Mutex<Vec<Line>>>, line: Line| {
+        if let Ok(mut v) = out.lock() {
+            v.push(line);
+        }
+    };
+    let (o1, o2, o3) = (Arc::clone(out), Arc::clone(out), Arc::clone(out));
+    let a = session
+        .declare_subscriber(cfg.key("estimate"))
+        .callback(move |s| {
+            if let Ok(e) = flatland_proto::rig::decode_estimate(&s.payload().to_bytes()) {
+                push(
+                    &o1,
+                    Line::Estimate {
+                        t: e.stamp,
+                        seq: e.sequence,
+                        state: e.state.to_array(),
+                        age: e.measurement_age,
+                    },
+                );
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let b = session
+        .declare_subscriber(cfg.key("plan"))
+        .callback(move |s| {
+            if let Ok(p) = flatland_proto::rig::decode_rig_plan(&s.payload().to_bytes()) {
+                let objective =
+                    flatland_proto::decode::<flatland_proto::RigPlan>(&s.payload().to_bytes())
+                        .ok()
+                        .and_then(|r| r.plan)
+                        .map_or(f64::NAN, |p| p.objective);
+                push(
+                    &o2,
+                    Line::Plan {
+                        t: p.state_stamp,
+                        estimate: p.estimate_sequence,
+                        bats: p
+                            .bats
+                            .iter()
+                            .map(|b| [b.time, b.theta, b.theta_dot])
+                            .collect(),
+                        objective,
+                    },
+                );
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let c = session
+        .declare_subscriber(cfg.key("status"))
+        .callback(move |s| {
+            if let Ok(m) = flatland_proto::decode::<RigStatus>(&s.payload().to_bytes()) {
+                let batter = flatland_proto::BatterState::try_from(m.batter).map_or(
+                    "unknown".to_string(),
+                    |b| {
+                        b.as_str_name()
+                            .trim_start_matches("BATTER_STATE_")
+                            .to_lowercase()
+                    },
+                );
+                push(
+                    &o3,
+                    Line::Status {
+                        t: m.stamp,
+                        batter,
+                        theta: m.theta,
+                        theta_desired: m.theta_desired,
+                        torque: m.torque,
+                        faults: m.faults,
+                    },
+                );
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(vec![a, b, c])
+}
+
+/// Draw a recorded run.
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// A record written by `flatland demo --record`.
+    pub file: String,
+    /// Output directory.
+    #[arg(long, default_value = ".")]
+    pub out: String,
+}
+
+/// Run `flatland plot`.
+pub fn run_plot(a: &PlotArgs) -> Result<(), Failure> {
+    let text = std::fs::read_to_string(&a.file)
+        .with_context(|| format!("reading {}", a.file))
+        .map_err(Failure::Other)?;
+    let lines = flatland_figures::record::parse(&text)
+        .map_err(|e| Failure::Input(format!("{}: {e}", a.file)))?;
+    if lines.is_empty() {
+        return Err(Failure::Input(format!("{}: no records", a.file)));
+    }
+    let files = flatland_figures::record::plot(&lines, std::path::Path::new(&a.out))
+        .map_err(|e| Failure::Other(e.into()))?;
+    let d = flatland_figures::record::apex_distances(&lines);
+    println!(
+        "{} lines, {} apexes; last apex {:.3} cm from its goal",
+        lines.len(),
+        d.len(),
+        d.last().map_or(f64::NAN, |x| x.1)
+    );
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
 }

@@ -70,3 +70,50 @@ fn figures_writes_every_image() {
         Some(2)
     );
 }
+
+#[test]
+fn demo_records_a_run_and_plot_draws_it() {
+    let dir = std::env::temp_dir().join(format!("flatland-cli-record-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("run.jsonl");
+    let f = file.to_str().unwrap();
+    let out = flatland(
+        &[
+            "demo",
+            "--juggle-bats",
+            "3",
+            "--reach-seconds",
+            "0.5",
+            "--seconds",
+            "12",
+            "--record",
+            f,
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(0));
+    let text = std::fs::read_to_string(&file).unwrap();
+    for kind in ["goal", "estimate", "plan", "status", "truth", "bat", "apex"] {
+        assert!(
+            text.contains(&format!("\"kind\":\"{kind}\"")),
+            "no {kind} line"
+        );
+    }
+    let d = dir.to_str().unwrap();
+    let out = flatland(&["plot", f, "--out", d], None);
+    assert_eq!(out.status.code(), Some(0));
+    for name in ["run_path", "run_batter", "run_distance"] {
+        assert!(
+            dir.join(format!("{name}.png")).exists() && dir.join(format!("{name}.svg")).exists()
+        );
+    }
+    std::fs::write(dir.join("bad.jsonl"), "{\"kind\":\"nope\"}\n").unwrap();
+    let bad = dir.join("bad.jsonl");
+    assert_eq!(
+        flatland(&["plot", bad.to_str().unwrap()], None)
+            .status
+            .code(),
+        Some(2)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

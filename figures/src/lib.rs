@@ -11,5 +11,6 @@
 
 pub mod data;
 pub mod draw;
+pub mod record;
 
 pub use draw::{DrawError, write_all};

@@ -154,3 +154,30 @@ fn every_figure_is_written_as_png_and_svg() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn records_parse_plot_and_refuse_bad_lines() {
+    use flatland_figures::record::{self, Line};
+    let text = r#"
+{"kind":"goal","t":0.0,"mode":"juggle","goal":[35.0,35.0,0.0,0.0,0.0,0.0]}
+{"kind":"truth","t":0.0,"disk":[15.0,60.0,0.0,0.0,0.0,0.0],"theta":0.0}
+{"kind":"status","t":0.5,"batter":"tracking","theta":0.01,"theta_desired":0.012,"torque":0.3,"faults":[]}
+{"kind":"plan","t":0.4,"estimate":3,"bats":[[1.1,-0.1,0.3]],"objective":0.5}
+{"kind":"bat","t":1.1,"theta":-0.1,"theta_dot":0.3,"pre":[15.0,4.0,0.0,0.0,-90.0,0.0],"post":[15.0,4.0,0.0,10.0,60.0,0.0]}
+{"kind":"apex","t":1.8,"state":[32.0,39.0,0.0,10.0,0.0,0.0]}
+{"kind":"truth","t":1.8,"disk":null,"theta":0.0}
+"#;
+    let lines = record::parse(text).unwrap();
+    assert_eq!(lines.len(), 7);
+    assert!(matches!(lines[5], Line::Apex { .. }));
+    let d = record::apex_distances(&lines);
+    assert_eq!(d.len(), 1);
+    assert!((d[0].1 - 5.0).abs() < 1e-12 && d[0].2 == "juggle");
+    let dir = std::env::temp_dir().join(format!("flatland-record-{}", std::process::id()));
+    assert_eq!(record::plot(&lines, &dir).unwrap().len(), 6);
+    let _ = std::fs::remove_dir_all(&dir);
+    let bad = record::parse("{\"kind\":\"goal\",\"t\":0}\n").unwrap_err();
+    assert_eq!(bad.line, 1);
+    assert!(record::parse("not json").is_err());
+    assert!(record::parse("{\"kind\":\"teleport\",\"t\":1}").is_err());
+}
