@@ -9,6 +9,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::data::{GOAL, ObjectiveMap, Path};
+use crate::{FONT, e};
 
 /// Why a figure could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -31,36 +32,6 @@ pub fn fonts() {
         );
     });
 }
-
-fn e<E: std::fmt::Debug>(e: E) -> String {
-    format!("{e:?}")
-}
-
-/// Draw `$draw(root, args...)` into `<dir>/<name>.png` and `.svg`.
-macro_rules! both {
-    ($dir:expr, $name:expr, $size:expr, $draw:ident $(, $arg:expr)*) => {{
-        fonts();
-        let name: &str = $name;
-        let png = $dir.join(format!("{name}.png"));
-        let svg = $dir.join(format!("{name}.svg"));
-        let fail = |m: String| DrawError { name: name.to_string(), message: m };
-        {
-            let root = BitMapBackend::new(&png, $size).into_drawing_area();
-            root.fill(&WHITE).map_err(e).map_err(fail)?;
-            $draw(&root $(, $arg)*).map_err(fail)?;
-            root.present().map_err(e).map_err(fail)?;
-        }
-        {
-            let root = SVGBackend::new(&svg, $size).into_drawing_area();
-            root.fill(&WHITE).map_err(e).map_err(fail)?;
-            $draw(&root $(, $arg)*).map_err(fail)?;
-            root.present().map_err(e).map_err(fail)?;
-        }
-        Ok::<Vec<PathBuf>, DrawError>(vec![png, svg])
-    }};
-}
-
-const FONT: &str = "sans-serif";
 
 /// A colour for log10(g) in [lo, hi], in bands so that level sets read as
 /// contours.

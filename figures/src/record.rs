@@ -7,7 +7,8 @@ use std::path::{Path as FsPath, PathBuf};
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::draw::{DrawError, fonts};
+use crate::draw::DrawError;
+use crate::{FONT, e};
 
 /// One line of a record.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -131,12 +132,6 @@ pub fn apex_distances(lines: &[Line]) -> Vec<(f64, f64, String)> {
     }
     out
 }
-
-fn e<E: std::fmt::Debug>(e: E) -> String {
-    format!("{e:?}")
-}
-
-const FONT: &str = "sans-serif";
 
 fn run_path<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
@@ -343,41 +338,15 @@ fn run_distance<DB: DrawingBackend>(
     Ok(())
 }
 
-macro_rules! both {
-    ($dir:expr, $name:expr, $size:expr, $draw:ident, $lines:expr) => {{
-        let name: &str = $name;
-        let png = $dir.join(format!("{name}.png"));
-        let svg = $dir.join(format!("{name}.svg"));
-        let fail = |m: String| DrawError {
-            name: name.to_string(),
-            message: m,
-        };
-        {
-            let root = BitMapBackend::new(&png, $size).into_drawing_area();
-            root.fill(&WHITE).map_err(e).map_err(fail)?;
-            $draw(&root, $lines).map_err(fail)?;
-            root.present().map_err(e).map_err(fail)?;
-        }
-        {
-            let root = SVGBackend::new(&svg, $size).into_drawing_area();
-            root.fill(&WHITE).map_err(e).map_err(fail)?;
-            $draw(&root, $lines).map_err(fail)?;
-            root.present().map_err(e).map_err(fail)?;
-        }
-        vec![png, svg]
-    }};
-}
-
 /// Draw a record: the path, the batter against its plan, the distance to
 /// the goal per bat, as PNG and SVG in `dir`.
 pub fn plot(lines: &[Line], dir: &FsPath) -> Result<Vec<PathBuf>, DrawError> {
-    fonts();
     std::fs::create_dir_all(dir).map_err(|x| DrawError {
         name: "output directory".into(),
         message: x.to_string(),
     })?;
-    let mut out = both!(dir, "run_path", (800, 800), run_path, lines);
-    out.extend(both!(dir, "run_batter", (1100, 550), run_batter, lines));
-    out.extend(both!(dir, "run_distance", (800, 500), run_distance, lines));
+    let mut out = both!(dir, "run_path", (800, 800), run_path, lines)?;
+    out.extend(both!(dir, "run_batter", (1100, 550), run_batter, lines)?);
+    out.extend(both!(dir, "run_distance", (800, 500), run_distance, lines)?);
     Ok(out)
 }
