@@ -14,14 +14,24 @@ use crate::Failure;
 /// the service (`bench rtt`).
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// What to measure: planner (default), rtt, or loop (the bridge's 1 kHz
+    /// What to measure: planner (default), rtt, load (N clients against P
+    /// planners for T seconds), or loop (the bridge's 1 kHz
     /// loop in a juggle over zenoh: tick jitter, estimate to applied plan).
     #[arg(default_value = "planner")]
     pub what: String,
     /// rtt: round trips per latency row.
     #[arg(long, default_value_t = 2000)]
     pub rounds: usize,
-    /// rtt: concurrent clients in the throughput run.
+    /// load: planners serving (in this process, one session each).
+    #[arg(long, default_value_t = 2)]
+    pub planners: usize,
+    /// load: three-bat plans instead of one-bat.
+    #[arg(long)]
+    pub three: bool,
+    /// load: print throughput and memory every 10 s (for long runs).
+    #[arg(long)]
+    pub soak: bool,
+    /// rtt, load: concurrent clients in the throughput run.
     #[arg(long, default_value_t = 8)]
     pub clients: usize,
     /// rtt: seconds of the throughput run; loop: seconds of juggling.
@@ -128,9 +138,14 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
         "planner" => {}
         "rtt" => return crate::bench_rtt::run(a.rounds, a.clients, a.seconds, a.json),
         "loop" => return crate::rig::bench_loop(a.seconds, a.json),
+        "load" => {
+            return crate::bench_load::run(
+                a.planners, a.clients, a.seconds, a.three, a.soak, a.json,
+            );
+        }
         other => {
             return Err(Failure::Input(format!(
-                "bench measures planner, rtt or loop, not {other:?}"
+                "bench measures planner, rtt, loop or load, not {other:?}"
             )));
         }
     }

@@ -16,6 +16,7 @@ use serde::Serialize;
 use zenoh::Wait;
 
 use crate::Failure;
+use crate::zargs::loopback;
 
 /// Latency statistics, microseconds.
 #[derive(Debug, Serialize)]
@@ -58,30 +59,6 @@ fn latency(name: &str, mut us: Vec<f64>) -> Latency {
         median_us: q(0.5),
         p99_us: q(0.99),
     }
-}
-
-fn loopback(listen: Option<u16>, connect: Option<u16>) -> anyhow::Result<zenoh::Config> {
-    let mut c = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
-        c.insert_json5(k, v)
-            .map_err(|e| anyhow::anyhow!("{k}: {e}"))
-    };
-    set(&mut c, "scouting/multicast/enabled", "false")?;
-    if let Some(p) = listen {
-        set(
-            &mut c,
-            "listen/endpoints",
-            &format!("[\"tcp/127.0.0.1:{p}\"]"),
-        )?;
-    }
-    if let Some(p) = connect {
-        set(
-            &mut c,
-            "connect/endpoints",
-            &format!("[\"tcp/127.0.0.1:{p}\"]"),
-        )?;
-    }
-    Ok(c)
 }
 
 fn juggle(z: [f64; 6], stamp: f64, stream: &str) -> pb::PlanRequest {

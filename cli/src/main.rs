@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 
 mod args;
 mod bench;
+mod bench_load;
 mod bench_rtt;
 mod figures;
 mod juggle;

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use flatland_figures::record::Line;
 
 use crate::Failure;
-use crate::zargs::{Role, ZenohArgs};
+use crate::zargs::{Role, ZenohArgs, loopback};
 
 /// Run a rig's bridge until Ctrl-C or SIGTERM.
 #[derive(Debug, Args)]
@@ -339,21 +339,6 @@ pub fn run_demo(a: &DemoArgs) -> Result<(), Failure> {
         print_report(&s.loop_report);
     }
     Ok(())
-}
-
-fn loopback(listen: Option<u16>, connect: Option<u16>) -> anyhow::Result<zenoh::Config> {
-    let mut c = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
-        c.insert_json5(k, v)
-            .map_err(|e| anyhow::anyhow!("{k}: {e}"))
-    };
-    set(&mut c, "mode", "\"peer\"")?;
-    set(&mut c, "scouting/multicast/enabled", "false")?;
-    set(&mut c, "scouting/gossip/enabled", "false")?;
-    let eps = |p: Option<u16>| p.map_or("[]".to_string(), |p| format!("[\"tcp/127.0.0.1:{p}\"]"));
-    set(&mut c, "listen/endpoints", &eps(listen))?;
-    set(&mut c, "connect/endpoints", &eps(connect))?;
-    Ok(c)
 }
 
 /// The demo itself; prints progress when `talk`.

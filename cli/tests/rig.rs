@@ -117,3 +117,36 @@ fn demo_records_a_run_and_plot_draws_it() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bench_load_reports_throughput_latency_errors_and_memory() {
+    let out = flatland(
+        &[
+            "bench",
+            "load",
+            "--planners",
+            "2",
+            "--clients",
+            "3",
+            "--seconds",
+            "2",
+            "--json",
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(0));
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert!(v["answered"].as_u64().unwrap() > 10, "{v}");
+    assert!(v["p99_us"].as_f64().unwrap() >= v["p50_us"].as_f64().unwrap());
+    assert!(v["errors"].as_object().unwrap().is_empty(), "{v}");
+    if cfg!(target_os = "linux") {
+        assert!(v["peak_rss_kib"].as_u64().unwrap() > 1000);
+    }
+    assert_eq!(
+        flatland(&["bench", "load", "--clients", "0"], None)
+            .status
+            .code(),
+        Some(2)
+    );
+}
