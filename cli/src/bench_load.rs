@@ -31,7 +31,7 @@ pub struct LoadReport {
     pub answered: u64,
     /// Plans answered per second.
     pub per_second: f64,
-    /// Latency of answered plans, us: median, 99th percentile, largest.
+    /// Latency of answered plans, us (from 1.5%-wide buckets): median.
     pub p50_us: f64,
     /// 99th percentile, us.
     pub p99_us: f64,
@@ -45,6 +45,51 @@ pub struct LoadReport {
     pub rss_start_kib: Option<u64>,
     /// At the end.
     pub rss_end_kib: Option<u64>,
+}
+
+/// Latencies in log-spaced buckets (1 us to 100 s, 1.5% wide): a fixed
+/// size whatever the run's length, so a soak's own bookkeeping does not
+/// grow the memory it watches.
+struct Histogram {
+    counts: Vec<u64>,
+    max: f64,
+    n: u64,
+}
+
+const BUCKETS: usize = 1300;
+const RATIO: f64 = 1.015;
+
+impl Histogram {
+    fn new() -> Self {
+        Self {
+            counts: vec![0; BUCKETS],
+            max: 0.0,
+            n: 0,
+        }
+    }
+
+    fn add(&mut self, us: f64) {
+        let i = (us.max(1.0).ln() / RATIO.ln()) as usize;
+        self.counts[i.min(BUCKETS - 1)] += 1;
+        self.max = self.max.max(us);
+        self.n += 1;
+    }
+
+    /// The upper edge of the bucket holding quantile `q`, us.
+    fn quantile(&self, q: f64) -> f64 {
+        if self.n == 0 {
+            return f64::NAN;
+        }
+        let want = ((self.n as f64 - 1.0) * q).round() as u64 + 1;
+        let mut seen = 0;
+        for (i, c) in self.counts.iter().enumerate() {
+            seen += c;
+            if seen >= want {
+                return RATIO.powi(i as i32 + 1).min(self.max);
+            }
+        }
+        self.max
+    }
 }
 
 fn proc_kib(field: &str) -> Option<u64> {
@@ -143,7 +188,7 @@ async fn load(
     let bats = if three { 3 } else { 1 };
     let cases = benchset::reachable(64, bats as usize, 11);
     let rss_start = proc_kib("VmRSS:");
-    let lat: Arc<Mutex<Vec<f64>>> = Arc::default();
+    let lat = Arc::new(Mutex::new(Histogram::new()));
     let errors: Arc<Mutex<BTreeMap<String, u64>>> = Arc::default();
     let start = Instant::now();
     let end = start + Duration::from_secs_f64(seconds);
@@ -173,7 +218,7 @@ async fn load(
                 match planner.plan(&req, Duration::from_secs(2)).await {
                     Ok(_) => {
                         if let Ok(mut l) = lat.lock() {
-                            l.push(t.elapsed().as_secs_f64() * 1e6);
+                            l.add(t.elapsed().as_secs_f64() * 1e6);
                         }
                     }
                     Err(e) => {
@@ -197,7 +242,7 @@ async fn load(
         while Instant::now() < end {
             tokio::time::sleep_until(tokio::time::Instant::from_std(next.min(end))).await;
             next += Duration::from_secs(10);
-            let n = lat.lock().map_or(0, |l| l.len());
+            let n = lat.lock().map_or(0, |l| l.n);
             println!(
                 "soak {:6.0} s: {n} answered ({:.0}/s), RSS {} KiB, peak {} KiB",
                 start.elapsed().as_secs_f64(),
@@ -221,23 +266,17 @@ async fn load(
     for s in sessions {
         let _ = s.close().await;
     }
-    let mut v = lat.lock().map_err(|_| anyhow::anyhow!("poisoned"))?.clone();
-    v.sort_by(f64::total_cmp);
-    let q = |f: f64| {
-        v.get(((v.len() as f64 - 1.0) * f).round() as usize)
-            .copied()
-            .unwrap_or(f64::NAN)
-    };
+    let h = lat.lock().map_err(|_| anyhow::anyhow!("poisoned"))?;
     Ok(LoadReport {
         planners,
         clients,
         seconds: elapsed,
         bats,
-        answered: v.len() as u64,
-        per_second: v.len() as f64 / elapsed,
-        p50_us: q(0.5),
-        p99_us: q(0.99),
-        max_us: v.last().copied().unwrap_or(f64::NAN),
+        answered: h.n,
+        per_second: h.n as f64 / elapsed,
+        p50_us: h.quantile(0.5),
+        p99_us: h.quantile(0.99),
+        max_us: h.max,
         errors: errors
             .lock()
             .map_err(|_| anyhow::anyhow!("poisoned"))?
