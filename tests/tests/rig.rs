@@ -16,6 +16,16 @@ use tokio::task::JoinHandle;
 use crate::closed_loop::goal;
 use crate::common::{Server, free_port, zconfig};
 
+/// The real-time loop tests take turns: each runs a 1 kHz loop against
+/// the wall clock, and on a 2-core machine seven at once would be testing
+/// the scheduler, not the bridge.
+async fn one_at_a_time() -> tokio::sync::MutexGuard<'static, ()> {
+    static TURN: std::sync::OnceLock<tokio::sync::Mutex<()>> = std::sync::OnceLock::new();
+    TURN.get_or_init(|| tokio::sync::Mutex::new(()))
+        .lock()
+        .await
+}
+
 /// A simulated bridge running in this process.
 struct Bridge {
     stop: oneshot::Sender<()>,
@@ -113,6 +123,7 @@ fn juggle_goal() -> RigGoal {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_drop_settles_into_a_juggle_within_20_bats() {
+    let _turn = one_at_a_time().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let bridge = Bridge::start(
@@ -139,6 +150,7 @@ async fn a_drop_settles_into_a_juggle_within_20_bats() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn from_figure_9_start_the_disk_reaches_the_goal() {
+    let _turn = one_at_a_time().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let sim = SimConfig {
@@ -167,6 +179,7 @@ async fn from_figure_9_start_the_disk_reaches_the_goal() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn planner_loss_holds_within_100_ms_and_a_new_planner_resumes() {
+    let _turn = one_at_a_time().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let bridge = Bridge::start(
@@ -233,6 +246,7 @@ async fn planner_loss_holds_within_100_ms_and_a_new_planner_resumes() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_burst_of_dropped_frames_does_not_lose_the_disk() {
+    let _turn = one_at_a_time().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let mut sim = SimConfig {
@@ -267,6 +281,7 @@ async fn a_burst_of_dropped_frames_does_not_lose_the_disk() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn stop_goal_holds_and_bad_goals_change_nothing() {
+    let _turn = one_at_a_time().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let bridge = Bridge::start(
@@ -327,6 +342,7 @@ fn rig_plan(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_bridge_never_applies_an_older_plan_after_a_newer_one() {
+    let _turn = one_at_a_time().await;
     // No planner: this test is the planner, sending plans out of order.
     let port = free_port();
     let peer = ztimeout!(zenoh::open(zconfig(&[port], &[]))).unwrap();
@@ -439,6 +455,7 @@ fn udp_peers(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_real_rig_wire_juggles_through_fake_vision_and_driver_processes() {
+    let _turn = one_at_a_time().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
