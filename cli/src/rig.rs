@@ -58,22 +58,12 @@ pub struct BridgeFile {
     pub udp: UdpRigConfig,
 }
 
-fn load(path: Option<&str>) -> Result<BridgeFile, Failure> {
-    let Some(path) = path else {
-        return Ok(BridgeFile::default());
-    };
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("reading {path}"))
-        .map_err(Failure::Other)?;
-    toml::from_str(&text).map_err(|e| Failure::Input(format!("{path}: {e}")))
-}
-
 /// Run `flatland bridge`.
 pub fn run_bridge(a: &BridgeArgs) -> Result<(), Failure> {
     if !a.sim && !a.udp {
         return Err(Failure::Input("say --sim or --udp".into()));
     }
-    let mut file = load(a.rig_config.as_deref())?;
+    let mut file: BridgeFile = crate::serve::load_toml(a.rig_config.as_deref())?;
     if let Some(r) = &a.rig {
         file.bridge.rig = r.clone();
     }
@@ -429,22 +419,40 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
     }
     let fig9 = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]);
     let mut printed = 0;
-    let mut reach_from: Option<(f64, usize)> = None;
+    let mut reach_from: Option<f64> = None;
+    let mut checked_to = 0.0;
     let mut met_at: Option<f64> = None;
     let started = tokio::time::Instant::now();
     loop {
         tokio::time::sleep(Duration::from_millis(20)).await;
-        let l = log
-            .lock()
-            .map_err(|_| anyhow::anyhow!("sim log poisoned"))?
-            .clone();
+        // Read what this tick needs under the lock; the log grows all run,
+        // so it is not copied, and the reach check covers only the samples
+        // since the last one.
+        let (new_apexes, bats, apexes, lost, now, reached) = {
+            let l = log
+                .lock()
+                .map_err(|_| anyhow::anyhow!("sim log poisoned"))?;
+            let reached = reach_from.is_some_and(|t0| {
+                l.closest_to(&fig9, t0.max(checked_to), REACH_TOLERANCE)
+                    .is_some_and(|e| (0..4).all(|i| e[i] <= REACH_TOLERANCE[i]))
+            });
+            checked_to = l.time;
+            (
+                l.apexes[printed.min(l.apexes.len())..].to_vec(),
+                l.impacts.len(),
+                l.apexes.len(),
+                l.lost_at.is_some(),
+                l.time,
+                reached,
+            )
+        };
         let s = status
             .lock()
             .map_err(|_| anyhow::anyhow!("status poisoned"))?
             .clone();
-        while printed < l.apexes.len() {
-            let (t, z) = l.apexes[printed];
+        for (t, z) in new_apexes {
             printed += 1;
+
             if talk {
                 let (impact_err, track, faults) =
                     s.as_ref().map_or((0.0, 0.0, String::new()), |s| {
@@ -458,7 +466,7 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
                 let full = (z.phi - fig9.phi, z.phid - fig9.phid);
                 println!(
                     "{phase} t {t:6.2} s  bat {:2}  apex ({:6.2}, {:6.2}) cm  {:5.2} cm from (35, 35)  phi {:+.2} phid {:+.2} rad/s  impact error {:.2} mrad  tracking {:.2} mrad{}",
-                    l.impacts.len(),
+                    bats,
                     z.x,
                     z.y,
                     (z.x - 35.0).hypot(z.y - 35.0),
@@ -474,32 +482,29 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
                 );
             }
         }
-        if l.lost_at.is_some() {
+        if lost {
             break;
         }
         match reach_from {
-            None if l.apexes.len() >= a.juggle_bats => {
+            None if apexes >= a.juggle_bats => {
                 let reach = goal_message("reach", Some("35,35,0,0,0,2"), None, 2)
                     .map_err(|_| anyhow::anyhow!("goal"))?;
                 put(reach).await?;
                 goal_line("reach", fig9.to_array());
-                reach_from = Some((l.time, l.impacts.len()));
+                reach_from = Some(now);
                 if talk {
                     println!("reach: three-bat to the Figure 9 goal (35, 35, 0, 0, 0, 2)");
                 }
             }
-            Some((t0, _)) => {
-                let reached = l
-                    .closest_to(&fig9, t0, REACH_TOLERANCE)
-                    .is_some_and(|e| (0..4).all(|i| e[i] <= REACH_TOLERANCE[i]));
+            Some(t0) => {
                 if reached && met_at.is_none() {
-                    met_at = Some(l.time);
+                    met_at = Some(now);
                     if talk {
-                        println!("reach: goal met at t {:.2} s", l.time);
+                        println!("reach: goal met at t {now:.2} s");
                     }
                 }
                 // Run on half a second past the goal, to its apex.
-                if met_at.is_some_and(|m| l.time > m + 0.5) || l.time - t0 > a.reach_seconds {
+                if met_at.is_some_and(|m| now > m + 0.5) || now - t0 > a.reach_seconds {
                     break;
                 }
             }
@@ -523,7 +528,7 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
     let juggle_n = reach_from.map_or(l.apexes.len(), |_| a.juggle_bats.min(l.apexes.len()));
     let errs = l.apex_errors(35.0, 35.0);
     let last5 = errs[..juggle_n][juggle_n.saturating_sub(5)..].to_vec();
-    let closest = reach_from.and_then(|(t0, _)| l.closest_to(&fig9, t0, REACH_TOLERANCE));
+    let closest = reach_from.and_then(|t0| l.closest_to(&fig9, t0, REACH_TOLERANCE));
     let reached = closest.is_some_and(|e| (0..4).all(|i| e[i] <= REACH_TOLERANCE[i]));
     let _ = bridge_session.close().await;
     let _ = planner_session.close().await;

@@ -57,17 +57,23 @@ pub async fn shutdown_signal() {
     }
 }
 
-/// Load a `[server]` config, or the defaults.
-pub fn load_service(path: Option<&str>) -> Result<ServerConfig, Failure> {
+/// Read a TOML config file, or the defaults when there is none. A file
+/// that does not parse is bad input.
+pub fn load_toml<T: serde::de::DeserializeOwned + Default>(
+    path: Option<&str>,
+) -> Result<T, Failure> {
     let Some(path) = path else {
-        return Ok(ServerConfig::default());
+        return Ok(T::default());
     };
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading {path}"))
         .map_err(Failure::Other)?;
-    let f: ServiceFile =
-        toml::from_str(&text).map_err(|e| Failure::Input(format!("{path}: {e}")))?;
-    Ok(f.server)
+    toml::from_str(&text).map_err(|e| Failure::Input(format!("{path}: {e}")))
+}
+
+/// Load a `[server]` config, or the defaults.
+pub fn load_service(path: Option<&str>) -> Result<ServerConfig, Failure> {
+    load_toml::<ServiceFile>(path).map(|f| f.server)
 }
 
 /// Run `flatland serve`.

@@ -21,6 +21,21 @@ pub struct DrawError {
     pub message: String,
 }
 
+/// The legend box every figure uses: white, bordered, at `pos`.
+pub(crate) fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    c: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+    size: u32,
+) -> Result<(), String> {
+    c.configure_series_labels()
+        .position(pos)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT, size))
+        .draw()
+        .map_err(e)
+}
+
 /// Register the embedded font once (plotters keeps a global table).
 pub fn fonts() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -138,13 +153,7 @@ fn contour<DB: DrawingBackend>(
             RGBColor(230, 230, 230).filled(),
         )
     });
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, 13))
-        .draw()
-        .map_err(e)?;
+    legend(&mut c, SeriesLabelPosition::UpperRight, 13)?;
     // Colour bar: log10 g.
     let mut b = ChartBuilder::on(&bar)
         .margin_top(40)
@@ -266,13 +275,7 @@ fn plane<DB: DrawingBackend>(
         .map_err(e)?
         .label("batter pivot")
         .legend(|(x, y)| Circle::new((x + 10, y), 4, BLACK.filled()));
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, 13))
-        .draw()
-        .map_err(e)?;
+    legend(&mut c, SeriesLabelPosition::UpperLeft, 13)?;
     Ok(())
 }
 
@@ -344,13 +347,7 @@ fn timeplot<DB: DrawingBackend>(
     .map_err(e)?
     .label("goal at the end (x marks); grey lines: bats")
     .legend(|(x, y)| Cross::new((x + 10, y), 6, BLACK.stroke_width(2)));
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, 13))
-        .draw()
-        .map_err(e)?;
+    legend(&mut c, SeriesLabelPosition::UpperRight, 13)?;
     Ok(())
 }
 
@@ -427,13 +424,7 @@ fn doa_panel<DB: DrawingBackend>(
     .map_err(e)?
     .label("fixed point (35, 35)")
     .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, BLACK.filled()));
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, 12))
-        .draw()
-        .map_err(e)?;
+    legend(&mut c, SeriesLabelPosition::UpperRight, 12)?;
     Ok(())
 }
 

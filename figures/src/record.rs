@@ -7,7 +7,7 @@ use std::path::{Path as FsPath, PathBuf};
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::draw::DrawError;
+use crate::draw::{DrawError, legend};
 use crate::{FONT, e};
 
 /// One line of a record.
@@ -186,13 +186,7 @@ fn run_path<DB: DrawingBackend>(
         .map_err(e)?
         .label("goal")
         .legend(|(x, y)| Cross::new((x + 10, y), 6, RED.stroke_width(3)));
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, 13))
-        .draw()
-        .map_err(e)?;
+    legend(&mut c, SeriesLabelPosition::UpperRight, 13)?;
     Ok(())
 }
 
@@ -277,13 +271,7 @@ fn run_batter<DB: DrawingBackend>(
         .map_err(e)?
         .label("bat as it happened")
         .legend(move |(x, y)| Circle::new((x + 10, y), 4, orange.filled()));
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, 13))
-        .draw()
-        .map_err(e)?;
+    legend(&mut c, SeriesLabelPosition::UpperRight, 13)?;
     Ok(())
 }
 
@@ -328,13 +316,7 @@ fn run_distance<DB: DrawingBackend>(
             .label(format!("{mode} goal"))
             .legend(move |(x, y)| Circle::new((x + 10, y), 5, color.filled()));
     }
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, 13))
-        .draw()
-        .map_err(e)?;
+    legend(&mut c, SeriesLabelPosition::LowerLeft, 13)?;
     Ok(())
 }
 

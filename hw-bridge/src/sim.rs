@@ -223,9 +223,10 @@ impl SimLog {
     /// |phid| rad/s) at the recorded sample where the largest of the four,
     /// each over its tolerance in `tol`, is smallest.
     pub fn closest_to(&self, goal: &DiskState, after: f64, tol: [f64; 4]) -> Option<[f64; 4]> {
-        self.samples
+        // Samples are in time order: skip to `after` rather than scan.
+        let from = self.samples.partition_point(|s| s.time < after);
+        self.samples[from..]
             .iter()
-            .filter(|s| s.time >= after)
             .filter_map(|s| s.disk)
             .map(|z| {
                 [

@@ -103,6 +103,14 @@ impl Bridge {
     }
 }
 
+/// A planner on a free port and a simulated bridge connected to it.
+async fn planner_and_bridge(sim: SimConfig) -> (u16, Server, Bridge) {
+    let port = free_port();
+    let server = Server::start(port, &[], ServerConfig::default()).await;
+    let bridge = Bridge::start(&[port], sim).await;
+    (port, server, bridge)
+}
+
 fn within_limits(l: &SimLog) {
     let m = SimConfig::default().motor;
     assert!(
@@ -124,15 +132,10 @@ fn juggle_goal() -> RigGoal {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_drop_settles_into_a_juggle_within_20_bats() {
     let _turn = one_at_a_time().await;
-    let port = free_port();
-    let server = Server::start(port, &[], ServerConfig::default()).await;
-    let bridge = Bridge::start(
-        &[port],
-        SimConfig {
-            seed: 11,
-            ..SimConfig::default()
-        },
-    )
+    let (_, server, bridge) = planner_and_bridge(SimConfig {
+        seed: 11,
+        ..SimConfig::default()
+    })
     .await;
     bridge.goal(juggle_goal()).await;
     let l = bridge.until(60.0, |l| l.apexes.len() >= 20).await;
@@ -151,15 +154,13 @@ async fn a_drop_settles_into_a_juggle_within_20_bats() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn from_figure_9_start_the_disk_reaches_the_goal() {
     let _turn = one_at_a_time().await;
-    let port = free_port();
-    let server = Server::start(port, &[], ServerConfig::default()).await;
     let sim = SimConfig {
         seed: 12,
         initial: [40.0, 40.0, 0.0, 5.0, 20.0, 10.0],
         record_every: 0.002,
         ..SimConfig::default()
     };
-    let bridge = Bridge::start(&[port], sim).await;
+    let (_, server, bridge) = planner_and_bridge(sim).await;
     let g = [35.0, 35.0, 0.0, 0.0, 0.0, 2.0];
     bridge.goal(goal(RigMode::Reach, g)).await;
     let tol = [1.0, 2.0, 0.1, 0.5];
@@ -180,15 +181,10 @@ async fn from_figure_9_start_the_disk_reaches_the_goal() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn planner_loss_holds_within_100_ms_and_a_new_planner_resumes() {
     let _turn = one_at_a_time().await;
-    let port = free_port();
-    let server = Server::start(port, &[], ServerConfig::default()).await;
-    let bridge = Bridge::start(
-        &[port],
-        SimConfig {
-            seed: 13,
-            ..SimConfig::default()
-        },
-    )
+    let (port, server, bridge) = planner_and_bridge(SimConfig {
+        seed: 13,
+        ..SimConfig::default()
+    })
     .await;
     bridge.goal(juggle_goal()).await;
     bridge.until(30.0, |l| l.impacts.len() >= 3).await;
@@ -247,8 +243,6 @@ async fn planner_loss_holds_within_100_ms_and_a_new_planner_resumes() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_burst_of_dropped_frames_does_not_lose_the_disk() {
     let _turn = one_at_a_time().await;
-    let port = free_port();
-    let server = Server::start(port, &[], ServerConfig::default()).await;
     let mut sim = SimConfig {
         seed: 14,
         ..SimConfig::default()
@@ -256,7 +250,7 @@ async fn a_burst_of_dropped_frames_does_not_lose_the_disk() {
     // Dark for 0.35 s in every 0.8 s from t = 4 to 12: bats fall in the dark.
     let starts: Vec<f64> = (0..10).map(|k| 4.0 + 0.8 * k as f64).collect();
     sim.camera.blackouts = starts.iter().map(|&t| [t, t + 0.35]).collect();
-    let bridge = Bridge::start(&[port], sim).await;
+    let (_, server, bridge) = planner_and_bridge(sim).await;
     bridge.goal(juggle_goal()).await;
     let l = bridge.until(40.0, |l| l.time > 13.0).await;
     bridge.stop().await;
@@ -282,15 +276,10 @@ async fn a_burst_of_dropped_frames_does_not_lose_the_disk() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn stop_goal_holds_and_bad_goals_change_nothing() {
     let _turn = one_at_a_time().await;
-    let port = free_port();
-    let server = Server::start(port, &[], ServerConfig::default()).await;
-    let bridge = Bridge::start(
-        &[port],
-        SimConfig {
-            seed: 15,
-            ..SimConfig::default()
-        },
-    )
+    let (_, server, bridge) = planner_and_bridge(SimConfig {
+        seed: 15,
+        ..SimConfig::default()
+    })
     .await;
     // Garbage and a NaN goal are refused by the bridge; it keeps no goal.
     ztimeout!(bridge.session.put("flatland/rig/sim/goal", vec![0xffu8; 9])).unwrap();
