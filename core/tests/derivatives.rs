@@ -35,16 +35,27 @@ proptest! {
         // meaningless there: skip those points (rare).
         let modes = |u: &[f64; 7]| forward(&p, &z0, &Controls::<f64, 3>::from_slice(u).unwrap()).ok().map(|f| f.impacts.map(|i| i.mode));
         let m0 = modes(&u);
+        // Central differences at h and h/2, combined by Richardson
+        // extrapolation (error O(h^4) instead of O(h^2)). Near the edge of
+        // the feasible region the map is steep (derivatives of 3e5): there
+        // the plain difference at h = 1e-6 is off by 4e-4 relative from its
+        // own truncation error while the dual-number value is right (found
+        // by CI; the case is in derivatives.proptest-regressions).
+        let h = 1e-6;
         for i in 0..7 {
-            let h = 1e-6;
-            let mut up = u;
-            up[i] += h;
-            let mut dn = u;
-            dn[i] -= h;
-            prop_assume!(modes(&up) == m0 && modes(&dn) == m0);
-            let (a, b) = (final_state(&p, &z0, &up).unwrap(), final_state(&p, &z0, &dn).unwrap());
+            let shifted = |d: f64| {
+                let mut v = u;
+                v[i] += d;
+                v
+            };
+            prop_assume!(modes(&shifted(h)) == m0 && modes(&shifted(-h)) == m0);
+            let diff = |h: f64| {
+                let (a, b) = (final_state(&p, &z0, &shifted(h)).unwrap(), final_state(&p, &z0, &shifted(-h)).unwrap());
+                core::array::from_fn::<f64, 6, _>(|k| (a[k] - b[k]) / (2.0 * h))
+            };
+            let (coarse, fine) = (diff(h), diff(h / 2.0));
             for k in 0..6 {
-                let numeric = (a[k] - b[k]) / (2.0 * h);
+                let numeric = (4.0 * fine[k] - coarse[k]) / 3.0;
                 let exact = fd.final_state.to_array()[k].eps[i];
                 prop_assert!((numeric - exact).abs() <= 1e-4 * (1.0 + exact.abs()), "d z{k} / d u{i}: {exact} vs {numeric}");
             }
