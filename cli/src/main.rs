@@ -13,6 +13,7 @@ mod args;
 mod bench;
 mod bench_load;
 mod bench_rtt;
+mod certs;
 mod figures;
 mod juggle;
 mod plan;
@@ -59,6 +60,8 @@ enum Command {
     /// The planner and a simulated bridge in one process over zenoh: a drop,
     /// a juggle, then the paper's Figure 9 goal.
     Demo(rig::DemoArgs),
+    /// Make a CA and node certificates for zenoh's mutual TLS (deploy/).
+    Certs(certs::CertsArgs),
 }
 
 /// How a subcommand failed: bad input (exit 2) or anything else (exit 1).
@@ -113,6 +116,7 @@ fn main() -> ExitCode {
         Command::Figures(a) => figures::run(a),
         Command::Plot(a) => rig::run_plot(a),
         Command::Demo(a) => rig::run_demo(a),
+        Command::Certs(a) => certs::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
