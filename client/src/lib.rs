@@ -4,7 +4,7 @@
 //! [`Planner::connect`] wraps an open zenoh session. [`Planner::plan`]
 //! sends a `flatland.v1.PlanRequest` and returns the `Plan`, or a typed
 //! [`ClientError`]: a timeout, no planner on the network, or the planner's
-//! own refusal with its code. Before its first query the client waits until
+//! own refusal with its code, or a denial by access control. Before its first query the client waits until
 //! a planner's liveliness token is visible; a query that gets no reply at
 //! all (a planner restarting, or dying mid-query) is sent again while the
 //! deadline allows, so with several planners on the key, losing one loses no
@@ -38,6 +38,14 @@ impl Default for ClientConfig {
     }
 }
 
+/// Consecutive prompt, empty answers (closed in under
+/// [`PROMPT_EMPTY`]) while planners are visible, taken as a denial.
+pub const DENIED_AFTER: u32 = 3;
+
+/// An empty answer closed sooner than this is "prompt": no planner was
+/// asked (a planner dying mid-query closes it after its link drops).
+const PROMPT_EMPTY: Duration = Duration::from_millis(50);
+
 /// Why a plan did not come back.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -56,6 +64,14 @@ pub enum ClientError {
         /// Its message.
         message: String,
     },
+    /// Planners are alive but queries on the key are closed at once with no
+    /// reply, again and again: the router's access control denies this
+    /// client the query (zenoh answers a denied query with an empty final
+    /// reply at once), or every planner drops it.
+    #[error(
+        "planners are alive but none answered {DENIED_AFTER} queries on {0}: access control denies this client the query"
+    )]
+    Denied(String),
     /// The reply could not be decoded.
     #[error("undecodable reply: {0}")]
     Decode(String),
@@ -141,6 +157,7 @@ impl Planner {
             self.wait_for_planner(timeout).await?;
             self.ready.store(true, Ordering::Relaxed);
         }
+        let mut prompt_empties = 0;
         loop {
             let left = end.saturating_duration_since(Instant::now());
             if left.is_zero() {
@@ -151,6 +168,7 @@ impl Planner {
                 req.deadline_us = left.as_micros().max(1) as u64;
             }
             let attempt = left.min(self.config.attempt_timeout);
+            let sent = Instant::now();
             if let Some(reply) = self.attempt(&req, attempt).await? {
                 return match reply.result {
                     Some(plan_reply::Result::Plan(p)) => Ok(p),
@@ -161,9 +179,19 @@ impl Planner {
                     None => Err(ClientError::Decode("empty PlanReply".into())),
                 };
             }
-            // No reply at all: the planner went away mid-query, or none is
-            // matching yet. Try again while time is left, checking first
-            // that some planner is still alive.
+            // No reply at all: the planner went away mid-query, none is
+            // matching yet, or the query is denied. Try again while time is
+            // left, checking first that some planner is still alive; a
+            // query closed at once, again and again, while planners are
+            // visible is a denial, said so now rather than at the deadline.
+            if sent.elapsed() < PROMPT_EMPTY && !self.planners().await?.is_empty() {
+                prompt_empties += 1;
+                if prompt_empties >= DENIED_AFTER {
+                    return Err(ClientError::Denied(self.plan_key.clone()));
+                }
+            } else {
+                prompt_empties = 0;
+            }
             self.ready.store(false, Ordering::Relaxed);
             tokio::time::sleep(Duration::from_millis(5)).await;
             let left = end.saturating_duration_since(Instant::now());

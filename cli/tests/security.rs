@@ -1,0 +1,540 @@
+//! The secure layout of deploy/workstation-rig/, as shipped: its router
+//! config (mutual TLS, user/password, access control) and its node configs,
+//! with only the paths, the port and the passwords replaced. Certificates
+//! come from `flatland certs`. Every session is on 127.0.0.1, multicast
+//! off, a free port per test, every await under a timeout.
+//!
+//! Each denial must be clear and fast: a node without the right
+//! certificate or password fails to open its session at once, with an
+//! error; a query the router denies is answered at once with no reply, which
+//! the client reports as a denial. Publications and subscriptions a router
+//! denies are dropped silently (zenoh tells no one); the tests show they
+//! never arrive while an allowed message sent after them does.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use flatland_client::{ClientConfig, ClientError, Planner};
+use flatland_proto as pb;
+use zenoh::Session;
+
+const NODES: &[&str] = &["router", "planner", "rig1", "rig2", "operator", "viewer"];
+
+fn deploy(file: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../deploy/workstation-rig")
+        .join(file)
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn password(user: &str) -> String {
+    format!("pw-{user}-7f3a")
+}
+
+/// A CA and every node's certificate in a fresh directory, and a second CA
+/// ("other/") whose certificates the router must refuse.
+struct Pki {
+    dir: PathBuf,
+}
+
+impl Pki {
+    fn new(tag: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("flatland-pki-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let d = dir.to_str().unwrap();
+        let mut args = vec!["certs", "--out", d];
+        args.extend(NODES);
+        assert!(common::flatland(&args, None).status.success());
+        let other = dir.join("other");
+        let o = other.to_str().unwrap();
+        assert!(
+            common::flatland(&["certs", "--out", o, "operator"], None)
+                .status
+                .success()
+        );
+        let users: String = NODES
+            .iter()
+            .map(|u| format!("{u}:{}\n", password(u)))
+            .collect();
+        std::fs::write(dir.join("users.txt"), users).unwrap();
+        Self { dir }
+    }
+
+    fn path(&self, file: &str) -> String {
+        self.dir.join(file).to_str().unwrap().to_string()
+    }
+}
+
+impl Drop for Pki {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn set(c: &mut zenoh::Config, key: &str, value: &str) {
+    c.insert_json5(key, value)
+        .unwrap_or_else(|e| panic!("{key} = {value}: {e}"));
+}
+
+fn quoted(s: &str) -> String {
+    serde_json::to_string(s).unwrap()
+}
+
+/// The router's shipped config on `port`, with the test's files.
+fn router_config(pki: &Pki, port: u16) -> zenoh::Config {
+    let mut c = zenoh::Config::from_file(deploy("router.json5")).unwrap();
+    set(
+        &mut c,
+        "listen/endpoints",
+        &format!("[\"tls/127.0.0.1:{port}\"]"),
+    );
+    for (k, f) in [
+        ("root_ca_certificate", "ca.pem"),
+        ("listen_certificate", "router.pem"),
+        ("listen_private_key", "router.key"),
+        ("connect_certificate", "router.pem"),
+        ("connect_private_key", "router.key"),
+    ] {
+        set(
+            &mut c,
+            &format!("transport/link/tls/{k}"),
+            &quoted(&pki.path(f)),
+        );
+    }
+    set(
+        &mut c,
+        "transport/auth/usrpwd/dictionary_file",
+        &quoted(&pki.path("users.txt")),
+    );
+    c
+}
+
+/// What a node presents: its shipped config, and which certificate,
+/// user and password it uses.
+struct Node<'a> {
+    file: &'a str,
+    cert: Option<&'a str>,
+    user: &'a str,
+    password: String,
+}
+
+impl<'a> Node<'a> {
+    /// The node as deployed: its own certificate, user and password.
+    fn proper(name: &'a str) -> Self {
+        Self {
+            file: name,
+            cert: Some(name),
+            user: name,
+            password: password(name),
+        }
+    }
+}
+
+fn node_config(pki: &Pki, port: u16, n: &Node) -> zenoh::Config {
+    let mut c = zenoh::Config::from_file(deploy(&format!("{}.json5", n.file))).unwrap();
+    set(
+        &mut c,
+        "connect/endpoints",
+        &format!("[\"tls/127.0.0.1:{port}\"]"),
+    );
+    set(
+        &mut c,
+        "transport/link/tls/root_ca_certificate",
+        &quoted(&pki.path("ca.pem")),
+    );
+    match n.cert {
+        Some(cert) => {
+            set(
+                &mut c,
+                "transport/link/tls/connect_certificate",
+                &quoted(&pki.path(&format!("{cert}.pem"))),
+            );
+            set(
+                &mut c,
+                "transport/link/tls/connect_private_key",
+                &quoted(&pki.path(&format!("{cert}.key"))),
+            );
+        }
+        None => {
+            set(&mut c, "transport/link/tls/connect_certificate", "null");
+            set(&mut c, "transport/link/tls/connect_private_key", "null");
+        }
+    }
+    set(&mut c, "transport/auth/usrpwd/user", &quoted(n.user));
+    set(
+        &mut c,
+        "transport/auth/usrpwd/password",
+        &quoted(&n.password),
+    );
+    c
+}
+
+async fn open(c: zenoh::Config) -> zenoh::Result<Session> {
+    tokio::time::timeout(Duration::from_secs(10), zenoh::open(c))
+        .await
+        .expect("zenoh::open hung")
+}
+
+/// The router, and the planning service connected to it as the "planner"
+/// node (the zenohd variant of the layout: the planner's own rules apply).
+struct Site {
+    pki: Pki,
+    port: u16,
+    router: Session,
+    planner: Session,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    served: Option<tokio::task::JoinHandle<()>>,
+}
+
+impl Site {
+    async fn start(tag: &str) -> Self {
+        let pki = Pki::new(tag);
+        let port = free_port();
+        let router = open(router_config(&pki, port)).await.unwrap();
+        let planner = open(node_config(&pki, port, &Node::proper("planner")))
+            .await
+            .unwrap();
+        let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+        let cfg = flatland_server::ServerConfig {
+            workers: 1,
+            ..Default::default()
+        };
+        let s = planner.clone();
+        let served = tokio::spawn(async move {
+            flatland_server::run(s, cfg, async {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap();
+        });
+        Self {
+            pki,
+            port,
+            router,
+            planner,
+            stop: Some(stop),
+            served: Some(served),
+        }
+    }
+
+    async fn node(&self, name: &str) -> Session {
+        open(node_config(&self.pki, self.port, &Node::proper(name)))
+            .await
+            .unwrap_or_else(|e| panic!("{name} cannot connect: {e}"))
+    }
+
+    async fn close(mut self, others: Vec<Session>) {
+        for s in others {
+            let _ = tokio::time::timeout(Duration::from_secs(5), s.close()).await;
+        }
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        if let Some(h) = self.served.take() {
+            tokio::time::timeout(Duration::from_secs(10), h)
+                .await
+                .unwrap()
+                .unwrap();
+        }
+        let _ = tokio::time::timeout(Duration::from_secs(5), self.planner.close()).await;
+        let _ = tokio::time::timeout(Duration::from_secs(5), self.router.close()).await;
+    }
+}
+
+fn request() -> pb::PlanRequest {
+    pb::PlanRequest {
+        bats: 1,
+        state: Some(pb::DiskState {
+            x: 15.0,
+            y: 60.0,
+            ..Default::default()
+        }),
+        goal: Some(pb::DiskState {
+            x: 35.0,
+            y: 35.0,
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn only_the_right_certificate_and_password_open_a_session() {
+    let site = Site::start("open").await;
+    // The proper operator connects and plans.
+    let ok = site.node("operator").await;
+    let plan = Planner::connect(ok.clone(), ClientConfig::default())
+        .plan(&request(), Duration::from_secs(5))
+        .await;
+    assert!(plan.is_ok(), "{plan:?}");
+    let cases = [
+        (
+            "no certificate",
+            Node {
+                cert: None,
+                ..Node::proper("operator")
+            },
+        ),
+        (
+            "a certificate from another CA",
+            Node {
+                cert: Some("other/operator"),
+                ..Node::proper("operator")
+            },
+        ),
+        (
+            "a wrong password",
+            Node {
+                password: "guess".into(),
+                ..Node::proper("operator")
+            },
+        ),
+        (
+            "another node's certificate with its own user name",
+            Node {
+                cert: Some("viewer"),
+                ..Node::proper("operator")
+            },
+        ),
+    ];
+    for (what, n) in cases {
+        let t = Instant::now();
+        let r = open(node_config(&site.pki, site.port, &n)).await;
+        let took = t.elapsed();
+        eprintln!(
+            "{what}: {:?} after {took:?}",
+            r.as_ref().err().map(ToString::to_string)
+        );
+        match r {
+            Err(e) => assert!(!e.to_string().is_empty()),
+            Ok(s) => {
+                // Mismatched certificate and user: the session opens (both
+                // are valid) but the node matches no subject, so the
+                // router's default deny leaves it nothing: not even a plan.
+                assert_eq!(what, "another node's certificate with its own user name");
+                let r = Planner::connect(s.clone(), ClientConfig::default())
+                    .plan(&request(), Duration::from_secs(2))
+                    .await;
+                assert!(r.is_err(), "{r:?}");
+                let _ = s.close().await;
+            }
+        }
+        assert!(took < Duration::from_secs(5), "{what}: {took:?}");
+    }
+    site.close(vec![ok]).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rig_may_not_query_the_planner_and_is_told_so_at_once() {
+    let site = Site::start("query").await;
+    let viewer = site.node("viewer").await;
+    let p = Planner::connect(viewer.clone(), ClientConfig::default())
+        .plan(&request(), Duration::from_secs(5))
+        .await;
+    assert!(p.is_ok(), "a viewer may plan: {p:?}");
+    let rig = site.node("rig1").await;
+    let t = Instant::now();
+    let r = Planner::connect(rig.clone(), ClientConfig::default())
+        .plan(&request(), Duration::from_secs(5))
+        .await;
+    let took = t.elapsed();
+    eprintln!("rig1 querying the planner: {r:?} after {took:?}");
+    assert!(matches!(r, Err(ClientError::Denied(_))), "{r:?}");
+    site.close(vec![viewer, rig]).await;
+}
+
+/// Subscribe to `key` on `s`, returning a channel of payloads.
+async fn listen(s: &Session, key: &str) -> tokio::sync::mpsc::UnboundedReceiver<Vec<u8>> {
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    s.declare_subscriber(key)
+        .callback(move |sample| {
+            let _ = tx.send(sample.payload().to_bytes().to_vec());
+        })
+        .background()
+        .await
+        .unwrap();
+    rx
+}
+
+/// Wait until `rx` holds `wanted`; fail if it first holds `forbidden`.
+async fn expect_only(
+    rx: &mut tokio::sync::mpsc::UnboundedReceiver<Vec<u8>>,
+    wanted: &[u8],
+    forbidden: &[u8],
+) {
+    let end = Instant::now() + Duration::from_secs(5);
+    loop {
+        let left = end.saturating_duration_since(Instant::now());
+        let got = tokio::time::timeout(left, rx.recv())
+            .await
+            .unwrap_or_else(|_| panic!("{:?} never arrived", String::from_utf8_lossy(wanted)))
+            .unwrap();
+        assert_ne!(got, forbidden, "a denied message arrived");
+        if got == wanted {
+            break;
+        }
+    }
+    // Anything still in flight behind it.
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    while let Ok(got) = rx.try_recv() {
+        assert_ne!(got, forbidden, "a denied message arrived");
+    }
+}
+
+/// Publish `payload` on `key` from `s` until `rx` sees it (the
+/// subscription may need a moment to reach the router), or fail; fail too
+/// if `rx` shows `forbidden` meanwhile.
+async fn put_until_seen(
+    s: &Session,
+    key: &str,
+    payload: &[u8],
+    rx: &mut tokio::sync::mpsc::UnboundedReceiver<Vec<u8>>,
+    forbidden: &[u8],
+) {
+    let end = Instant::now() + Duration::from_secs(5);
+    loop {
+        s.put(key, payload.to_vec()).await.unwrap();
+        if let Ok(Some(got)) = tokio::time::timeout(Duration::from_millis(100), rx.recv()).await {
+            assert_ne!(got, forbidden, "a denied message arrived");
+            if got == payload {
+                return;
+            }
+        }
+        assert!(
+            Instant::now() < end,
+            "{key}: an allowed message never arrived"
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn only_planners_publish_plans_and_a_rig_hears_only_its_own() {
+    let site = Site::start("plans").await;
+    let (rig1, rig2, operator) = (
+        site.node("rig1").await,
+        site.node("rig2").await,
+        site.node("operator").await,
+    );
+    let mut at_rig1 = listen(&rig1, "flatland/rig/rig1/plan").await;
+    let mut rig1_snooping = listen(&rig1, "flatland/rig/rig2/plan").await;
+    let mut at_rig2 = listen(&rig2, "flatland/rig/rig2/plan").await;
+    // The planner's plans reach each rig.
+    put_until_seen(
+        &site.planner,
+        "flatland/rig/rig1/plan",
+        b"planner-1",
+        &mut at_rig1,
+        b"-",
+    )
+    .await;
+    put_until_seen(
+        &site.planner,
+        "flatland/rig/rig2/plan",
+        b"planner-2",
+        &mut at_rig2,
+        b"-",
+    )
+    .await;
+    // An operator (allowed to plan and set goals) may not publish a plan.
+    operator
+        .put("flatland/rig/rig1/plan", b"forged".to_vec())
+        .await
+        .unwrap();
+    site.planner
+        .put("flatland/rig/rig1/plan", b"planner-3".to_vec())
+        .await
+        .unwrap();
+    expect_only(&mut at_rig1, b"planner-3", b"forged").await;
+    // rig1's subscription to rig2's plans gets nothing, while rig2 gets them.
+    site.planner
+        .put("flatland/rig/rig2/plan", b"planner-4".to_vec())
+        .await
+        .unwrap();
+    expect_only(&mut at_rig2, b"planner-4", b"").await;
+    assert!(
+        rig1_snooping.try_recv().is_err(),
+        "rig1 received rig2's plans"
+    );
+    site.close(vec![rig1, rig2, operator]).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn goals_and_estimates_only_where_allowed() {
+    let site = Site::start("goals").await;
+    let (rig1, rig2, operator, viewer) = (
+        site.node("rig1").await,
+        site.node("rig2").await,
+        site.node("operator").await,
+        site.node("viewer").await,
+    );
+    let mut goal1 = listen(&rig1, "flatland/rig/rig1/goal").await;
+    let mut goal2 = listen(&rig2, "flatland/rig/rig2/goal").await;
+    // The operator sets rig1's goal; a viewer may not.
+    put_until_seen(
+        &operator,
+        "flatland/rig/rig1/goal",
+        b"op-1",
+        &mut goal1,
+        b"-",
+    )
+    .await;
+    viewer
+        .put("flatland/rig/rig1/goal", b"viewer".to_vec())
+        .await
+        .unwrap();
+    operator
+        .put("flatland/rig/rig1/goal", b"op-2".to_vec())
+        .await
+        .unwrap();
+    expect_only(&mut goal1, b"op-2", b"viewer").await;
+    // The operator is not rig2's: its goal for rig2 never arrives, while
+    // a planner-side message on a key rig2 may hear shows rig2 listening.
+    operator
+        .put("flatland/rig/rig2/goal", b"op-rig2".to_vec())
+        .await
+        .unwrap();
+    let mut plan2 = listen(&rig2, "flatland/rig/rig2/plan").await;
+    put_until_seen(
+        &site.planner,
+        "flatland/rig/rig2/plan",
+        b"p",
+        &mut plan2,
+        b"-",
+    )
+    .await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert!(
+        goal2.try_recv().is_err(),
+        "rig2 took a goal from rig1's operator"
+    );
+    // A bridge publishes only its own estimates: rig1 posing as rig2 is
+    // dropped, its own estimate reaches the planners' side.
+    let mut estimates = listen(&site.planner, "flatland/rig/*/estimate").await;
+    rig1.put("flatland/rig/rig2/estimate", b"posing".to_vec())
+        .await
+        .unwrap();
+    put_until_seen(
+        &rig1,
+        "flatland/rig/rig1/estimate",
+        b"own",
+        &mut estimates,
+        b"posing",
+    )
+    .await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    while let Ok(got) = estimates.try_recv() {
+        assert_ne!(got, b"posing", "rig1 published as rig2");
+    }
+    site.close(vec![rig1, rig2, operator, viewer]).await;
+}
