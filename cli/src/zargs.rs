@@ -3,7 +3,8 @@
 //! `--mode`, `--connect`, `--listen`.
 //!
 //! Defaults, chosen so that one machine works with no configuration and
-//! nothing leaves it unasked: multicast scouting is off; `serve` listens on
+//! nothing leaves it unasked: multicast scouting is off; the link lease is
+//! 500 ms (a frozen peer is seen gone within about that); `serve` listens on
 //! tcp/127.0.0.1:7447 and every other command connects there. To span
 //! machines, pass `--listen tcp/0.0.0.0:7447` on the planner and
 //! `--connect tcp/<planner>:7447` elsewhere, or a zenoh config file
@@ -11,6 +12,15 @@
 
 use anyhow::{Context, bail};
 use clap::Args;
+
+/// The link lease, ms, when no config file is given: a silent peer (a
+/// frozen or unplugged machine) is declared gone after this long, and with
+/// it its liveliness token, so clients and bridges stop waiting on it.
+/// zenoh's default is 10 s; deploy/'s configs use the same 500 ms.
+pub const LEASE_MS: u64 = 500;
+
+/// Keep-alives sent per lease.
+pub const KEEP_ALIVE: u64 = 4;
 
 /// The default planner endpoint on one machine.
 pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
@@ -61,6 +71,12 @@ impl ZenohArgs {
                 .map_err(|e| anyhow::anyhow!("zenoh config {key} = {value}: {e}"))
         };
         if self.config.is_none() {
+            set(&mut c, "transport/link/tx/lease", &LEASE_MS.to_string())?;
+            set(
+                &mut c,
+                "transport/link/tx/keep_alive",
+                &KEEP_ALIVE.to_string(),
+            )?;
             set(
                 &mut c,
                 "scouting/multicast/enabled",

@@ -159,3 +159,91 @@ async fn a_query_survives_a_planner_killed_under_load() {
         "{seen_loss:?}"
     );
 }
+
+/// The pid's process stopped (SIGSTOP) or continued (SIGCONT).
+fn signal(pid: u32, sig: &str) {
+    let ok = Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "kill {sig} {pid}");
+}
+
+/// A planner that freezes (SIGSTOP: its links stay open, so only the
+/// lease can tell) is seen gone through liveliness within about the lease
+/// (500 ms, `flatland serve`'s default), and queries go to the other.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frozen_planner_is_seen_gone_within_the_lease() {
+    let ports: Vec<u16> = (0..2).map(|_| free_port()).collect();
+    let mut planners: Vec<Serve> = ports
+        .iter()
+        .map(|p| {
+            Serve(
+                Command::new(env!("CARGO_BIN_EXE_flatland"))
+                    .args([
+                        "serve",
+                        "--listen",
+                        &format!("tcp/127.0.0.1:{p}"),
+                        "--workers",
+                        "1",
+                    ])
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap(),
+            )
+        })
+        .collect();
+    let mut c = zenoh::Config::default();
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    c.insert_json5("transport/link/tx/lease", "500").unwrap();
+    let eps: Vec<String> = ports
+        .iter()
+        .map(|p| format!("\"tcp/127.0.0.1:{p}\""))
+        .collect();
+    c.insert_json5("connect/endpoints", &format!("[{}]", eps.join(",")))
+        .unwrap();
+    c.insert_json5("connect/timeout_ms", "10000").unwrap();
+    let session = tokio::time::timeout(Duration::from_secs(20), zenoh::open(c))
+        .await
+        .unwrap()
+        .unwrap();
+    let planner = Planner::connect(session.clone(), ClientConfig::default());
+    let t0 = Instant::now();
+    while planner.planners().await.unwrap().len() < 2 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "planners never came up"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let frozen = planners[0].0.id();
+    signal(frozen, "-STOP");
+    let stopped = Instant::now();
+    let mut seen = None;
+    while stopped.elapsed() < Duration::from_secs(15) {
+        if planner.planners().await.unwrap().len() == 1 {
+            seen = Some(stopped.elapsed());
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    eprintln!("frozen planner seen gone after {seen:?}");
+    // Queries are answered by the other planner.
+    for i in 0..20 {
+        let r = planner
+            .plan(&request(10.0 + f64::from(i)), Duration::from_secs(2))
+            .await;
+        assert!(r.is_ok(), "{r:?}");
+    }
+    signal(frozen, "-CONT");
+    planners[0].0.kill().unwrap();
+    let _ = session.close().await;
+    // Within three leases: zenoh's own default (10 s) would fail this.
+    assert!(
+        seen.is_some_and(|d| d < Duration::from_millis(1500)),
+        "{seen:?}"
+    );
+}
