@@ -10,8 +10,16 @@ use flatland_proto::{self as pb, MAX_PAYLOAD};
 use proptest::prelude::*;
 use prost::Message;
 
+/// CI's count, or `FLATLAND_FUZZ_CASES` for a long run.
+fn cases(default: u32) -> u32 {
+    std::env::var("FLATLAND_FUZZ_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(5000))]
+    #![proptest_config(ProptestConfig::with_cases(cases(5000)))]
     #[test]
     fn any_bytes_decode_or_refuse(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
         let _ = decode_estimate(&bytes);

@@ -240,6 +240,98 @@ async fn planner_loss_holds_within_100_ms_and_a_new_planner_resumes() {
     within_limits(&l);
 }
 
+/// Clients flooding the planner's queryable with three-bat requests (the
+/// most expensive it takes) as fast as it answers: the rig's loop plans on
+/// its own thread from a one-deep slot, so the juggle must settle as
+/// without the flood, and the bridge never holds for want of a plan.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_client_flooding_the_planner_does_not_starve_the_rig_loop() {
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+    use flatland_client::{ClientConfig, ClientError, Planner};
+    use flatland_proto as pb;
+
+    let _turn = one_at_a_time().await;
+    let (port, server, bridge) = planner_and_bridge(SimConfig {
+        seed: 11,
+        ..SimConfig::default()
+    })
+    .await;
+    let flood_session = ztimeout!(zenoh::open(zconfig(&[], &[port]))).unwrap();
+    let flooding = Arc::new(AtomicBool::new(true));
+    let (answered, refused) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
+    let mut flood = Vec::new();
+    for k in 0..8 {
+        let p = Planner::connect(flood_session.clone(), ClientConfig::default());
+        let (go, a, r) = (
+            Arc::clone(&flooding),
+            Arc::clone(&answered),
+            Arc::clone(&refused),
+        );
+        flood.push(tokio::spawn(async move {
+            let mut i = 0u32;
+            while go.load(Ordering::Relaxed) {
+                i += 1;
+                let req = pb::PlanRequest {
+                    bats: 3,
+                    state: Some(pb::DiskState {
+                        x: 40.0 + f64::from((i + k) % 7),
+                        y: 40.0,
+                        xd: 5.0,
+                        yd: 20.0,
+                        phid: 10.0,
+                        ..Default::default()
+                    }),
+                    goal: Some(pb::DiskState {
+                        x: 35.0,
+                        y: 35.0,
+                        phid: 2.0,
+                        ..Default::default()
+                    }),
+                    ..Default::default()
+                };
+                match p.plan(&req, Duration::from_secs(2)).await {
+                    Ok(_) => a.fetch_add(1, Ordering::Relaxed),
+                    Err(ClientError::Rejected { .. } | ClientError::Timeout) => {
+                        r.fetch_add(1, Ordering::Relaxed)
+                    }
+                    Err(e) => panic!("flood query: {e}"),
+                };
+            }
+        }));
+    }
+    bridge.goal(juggle_goal()).await;
+    let l = bridge.until(60.0, |l| l.apexes.len() >= 20).await;
+    flooding.store(false, Ordering::Relaxed);
+    let statuses = bridge.statuses.lock().unwrap().clone();
+    let report = bridge.stop().await;
+    for f in flood {
+        ztimeout!(f).unwrap();
+    }
+    let _ = flood_session.close().await;
+    server.stop().await;
+    let e = l.apex_errors(35.0, 35.0);
+    let (a, r) = (
+        answered.load(Ordering::Relaxed),
+        refused.load(Ordering::Relaxed),
+    );
+    eprintln!(
+        "flood: {a} three-bat plans answered, {r} refused or late, over {:.1} s; apex errors {e:.3?}; loop {report:?}",
+        l.time
+    );
+    assert!(a > 0, "the flood never reached the planner");
+    assert!(l.lost_at.is_none(), "{:?}", l.lost_why);
+    assert!(e.len() >= 20, "{} apexes", e.len());
+    let settled = e[..20].windows(5).position(|w| w.iter().all(|d| *d < 1.5));
+    assert!(settled.is_some(), "{e:?}");
+    let starved = statuses
+        .iter()
+        .filter(|s| s.faults.iter().any(|f| f.contains("no plan")))
+        .count();
+    assert_eq!(starved, 0, "the bridge held for want of a plan");
+    within_limits(&l);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_burst_of_dropped_frames_does_not_lose_the_disk() {
     let _turn = one_at_a_time().await;
