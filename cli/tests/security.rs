@@ -22,11 +22,26 @@ use flatland_client::{ClientConfig, ClientError, Planner};
 use flatland_proto as pb;
 use zenoh::Session;
 
-const NODES: &[&str] = &["router", "planner", "rig1", "rig2", "operator", "viewer"];
+const NODES: &[&str] = &[
+    "router",
+    "planner",
+    "rig1",
+    "rig2",
+    "operator",
+    "viewer",
+    "router-a",
+    "router-b",
+    "planner-a",
+    "planner-b",
+];
 
-fn deploy(file: &str) -> PathBuf {
+const LAYOUT2: &str = "workstation-rig";
+const LAYOUT3: &str = "two-sites";
+
+fn deploy(layout: &str, file: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../deploy/workstation-rig")
+        .join("../deploy")
+        .join(layout)
         .join(file)
 }
 
@@ -91,20 +106,30 @@ fn quoted(s: &str) -> String {
     serde_json::to_string(s).unwrap()
 }
 
-/// The router's shipped config on `port`, with the test's files.
-fn router_config(pki: &Pki, port: u16) -> zenoh::Config {
-    let mut c = zenoh::Config::from_file(deploy("router.json5")).unwrap();
+/// A router's shipped config (`layout`/`name`.json5) on `port`, with the
+/// test's files; dialling `connect` (another router's port) if given.
+fn router_config(
+    pki: &Pki,
+    layout: &str,
+    name: &str,
+    port: u16,
+    connect: Option<u16>,
+) -> zenoh::Config {
+    let mut c = zenoh::Config::from_file(deploy(layout, &format!("{name}.json5"))).unwrap();
     set(
         &mut c,
         "listen/endpoints",
         &format!("[\"tls/127.0.0.1:{port}\"]"),
     );
+    let eps = connect.map_or(String::new(), |p| format!("\"tls/127.0.0.1:{p}\""));
+    set(&mut c, "connect/endpoints", &format!("[{eps}]"));
+    let (pem, key) = (format!("{name}.pem"), format!("{name}.key"));
     for (k, f) in [
         ("root_ca_certificate", "ca.pem"),
-        ("listen_certificate", "router.pem"),
-        ("listen_private_key", "router.key"),
-        ("connect_certificate", "router.pem"),
-        ("connect_private_key", "router.key"),
+        ("listen_certificate", pem.as_str()),
+        ("listen_private_key", key.as_str()),
+        ("connect_certificate", pem.as_str()),
+        ("connect_private_key", key.as_str()),
     ] {
         set(
             &mut c,
@@ -117,12 +142,24 @@ fn router_config(pki: &Pki, port: u16) -> zenoh::Config {
         "transport/auth/usrpwd/dictionary_file",
         &quoted(&pki.path("users.txt")),
     );
+    // A router that dials another presents its own user and password.
+    if c.get_json("transport/auth/usrpwd/user")
+        .is_ok_and(|u| u != "null")
+    {
+        set(&mut c, "transport/auth/usrpwd/user", &quoted(name));
+        set(
+            &mut c,
+            "transport/auth/usrpwd/password",
+            &quoted(&password(name)),
+        );
+    }
     c
 }
 
 /// What a node presents: its shipped config, and which certificate,
 /// user and password it uses.
 struct Node<'a> {
+    layout: &'a str,
     file: &'a str,
     cert: Option<&'a str>,
     user: &'a str,
@@ -133,6 +170,7 @@ impl<'a> Node<'a> {
     /// The node as deployed: its own certificate, user and password.
     fn proper(name: &'a str) -> Self {
         Self {
+            layout: LAYOUT2,
             file: name,
             cert: Some(name),
             user: name,
@@ -142,7 +180,7 @@ impl<'a> Node<'a> {
 }
 
 fn node_config(pki: &Pki, port: u16, n: &Node) -> zenoh::Config {
-    let mut c = zenoh::Config::from_file(deploy(&format!("{}.json5", n.file))).unwrap();
+    let mut c = zenoh::Config::from_file(deploy(n.layout, &format!("{}.json5", n.file))).unwrap();
     set(
         &mut c,
         "connect/endpoints",
@@ -186,6 +224,26 @@ async fn open(c: zenoh::Config) -> zenoh::Result<Session> {
         .expect("zenoh::open hung")
 }
 
+/// The planning service on `session` until the sender fires.
+fn serve(
+    session: &Session,
+    cfg: flatland_server::ServerConfig,
+) -> (
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<()>,
+) {
+    let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+    let s = session.clone();
+    let served = tokio::spawn(async move {
+        flatland_server::run(s, cfg, async {
+            let _ = rx.await;
+        })
+        .await
+        .unwrap();
+    });
+    (stop, served)
+}
+
 /// The router, and the planning service connected to it as the "planner"
 /// node (the zenohd variant of the layout: the planner's own rules apply).
 struct Site {
@@ -201,23 +259,17 @@ impl Site {
     async fn start(tag: &str) -> Self {
         let pki = Pki::new(tag);
         let port = free_port();
-        let router = open(router_config(&pki, port)).await.unwrap();
+        let router = open(router_config(&pki, LAYOUT2, "router", port, None))
+            .await
+            .unwrap();
         let planner = open(node_config(&pki, port, &Node::proper("planner")))
             .await
             .unwrap();
-        let (stop, rx) = tokio::sync::oneshot::channel::<()>();
         let cfg = flatland_server::ServerConfig {
             workers: 1,
             ..Default::default()
         };
-        let s = planner.clone();
-        let served = tokio::spawn(async move {
-            flatland_server::run(s, cfg, async {
-                let _ = rx.await;
-            })
-            .await
-            .unwrap();
-        });
+        let (stop, served) = serve(&planner, cfg);
         Self {
             pki,
             port,
@@ -537,4 +589,113 @@ async fn goals_and_estimates_only_where_allowed() {
         assert_ne!(got, b"posing", "rig1 published as rig2");
     }
     site.close(vec![rig1, rig2, operator, viewer]).await;
+}
+
+/// deploy/two-sites as shipped: router-a (rig1) dials router-b (planner-b,
+/// the operator and a viewer). Plans, goals and estimates cross between
+/// the sites where allowed, and each router keeps its own nodes' rules.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_sites_carry_what_is_allowed_and_nothing_else() {
+    #[derive(serde::Deserialize)]
+    struct ServiceFile {
+        server: flatland_server::ServerConfig,
+    }
+    let pki = Pki::new("sites");
+    let (pa, pb) = (free_port(), free_port());
+    let router_b = open(router_config(&pki, LAYOUT3, "router-b", pb, None))
+        .await
+        .unwrap();
+    let router_a = open(router_config(&pki, LAYOUT3, "router-a", pa, Some(pb)))
+        .await
+        .unwrap();
+    let node = |name: &'static str, port: u16| {
+        let c = node_config(
+            &pki,
+            port,
+            &Node {
+                layout: LAYOUT3,
+                ..Node::proper(name)
+            },
+        );
+        async move { open(c).await.unwrap_or_else(|e| panic!("{name}: {e}")) }
+    };
+    let planner_b = node("planner-b", pb).await;
+    let text = std::fs::read_to_string(deploy(LAYOUT3, "planner-b.toml")).unwrap();
+    let mut cfg = toml::from_str::<ServiceFile>(&text).unwrap().server;
+    assert!(!cfg.rig.enabled, "planner-b must not run rig loops");
+    cfg.workers = 1;
+    let (stop, served) = serve(&planner_b, cfg);
+    let (rig1, operator, viewer) = (
+        node("rig1", pa).await,
+        node("operator", pb).await,
+        node("viewer", pb).await,
+    );
+
+    // The operator at site B plans (planner-b answers).
+    let plan = Planner::connect(operator.clone(), ClientConfig::default())
+        .plan(&request(), Duration::from_secs(5))
+        .await;
+    assert!(plan.is_ok(), "{plan:?}");
+    // Its goal for rig1 crosses to site A; a viewer's does not.
+    let mut goal1 = listen(&rig1, "flatland/rig/rig1/goal").await;
+    put_until_seen(
+        &operator,
+        "flatland/rig/rig1/goal",
+        b"op-1",
+        &mut goal1,
+        b"-",
+    )
+    .await;
+    viewer
+        .put("flatland/rig/rig1/goal", b"viewer".to_vec())
+        .await
+        .unwrap();
+    operator
+        .put("flatland/rig/rig1/goal", b"op-2".to_vec())
+        .await
+        .unwrap();
+    expect_only(&mut goal1, b"op-2", b"viewer").await;
+    // rig1's estimates reach the planner at site B; planner-b's plans for
+    // rig1 reach it at site A; the operator's forged plan does not.
+    let mut estimates = listen(&planner_b, "flatland/rig/*/estimate").await;
+    put_until_seen(
+        &rig1,
+        "flatland/rig/rig1/estimate",
+        b"est",
+        &mut estimates,
+        b"-",
+    )
+    .await;
+    let mut plans = listen(&rig1, "flatland/rig/rig1/plan").await;
+    put_until_seen(
+        &planner_b,
+        "flatland/rig/rig1/plan",
+        b"plan-1",
+        &mut plans,
+        b"-",
+    )
+    .await;
+    operator
+        .put("flatland/rig/rig1/plan", b"forged".to_vec())
+        .await
+        .unwrap();
+    planner_b
+        .put("flatland/rig/rig1/plan", b"plan-2".to_vec())
+        .await
+        .unwrap();
+    expect_only(&mut plans, b"plan-2", b"forged").await;
+    // rig1 may not query the planner, across sites too, and is told so.
+    let r = Planner::connect(rig1.clone(), ClientConfig::default())
+        .plan(&request(), Duration::from_secs(5))
+        .await;
+    assert!(matches!(r, Err(ClientError::Denied(_))), "{r:?}");
+
+    let _ = stop.send(());
+    tokio::time::timeout(Duration::from_secs(10), served)
+        .await
+        .unwrap()
+        .unwrap();
+    for s in [rig1, operator, viewer, planner_b, router_a, router_b] {
+        let _ = tokio::time::timeout(Duration::from_secs(5), s.close()).await;
+    }
 }
