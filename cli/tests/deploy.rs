@@ -92,6 +92,7 @@ fn every_toml_parses_and_the_one_machine_file_is_the_defaults() {
                 toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
             b.bridge.validate().unwrap();
             assert_eq!(b.bridge.rig, "rig1");
+            assert!(b.udp.camera_listen.ip().is_loopback(), "{}", p.display());
         } else {
             let s: ServiceFile =
                 toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
