@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::Args;
 use flatland_bridge::{BridgeConfig, LoopReport, SimConfig, SimRig, UdpRig, UdpRigConfig};
 use flatland_core::DiskState;
-use flatland_proto::{self as pb, RigGoal, RigMode, RigStatus};
+use flatland_proto::{self as pb, BatterState, RigGoal, RigMode, RigStatus};
 use flatland_server::ServerConfig;
 use prost::Message;
 use serde::{Deserialize, Serialize};
@@ -148,6 +148,10 @@ pub struct GoalArgs {
     /// Key prefix.
     #[arg(long, default_value = "flatland")]
     pub prefix: String,
+    /// Wait this long, s, for the rig's status to show the goal taken;
+    /// 0: send and do not wait.
+    #[arg(long, default_value_t = 2.0)]
+    pub wait: f64,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -204,21 +208,81 @@ pub fn run_goal(a: &GoalArgs) -> Result<(), Failure> {
         .zenoh
         .to_config(Role::Connect)
         .map_err(|e| Failure::Input(format!("{e:#}")))?;
+    if !(a.wait.is_finite() && (0.0..=60.0).contains(&a.wait)) {
+        return Err(Failure::Input("--wait must be 0..=60 s".into()));
+    }
     let key = format!("{}/rig/{}/goal", a.prefix, a.rig);
+    let status_key = format!("{}/rig/{}/status", a.prefix, a.rig);
     let rt = crate::runtime()?;
     rt.block_on(async move {
         let session = zenoh::open(zc)
             .await
             .map_err(|e| Failure::Other(anyhow::anyhow!("opening zenoh session: {e}")))?;
+        // The bridge reports the sequence of the goal it holds in every
+        // status (50 Hz): that is the acknowledgement.
+        let (tx, mut rx) = tokio::sync::mpsc::channel::<RigStatus>(64);
+        let sub = session
+            .declare_subscriber(&status_key)
+            .callback(move |sample| {
+                if let Ok(st) = RigStatus::decode(&*sample.payload().to_bytes()) {
+                    let _ = tx.try_send(st);
+                }
+            })
+            .await
+            .map_err(|e| Failure::Other(anyhow::anyhow!("subscribe {status_key}: {e}")))?;
+        let wait = Duration::from_secs_f64(a.wait);
+        let end = tokio::time::Instant::now() + wait;
+        let mut sent_at = tokio::time::Instant::now();
+        let mut acked = None;
+        let mut heard = false;
         session
             .put(&key, msg.encode_to_vec())
             .await
             .map_err(|e| Failure::Other(anyhow::anyhow!("put {key}: {e}")))?;
-        // Give the put time to leave before the session closes.
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        println!("goal {} sent to {key}", a.rig_mode);
+        while a.wait > 0.0 && acked.is_none() {
+            let Ok(Some(st)) = tokio::time::timeout_at(end, rx.recv()).await else {
+                break;
+            };
+            heard = true;
+            if st.goal_sequence == seq {
+                acked = Some(st);
+            } else if sent_at.elapsed() > Duration::from_millis(250) {
+                // The bridge may have come up after the first put.
+                sent_at = tokio::time::Instant::now();
+                let _ = session.put(&key, msg.encode_to_vec()).await;
+            }
+        }
+        if a.wait == 0.0 {
+            // Give the put time to leave before the session closes.
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+        let _ = sub.undeclare().await;
         let _ = session.close().await;
-        Ok(())
+        match (a.wait == 0.0, acked, heard) {
+            (true, _, _) => {
+                println!("goal {} sent to {key}", a.rig_mode);
+                Ok(())
+            }
+            (false, Some(st), _) => {
+                let phase = BatterState::try_from(st.batter)
+                    .map_or("?".into(), |b| b.as_str_name().to_string());
+                println!(
+                    "goal {} taken by rig {} (batter {phase}, bats {})",
+                    a.rig_mode, a.rig, st.bats
+                );
+                Ok(())
+            }
+            (false, None, true) => Err(Failure::Other(anyhow::anyhow!(
+                "rig {} is running but did not take goal {seq} within {} s: access control denies this node goals for it",
+                a.rig,
+                a.wait
+            ))),
+            (false, None, false) => Err(Failure::Other(anyhow::anyhow!(
+                "no status from rig {} within {} s: its bridge is not running, or access control denies this node its status (the goal may not have been taken)",
+                a.rig,
+                a.wait
+            ))),
+        }
     })
 }
 

@@ -15,6 +15,7 @@ fn bad_goals_and_bridge_flags_are_input_errors() {
         &["goal", "reach", "--goal", "35,35"][..],
         &["goal", "juggle", "--goal", "nan,35"][..],
         &["goal", "juggle", "--goal", "35,35", "--weights", "1,2"][..],
+        &["goal", "juggle", "--goal", "35,35", "--wait", "-1"][..],
         &["bridge"][..],
         &["bridge", "--sim", "--rig", "a/b"][..],
         &["bridge", "--sim", "--state", "1,1,0,0,0,0"][..],
@@ -27,6 +28,40 @@ fn bad_goals_and_bridge_flags_are_input_errors() {
             "{args:?}: {err}"
         );
     }
+}
+
+/// `flatland goal` waits for the rig's status to show the goal taken, and
+/// says so; with no such rig it says that instead of claiming success.
+#[test]
+fn goal_is_acknowledged_by_the_bridge_or_reported_untaken() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let mut bridge = std::process::Command::new(env!("CARGO_BIN_EXE_flatland"))
+        .args(["bridge", "--sim", "--listen", &ep])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let out = flatland(
+        &[
+            "goal", "juggle", "--goal", "35,35", "-e", &ep, "--wait", "10",
+        ],
+        None,
+    );
+    let other = flatland(
+        &["goal", "stop", "--rig", "other", "-e", &ep, "--wait", "0.5"],
+        None,
+    );
+    let _ = bridge.kill();
+    let _ = bridge.wait();
+    assert_eq!(out.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("taken by rig sim"));
+    assert_eq!(other.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&other.stderr).contains("no status from rig other"));
 }
 
 #[test]
