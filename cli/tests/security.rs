@@ -699,3 +699,73 @@ async fn two_sites_carry_what_is_allowed_and_nothing_else() {
         let _ = tokio::time::timeout(Duration::from_secs(5), s.close()).await;
     }
 }
+
+/// The whole loop through layout 2's router as shipped: the planner as a
+/// client (its rules), the real bridge on a simulated rig as rig1 (its
+/// declared publishers send only to subscribers the router lets it see),
+/// the goal from the operator. The disk must be batted under plans.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_rig_juggles_through_the_secure_router() {
+    use flatland_bridge::{BridgeConfig, SimConfig, SimRig};
+    use prost::Message;
+
+    let site = Site::start("juggle").await;
+    let (rig1, operator) = (site.node("rig1").await, site.node("operator").await);
+    let sim = SimRig::new(SimConfig {
+        seed: 11,
+        ..SimConfig::default()
+    })
+    .unwrap();
+    let log = sim.log();
+    let cfg = BridgeConfig {
+        rig: "rig1".into(),
+        ..BridgeConfig::default()
+    };
+    let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+    let s = rig1.clone();
+    let bridge = tokio::spawn(async move {
+        flatland_bridge::run(s, cfg, sim, async {
+            let _ = rx.await;
+        })
+        .await
+        .unwrap()
+    });
+    let goal = pb::RigGoal {
+        sequence: 1,
+        mode: pb::RigMode::Juggle as i32,
+        goal: Some(pb::DiskState {
+            x: 35.0,
+            y: 35.0,
+            ..Default::default()
+        }),
+        weights: vec![],
+    };
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    operator
+        .put("flatland/rig/rig1/goal", goal.encode_to_vec())
+        .await
+        .unwrap();
+    let t0 = Instant::now();
+    let l = loop {
+        let l = log.lock().unwrap().clone();
+        if l.impacts.len() >= 4 || l.lost_at.is_some() || t0.elapsed() > Duration::from_secs(30) {
+            break l;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    let _ = stop.send(());
+    let report = tokio::time::timeout(Duration::from_secs(10), bridge)
+        .await
+        .unwrap()
+        .unwrap();
+    eprintln!(
+        "through the secure router: {} bats, {} plans applied, estimate -> plan arrival {:?}",
+        l.impacts.len(),
+        report.plans_applied,
+        report.estimate_to_plan_arrival_us
+    );
+    assert!(l.lost_at.is_none(), "{:?}", l.lost_why);
+    assert!(l.impacts.len() >= 4, "{} bats", l.impacts.len());
+    assert!(report.plans_applied > 10, "{report:?}");
+    site.close(vec![rig1, operator]).await;
+}
