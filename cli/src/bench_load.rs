@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use flatland_client::{ClientConfig, ClientError, Planner};
+use flatland_client::{ClientConfig, Planner};
 use flatland_core::plan::benchset;
 use flatland_proto as pb;
 use serde::Serialize;
@@ -222,13 +222,7 @@ async fn load(
                         }
                     }
                     Err(e) => {
-                        let key = match e {
-                            ClientError::Rejected { code, .. } => code.as_str_name().to_string(),
-                            ClientError::Timeout => "TIMEOUT".into(),
-                            ClientError::NoPlanner(_) => "NO_PLANNER".into(),
-                            ClientError::Decode(_) => "DECODE".into(),
-                            _ => "ZENOH".into(),
-                        };
+                        let key = crate::remote::code_name(&e).to_string();
                         if let Ok(mut m) = errors.lock() {
                             *m.entry(key).or_default() += 1;
                         }

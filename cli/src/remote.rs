@@ -130,6 +130,7 @@ pub fn code_name(e: &ClientError) -> &'static str {
         ClientError::Rejected { code, .. } => code.as_str_name(),
         ClientError::Timeout => "TIMEOUT",
         ClientError::NoPlanner(_) => "NO_PLANNER",
+        ClientError::Denied(_) => "DENIED",
         ClientError::Decode(_) => "BAD_REPLY",
         ClientError::Zenoh(_) => "ZENOH",
         _ => "INTERNAL",
