@@ -4,6 +4,10 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
+use common::free_port;
+
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -19,14 +23,6 @@ impl Drop for Serve {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 fn request(x: f64) -> pb::PlanRequest {
@@ -46,10 +42,15 @@ fn request(x: f64) -> pb::PlanRequest {
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn a_query_survives_a_planner_killed_under_load() {
-    let ports: Vec<u16> = (0..3).map(|_| free_port()).collect();
-    let mut planners: Vec<Serve> = ports
+/// `n` `flatland serve` processes on free ports, one worker each, and a
+/// client session connected to all of them (with link lease `lease_ms`,
+/// or zenoh's default), returned once it sees all `n` planners alive.
+async fn planners_and_client(
+    n: usize,
+    lease_ms: Option<u64>,
+) -> (Vec<Serve>, zenoh::Session, Planner) {
+    let ports: Vec<u16> = (0..n).map(|_| free_port()).collect();
+    let planners: Vec<Serve> = ports
         .iter()
         .map(|p| {
             Serve(
@@ -71,6 +72,10 @@ async fn a_query_survives_a_planner_killed_under_load() {
     let mut c = zenoh::Config::default();
     c.insert_json5("scouting/multicast/enabled", "false")
         .unwrap();
+    if let Some(ms) = lease_ms {
+        c.insert_json5("transport/link/tx/lease", &ms.to_string())
+            .unwrap();
+    }
     let eps: Vec<String> = ports
         .iter()
         .map(|p| format!("\"tcp/127.0.0.1:{p}\""))
@@ -83,15 +88,20 @@ async fn a_query_survives_a_planner_killed_under_load() {
         .unwrap()
         .unwrap();
     let planner = Planner::connect(session.clone(), ClientConfig::default());
-    // All three up.
     let t0 = Instant::now();
-    while planner.planners().await.unwrap().len() < 3 {
+    while planner.planners().await.unwrap().len() < n {
         assert!(
             t0.elapsed() < Duration::from_secs(20),
             "planners never came up"
         );
-        tokio::time::sleep(Duration::from_millis(100)).await;
+        tokio::time::sleep(Duration::from_millis(50)).await;
     }
+    (planners, session, planner)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_query_survives_a_planner_killed_under_load() {
+    let (mut planners, session, planner) = planners_and_client(3, None).await;
     let answered = Arc::new(AtomicU64::new(0));
     let failed = Arc::new(AtomicU64::new(0));
     let worst = Arc::new(AtomicU64::new(0));
@@ -175,50 +185,7 @@ fn signal(pid: u32, sig: &str) {
 /// (500 ms, `flatland serve`'s default), and queries go to the other.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frozen_planner_is_seen_gone_within_the_lease() {
-    let ports: Vec<u16> = (0..2).map(|_| free_port()).collect();
-    let mut planners: Vec<Serve> = ports
-        .iter()
-        .map(|p| {
-            Serve(
-                Command::new(env!("CARGO_BIN_EXE_flatland"))
-                    .args([
-                        "serve",
-                        "--listen",
-                        &format!("tcp/127.0.0.1:{p}"),
-                        "--workers",
-                        "1",
-                    ])
-                    .stdout(Stdio::null())
-                    .stderr(Stdio::null())
-                    .spawn()
-                    .unwrap(),
-            )
-        })
-        .collect();
-    let mut c = zenoh::Config::default();
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    c.insert_json5("transport/link/tx/lease", "500").unwrap();
-    let eps: Vec<String> = ports
-        .iter()
-        .map(|p| format!("\"tcp/127.0.0.1:{p}\""))
-        .collect();
-    c.insert_json5("connect/endpoints", &format!("[{}]", eps.join(",")))
-        .unwrap();
-    c.insert_json5("connect/timeout_ms", "10000").unwrap();
-    let session = tokio::time::timeout(Duration::from_secs(20), zenoh::open(c))
-        .await
-        .unwrap()
-        .unwrap();
-    let planner = Planner::connect(session.clone(), ClientConfig::default());
-    let t0 = Instant::now();
-    while planner.planners().await.unwrap().len() < 2 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "planners never came up"
-        );
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    let (mut planners, session, planner) = planners_and_client(2, Some(500)).await;
     let frozen = planners[0].0.id();
     signal(frozen, "-STOP");
     let stopped = Instant::now();

@@ -34,11 +34,7 @@ fn bad_goals_and_bridge_flags_are_input_errors() {
 /// says so; with no such rig it says that instead of claiming success.
 #[test]
 fn goal_is_acknowledged_by_the_bridge_or_reported_untaken() {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = common::free_port();
     let ep = format!("tcp/127.0.0.1:{port}");
     let mut bridge = std::process::Command::new(env!("CARGO_BIN_EXE_flatland"))
         .args(["bridge", "--sim", "--listen", &ep])

@@ -15,6 +15,8 @@
 
 mod common;
 
+use common::free_port;
+
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -43,14 +45,6 @@ fn deploy(layout: &str, file: &str) -> PathBuf {
         .join("../deploy")
         .join(layout)
         .join(file)
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 fn password(user: &str) -> String {
@@ -521,6 +515,25 @@ async fn only_planners_publish_plans_and_a_rig_hears_only_its_own() {
     site.close(vec![rig1, rig2, operator]).await;
 }
 
+/// The operator's goals for rig1 reach `goal1` (rig1's subscription); a
+/// viewer's, sent between two of the operator's, never does.
+async fn operator_not_viewer_sets_rig1s_goal(
+    operator: &Session,
+    viewer: &Session,
+    goal1: &mut tokio::sync::mpsc::UnboundedReceiver<Vec<u8>>,
+) {
+    put_until_seen(operator, "flatland/rig/rig1/goal", b"op-1", goal1, b"-").await;
+    viewer
+        .put("flatland/rig/rig1/goal", b"viewer".to_vec())
+        .await
+        .unwrap();
+    operator
+        .put("flatland/rig/rig1/goal", b"op-2".to_vec())
+        .await
+        .unwrap();
+    expect_only(goal1, b"op-2", b"viewer").await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn goals_and_estimates_only_where_allowed() {
     let site = Site::start("goals").await;
@@ -533,23 +546,7 @@ async fn goals_and_estimates_only_where_allowed() {
     let mut goal1 = listen(&rig1, "flatland/rig/rig1/goal").await;
     let mut goal2 = listen(&rig2, "flatland/rig/rig2/goal").await;
     // The operator sets rig1's goal; a viewer may not.
-    put_until_seen(
-        &operator,
-        "flatland/rig/rig1/goal",
-        b"op-1",
-        &mut goal1,
-        b"-",
-    )
-    .await;
-    viewer
-        .put("flatland/rig/rig1/goal", b"viewer".to_vec())
-        .await
-        .unwrap();
-    operator
-        .put("flatland/rig/rig1/goal", b"op-2".to_vec())
-        .await
-        .unwrap();
-    expect_only(&mut goal1, b"op-2", b"viewer").await;
+    operator_not_viewer_sets_rig1s_goal(&operator, &viewer, &mut goal1).await;
     // The operator is not rig2's: its goal for rig2 never arrives, while
     // a planner-side message on a key rig2 may hear shows rig2 listening.
     operator
@@ -638,23 +635,7 @@ async fn two_sites_carry_what_is_allowed_and_nothing_else() {
     assert!(plan.is_ok(), "{plan:?}");
     // Its goal for rig1 crosses to site A; a viewer's does not.
     let mut goal1 = listen(&rig1, "flatland/rig/rig1/goal").await;
-    put_until_seen(
-        &operator,
-        "flatland/rig/rig1/goal",
-        b"op-1",
-        &mut goal1,
-        b"-",
-    )
-    .await;
-    viewer
-        .put("flatland/rig/rig1/goal", b"viewer".to_vec())
-        .await
-        .unwrap();
-    operator
-        .put("flatland/rig/rig1/goal", b"op-2".to_vec())
-        .await
-        .unwrap();
-    expect_only(&mut goal1, b"op-2", b"viewer").await;
+    operator_not_viewer_sets_rig1s_goal(&operator, &viewer, &mut goal1).await;
     // rig1's estimates reach the planner at site B; planner-b's plans for
     // rig1 reach it at site A; the operator's forged plan does not.
     let mut estimates = listen(&planner_b, "flatland/rig/*/estimate").await;

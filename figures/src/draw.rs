@@ -36,6 +36,37 @@ pub(crate) fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTran
         .map_err(e)
 }
 
+/// A chart of the table plane: x and y in cm, labelled, no minor grid.
+pub(crate) fn table_chart<'a, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, Shift>,
+    title: &str,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+) -> Result<
+    ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    String,
+> {
+    let mut c = ChartBuilder::on(root)
+        .caption(title, (FONT, 20))
+        .margin(10)
+        .x_label_area_size(45)
+        .y_label_area_size(55)
+        .build_cartesian_2d(x, y)
+        .map_err(e)?;
+    c.configure_mesh()
+        .x_desc("x (cm)")
+        .y_desc("y (cm)")
+        .label_style((FONT, 14))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(e)?;
+    Ok(c)
+}
+
 /// Register the embedded font once (plotters keeps a global table).
 pub fn fonts() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -212,20 +243,7 @@ fn plane<DB: DrawingBackend>(
     goal: (f64, f64),
     every: f64,
 ) -> Result<(), String> {
-    let mut c = ChartBuilder::on(root)
-        .caption(title, (FONT, 20))
-        .margin(10)
-        .x_label_area_size(45)
-        .y_label_area_size(55)
-        .build_cartesian_2d(-5.0..80.0, -10.0..75.0)
-        .map_err(e)?;
-    c.configure_mesh()
-        .x_desc("x (cm)")
-        .y_desc("y (cm)")
-        .label_style((FONT, 14))
-        .light_line_style(WHITE.mix(0.0))
-        .draw()
-        .map_err(e)?;
+    let mut c = table_chart(root, title, -5.0..80.0, -10.0..75.0)?;
     let blue = RGBColor(31, 119, 180);
     c.draw_series(LineSeries::new(
         path.z.iter().map(|z| (z.x, z.y)),

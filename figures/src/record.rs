@@ -7,7 +7,7 @@ use std::path::{Path as FsPath, PathBuf};
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::draw::{DrawError, legend};
+use crate::draw::{DrawError, legend, table_chart};
 use crate::{FONT, e};
 
 /// One line of a record.
@@ -137,20 +137,12 @@ fn run_path<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     lines: &[Line],
 ) -> Result<(), String> {
-    let mut c = ChartBuilder::on(root)
-        .caption("Recorded run: the disk's true path", (FONT, 20))
-        .margin(10)
-        .x_label_area_size(45)
-        .y_label_area_size(55)
-        .build_cartesian_2d(-5.0..90.0, -10.0..85.0)
-        .map_err(e)?;
-    c.configure_mesh()
-        .x_desc("x (cm)")
-        .y_desc("y (cm)")
-        .label_style((FONT, 14))
-        .light_line_style(WHITE.mix(0.0))
-        .draw()
-        .map_err(e)?;
+    let mut c = table_chart(
+        root,
+        "Recorded run: the disk's true path",
+        -5.0..90.0,
+        -10.0..85.0,
+    )?;
     let blue = RGBColor(31, 119, 180);
     let pts: Vec<(f64, f64)> = lines
         .iter()

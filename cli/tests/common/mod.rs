@@ -35,3 +35,12 @@ pub fn flatland(args: &[&str], stdin: Option<&str>) -> Output {
     );
     out
 }
+
+/// A TCP port free on 127.0.0.1 now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
