@@ -286,6 +286,7 @@ pub fn flags_request(a: &PlanArgs) -> Result<JsonRequest, String> {
     let warm = match &a.warm {
         None => None,
         Some(w) => Some(WarmStart {
+            events: Vec::new(),
             controls: args::numbers(w, "--warm").map_err(|e| e.to_string())?,
             elapsed: a.warm_elapsed,
             objective: a.warm_objective,

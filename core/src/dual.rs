@@ -202,4 +202,18 @@ impl<const M: usize> Real for Dual<M> {
     fn is_finite(self) -> bool {
         self.re.is_finite() && self.eps.iter().all(|e| e.is_finite())
     }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        let (s, c) = self.re.sin_cos();
+        (
+            Self {
+                re: s,
+                eps: self.scale(c),
+            },
+            Self {
+                re: c,
+                eps: self.scale(-s),
+            },
+        )
+    }
 }

@@ -22,6 +22,7 @@
 //! ```
 
 pub mod dual;
+pub mod hopper;
 pub mod impact;
 pub mod limits;
 pub mod model;

@@ -42,6 +42,11 @@ impl Weights {
     pub const ONE_BAT: Weights = Weights([4.0, 4.0, 0.0, 0.5, 0.5, 0.0]);
     /// Three-bat to a full state (section 5.3).
     pub const THREE_BAT: Weights = Weights([4.0, 4.0, 400.0, 0.5, 0.5, 0.5]);
+    /// The hopper, N hops: apex x, height and forward speed (DESIGN.md).
+    pub const HOPS: Weights = Weights([4.0, 4.0, 0.0, 1.0, 0.0, 0.0]);
+    /// The hopper, one hop: apex height and forward speed, the two things
+    /// Raibert's hoppers regulate (two controls, two targets).
+    pub const ONE_HOP: Weights = Weights([0.0, 4.0, 0.0, 1.0, 0.0, 0.0]);
 
     /// Validate c1..c6 (each finite and >= 0).
     ///

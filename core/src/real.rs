@@ -45,6 +45,9 @@ pub trait Real:
     fn recip(self) -> Self;
     /// True when the value and every derivative are finite.
     fn is_finite(self) -> bool;
+    /// Sine and cosine (the hopper's leg and body angles; the disk model
+    /// needs no trig).
+    fn sin_cos(self) -> (Self, Self);
 }
 
 impl Real for f64 {
@@ -67,5 +70,9 @@ impl Real for f64 {
     #[inline(always)]
     fn is_finite(self) -> bool {
         f64::is_finite(self)
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        f64::sin_cos(self)
     }
 }

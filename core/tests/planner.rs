@@ -111,6 +111,7 @@ fn bad_requests_get_typed_errors() {
     assert_eq!(plan(&r), Err(PlanError::InvalidBats(9)));
     let mut r = ok.clone();
     r.warm = Some(WarmStart {
+        events: Vec::new(),
         controls: vec![1.0, 0.5, 1.0],
         elapsed: 0.0,
         objective: 0.0,
@@ -200,6 +201,7 @@ fn warm_start_that_misses_falls_back_to_cold() {
     let cold = fig9_plan();
     let mut r = fig9_request(Method::Fast);
     r.warm = Some(WarmStart {
+        events: Vec::new(),
         controls: vec![0.3, 2.9, 0.3, 2.9, 0.3, 2.9, 0.3],
         elapsed: 0.0,
         objective: 0.0,
@@ -210,6 +212,7 @@ fn warm_start_that_misses_falls_back_to_cold() {
     assert!(p.objective <= cold.objective.max(1e-9));
     // A warm start whose first bat has already passed is a miss too.
     r.warm = Some(WarmStart {
+        events: Vec::new(),
         controls: cold.controls.clone(),
         elapsed: 5.0,
         objective: cold.objective,

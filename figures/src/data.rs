@@ -183,6 +183,7 @@ pub fn three_bat_figure() -> Result<(flatland_core::plan::Plan, Path), PlanError
     let goal = DiskState::from_array(GOAL);
     let mut req = PlanRequest::new(z0, goal, 3);
     req.warm = Some(flatland_core::plan::WarmStart {
+        events: Vec::new(),
         controls: PAPER_THREE_BAT.to_vec(),
         elapsed: 0.0,
         objective: 1.0,

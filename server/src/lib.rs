@@ -357,6 +357,7 @@ fn plan_request(mut req: ValidRequest, deadline: Instant, shared: &Shared) -> Pl
                 let elapsed = req.state_stamp - e.state_stamp;
                 if e.stored.elapsed() <= ttl && elapsed >= 0.0 && elapsed.is_finite() {
                     req.core.warm = Some(WarmStart {
+                        events: Vec::new(),
                         controls: e.controls.clone(),
                         elapsed,
                         objective: e.objective,

@@ -292,6 +292,7 @@ impl RigPlanner {
                 }
                 if w.bats_at == est.bats && w.controls.len() == 2 * n + 1 {
                     Some(WarmStart {
+                        events: Vec::new(),
                         controls: w.controls.clone(),
                         elapsed: est.stamp - w.stamp,
                         objective: w.objective,
@@ -299,6 +300,7 @@ impl RigPlanner {
                 } else if w.controls.len() == 2 * n + 3 {
                     let at = self.last_bat?;
                     Some(WarmStart {
+                        events: Vec::new(),
                         controls: w.controls[2..].to_vec(),
                         elapsed: est.stamp - at,
                         objective: w.objective.max(1e-6),
@@ -351,6 +353,7 @@ impl RigPlanner {
             let elapsed = est.stamp - w.stamp;
             if w.bats_at == est.bats && w.subgoal == sg && elapsed >= 0.0 {
                 req.warm = Some(WarmStart {
+                    events: Vec::new(),
                     controls: w.controls.clone(),
                     elapsed,
                     objective: w.objective,

@@ -98,6 +98,7 @@ pub fn perturbed(
     r.state.x += dx;
     r.state.yd += dv;
     r.warm = Some(WarmStart {
+        events: Vec::new(),
         controls: previous.to_vec(),
         elapsed: dt,
         objective,

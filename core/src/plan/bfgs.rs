@@ -6,7 +6,8 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use super::problem::{Candidate, Problem, better};
+use super::problem::Problem;
+use super::search::{Candidate, better};
 use super::seeds::Seeds;
 use super::{PlannerOptions, Termination};
 use crate::state::DiskState;

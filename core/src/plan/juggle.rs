@@ -185,6 +185,7 @@ pub fn juggle(z0: &DiskState, o: &JuggleOptions) -> JuggleReport {
             evaluations: p.evaluations,
         });
         warm = Some(WarmStart {
+            events: Vec::new(),
             controls: p.controls,
             elapsed: 0.0,
             objective: p.objective,

@@ -12,25 +12,21 @@
 use nalgebra::SVector;
 
 use super::Termination;
-use super::problem::{Candidate, Problem};
+use super::search::{Candidate, Task};
 
 /// Stop when the objective is this small: three orders of magnitude below
 /// the paper's exactness threshold, so exact plans are exact with margin.
 pub(super) const TARGET: f64 = 1e-12;
-/// Largest change of a flight time in one iteration, s.
-const MAX_DT: f64 = 0.1;
-/// Largest change of a batter velocity in one iteration, rad/s.
-const MAX_DW: f64 = 0.25;
 
 /// Run from a feasible `u0`; `None` when `u0` cannot be evaluated or breaks a
 /// limit.
-pub(super) fn run<const N: usize, const M: usize>(
-    prob: &mut Problem<'_, N, M>,
+pub(super) fn run<const M: usize, const R: usize, P: Task<M, R>>(
+    prob: &mut P,
     u0: SVector<f64, M>,
     max_iterations: usize,
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
-    prob.margins = true;
+    prob.set_margins(true);
     let first = phase(prob, u0, max_iterations, stop);
     // Whether a margin term is active where phase one stopped: if none is,
     // its minimum is the objective's own and there is nothing to polish.
@@ -38,7 +34,7 @@ pub(super) fn run<const N: usize, const M: usize>(
         .as_ref()
         .and_then(|c| prob.eval_feasible(&c.u))
         .is_some_and(|(cost, merit)| merit > cost * (1.0 + 1e-12));
-    prob.margins = false;
+    prob.set_margins(false);
     let mut first = first?;
     first.interior = !margin_active;
     if first.cost <= TARGET
@@ -62,8 +58,8 @@ pub(super) fn run<const N: usize, const M: usize>(
     })
 }
 
-fn phase<const N: usize, const M: usize>(
-    prob: &mut Problem<'_, N, M>,
+fn phase<const M: usize, const R: usize, P: Task<M, R>>(
+    prob: &mut P,
     u0: SVector<f64, M>,
     max_iterations: usize,
     stop: &mut dyn FnMut() -> bool,
@@ -120,14 +116,14 @@ fn phase<const N: usize, const M: usize>(
                 continue;
             };
             let mut step = -chol.solve(&g);
-            // Trust region: at most MAX_DT s on a flight and MAX_DW rad/s on
-            // a batter velocity per iteration. Gauss-Newton steps in this
-            // strongly nonlinear map otherwise jump to distant basins (and
-            // into limits), which matters most for warm starts.
+            // Trust region: at most the task's step per control per
+            // iteration (the disk: 0.1 s on a flight, 0.25 rad/s on a batter
+            // velocity). Gauss-Newton steps in these strongly nonlinear maps
+            // otherwise jump to distant basins (and into limits), which
+            // matters most for warm starts.
             let mut ratio: f64 = 0.0;
             for i in 0..M {
-                let scale = if i % 2 == 0 { MAX_DT } else { MAX_DW };
-                ratio = ratio.max(step[i].abs() / scale);
+                ratio = ratio.max(step[i].abs() / prob.max_step(i));
             }
             if ratio > 1.0 {
                 step /= ratio;

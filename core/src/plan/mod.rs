@@ -26,9 +26,11 @@
 
 pub mod benchset;
 mod bfgs;
+pub mod hop;
 mod juggle;
 mod lm;
 mod problem;
+mod search;
 mod seeds;
 
 use serde::{Deserialize, Serialize};
@@ -135,6 +137,12 @@ pub struct WarmStart {
     /// The previous plan's objective, to judge whether the warm result is as
     /// good as a cold search would be.
     pub objective: f64,
+    /// The previous plan's event times (the hopper's touchdowns), s since
+    /// its state: a system whose controls are not times (the hopper) drops
+    /// the events that `elapsed` has passed. Empty for the disk, whose
+    /// first flight is shortened instead.
+    #[serde(default)]
+    pub events: Vec<f64>,
 }
 
 /// Everything a plan needs. Build with [`PlanRequest::new`] and adjust.
@@ -203,6 +211,12 @@ pub enum PlanError {
     /// Bats outside 1..=MAX_BATS.
     #[error("bats must be 1..={MAX_BATS}, got {0}")]
     InvalidBats(usize),
+    /// Hops outside 1..=MAX_HOPS.
+    #[error("hops must be 1..=6, got {0}")]
+    InvalidHops(usize),
+    /// Footholds that name no stone, or fewer footholds than hops.
+    #[error("invalid footholds: {0}")]
+    InvalidFootholds(String),
     /// A zero evaluation budget, or an options field of zero.
     #[error("empty budget: {0}")]
     EmptyBudget(&'static str),
@@ -229,6 +243,9 @@ pub struct Infeasibility {
     pub not_approaching: u64,
     /// Candidates where the disk was within R + h of the pivot.
     pub inside_batter: u64,
+    /// The hopper's reasons (zero for the disk).
+    #[serde(default)]
+    pub hopper: hop::HopInfeasibility,
 }
 
 impl Infeasibility {
@@ -265,6 +282,22 @@ impl Infeasibility {
 
 impl core::fmt::Display for Infeasibility {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let h = &self.hopper;
+        if *h != hop::HopInfeasibility::default() {
+            return write!(
+                f,
+                "{} (hopper candidates refused: foothold {}, no stone {}, edge {}, leg blocked {}, not compressing {}, no apex {}, min flight {}, slip {})",
+                h.dominant(),
+                h.foothold,
+                h.no_stone,
+                h.edge,
+                h.leg_blocked,
+                h.not_compressing,
+                h.no_apex,
+                h.min_flight,
+                h.slip
+            );
+        }
         write!(
             f,
             "{} (candidates refused: theta {}, reach {}, not approaching {}, inside batter {}, theta_dot {}, min flight {})",

@@ -4,9 +4,8 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use super::{
-    Infeasibility, Method, Plan, PlanError, PlanRequest, Termination, WarmOutcome, bfgs, lm, seeds,
-};
+use super::search::{Candidate, Task, multi_start, warm_then_cold};
+use super::{Infeasibility, Method, Plan, PlanError, PlanRequest, WarmOutcome, bfgs, lm, seeds};
 use crate::dual::Dual;
 use crate::limits::{Limits, flight_times};
 use crate::model::{Controls, Forward, ModelError, forward, simulate};
@@ -14,10 +13,6 @@ use crate::objective::{EXACT, Weights, objective, residuals};
 use crate::params::Params;
 use crate::real::Real;
 use crate::state::DiskState;
-
-/// Further starts tried for an interior plan once an exact plan on a
-/// limit's edge is found.
-const EDGE_PATIENCE: usize = 6;
 
 /// Margin kept inside the strict batter-velocity bounds, rad/s.
 const RATE_MARGIN: f64 = 1e-6;
@@ -72,17 +67,10 @@ pub(super) struct Problem<'a, const N: usize, const M: usize> {
     cos_inner: f64,
 }
 
-/// A candidate solution.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Candidate<const M: usize> {
-    pub u: SVector<f64, M>,
-    pub cost: f64,
-    pub feasible: bool,
-    /// No margin band is entered: the plan keeps clear of every limit.
-    pub interior: bool,
-    pub iterations: u64,
-    pub termination: Termination,
-}
+/// Largest change of a flight time in one LM iteration, s.
+const MAX_DT: f64 = 0.1;
+/// Largest change of a batter velocity in one LM iteration, rad/s.
+const MAX_DW: f64 = 0.25;
 
 impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
     pub fn new(req: &'a PlanRequest) -> Self {
@@ -292,18 +280,27 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
     }
 }
 
-/// Keep the better of two candidates: feasible first, then lower cost.
-pub(super) fn better<const M: usize>(
-    a: Option<Candidate<M>>,
-    b: Candidate<M>,
-) -> Option<Candidate<M>> {
-    match a {
-        None => Some(b),
-        Some(a) => {
-            let b_wins =
-                (b.feasible && !a.feasible) || (b.feasible == a.feasible && b.cost < a.cost);
-            Some(if b_wins { b } else { a })
-        }
+impl<const N: usize, const M: usize> Task<M, ROWS> for Problem<'_, N, M> {
+    fn set_margins(&mut self, on: bool) {
+        self.margins = on;
+    }
+    fn eval_feasible(&mut self, u: &SVector<f64, M>) -> Option<(f64, f64)> {
+        Problem::eval_feasible(self, u)
+    }
+    fn residuals_jacobian(
+        &mut self,
+        u: &SVector<f64, M>,
+    ) -> Option<(SVector<f64, ROWS>, SMatrix<f64, ROWS, M>)> {
+        Problem::residuals_jacobian(self, u)
+    }
+    fn project(&self, u: &SVector<f64, M>) -> SVector<f64, M> {
+        Problem::project(self, u)
+    }
+    fn exhausted(&self) -> bool {
+        Problem::exhausted(self)
+    }
+    fn max_step(&self, i: usize) -> f64 {
+        if i % 2 == 0 { MAX_DT } else { MAX_DW }
     }
 }
 
@@ -313,77 +310,40 @@ pub(super) fn solve<const N: usize, const M: usize>(
 ) -> Result<super::Plan, PlanError> {
     let mut prob = Problem::<N, M>::new(req);
     let opts = &req.options;
-    let mut best: Option<Candidate<M>> = None;
-    let mut warm = WarmOutcome::Cold;
-    if let Some(w) = &req.warm {
+    // The disk's warm shift: the first flight is shortened by the time
+    // elapsed; unusable once that would cut it below the minimum.
+    let warm = req.warm.as_ref().map(|w| {
         let mut u = SVector::<f64, M>::from_column_slice(&w.controls);
         u[0] -= w.elapsed;
-        if u[0] >= req.limits.spec().min_flight {
-            let cand = match req.method {
-                Method::Fast => {
-                    let u = prob.project(&u);
-                    lm::run(&mut prob, u, opts.max_iterations, stop)
-                }
-                Method::Paper => bfgs::run(&mut prob, u, opts.paper_max_iterations, stop),
-            };
-            if let Some(c) = cand {
-                // A warm result is accepted when it is feasible and at least
-                // as good as the plan it continues (exact stays exact; an
-                // inexact juggle plan may grow by half, plus 1e-6, which
-                // covers the change of state since): otherwise a cold search
-                // runs and the better of the two is returned.
-                let good = c.feasible && (c.cost <= EXACT || c.cost <= 1.5 * w.objective + 1e-6);
-                if good {
-                    return Ok(finish(req, &prob, c, WarmOutcome::Hit));
-                }
-                best = better(best, c);
-            }
-        }
-        warm = WarmOutcome::MissFellBackCold;
-    }
-    let cold = match req.method {
-        Method::Fast => fast_cold(&mut prob, opts, stop),
-        Method::Paper => bfgs::paper_cold(&mut prob, opts, stop),
+        ((u[0] >= req.limits.spec().min_flight).then_some(u), w.objective)
+    });
+    // The warm and the cold search both poll `stop`, one at a time.
+    let stop = core::cell::RefCell::new(stop);
+    let poll = || (stop.borrow_mut())();
+    let (best, warm) = match req.method {
+        Method::Fast => warm_then_cold(
+            &mut prob,
+            warm,
+            |p, u| {
+                let u = p.project(&u);
+                lm::run(p, u, opts.max_iterations, &mut { poll })
+            },
+            |p| {
+                let seeds = seeds::fast_seeds(p, opts);
+                multi_start(p, seeds.iter(), opts.max_iterations, &mut { poll })
+            },
+        ),
+        Method::Paper => warm_then_cold(
+            &mut prob,
+            warm,
+            |p, u| bfgs::run(p, u, opts.paper_max_iterations, &mut { poll }),
+            |p| bfgs::paper_cold(p, opts, &mut { poll }),
+        ),
     };
-    if let Some(c) = cold {
-        best = better(best, c);
-    }
     match best {
         Some(c) => Ok(finish(req, &prob, c, warm)),
         None => Err(PlanError::Infeasible(prob.refused.clone())),
     }
-}
-
-fn fast_cold<const N: usize, const M: usize>(
-    prob: &mut Problem<'_, N, M>,
-    opts: &super::PlannerOptions,
-    stop: &mut dyn FnMut() -> bool,
-) -> Option<Candidate<M>> {
-    let seeds = seeds::fast_seeds(prob, opts);
-    let mut best: Option<Candidate<M>> = None;
-    // Starts left once an exact plan on a limit's edge is in hand: a few
-    // more tries for an interior one, not the whole list.
-    let mut patience = EDGE_PATIENCE;
-    for seed in seeds.iter() {
-        if prob.exhausted() || stop() {
-            break;
-        }
-        if let Some(c) = lm::run(prob, seed, opts.max_iterations, stop) {
-            best = better(best, c);
-            // Stop at the first exact plan clear of the limits; an exact one
-            // on a limit's edge is kept while a few more seeds are tried.
-            if c.cost <= lm::TARGET && c.interior {
-                break;
-            }
-        }
-        if best.is_some_and(|b| b.cost <= lm::TARGET) {
-            if patience == 0 {
-                break;
-            }
-            patience -= 1;
-        }
-    }
-    best
 }
 
 fn finish<const N: usize, const M: usize>(
@@ -392,6 +352,7 @@ fn finish<const N: usize, const M: usize>(
     c: Candidate<M>,
     warm: WarmOutcome,
 ) -> Plan {
+    use super::Termination;
     let controls: Vec<f64> = c.u.iter().copied().collect();
     // Re-run the model on the final controls for the full record; the
     // controls came out of successful evaluations, so this succeeds.

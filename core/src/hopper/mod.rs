@@ -1,0 +1,22 @@
+//! The planar bow-leg hopper (DESIGN.md, "The hopper"; the paper's
+//! "self-manipulation": a hopper bats itself off the ground).
+//!
+//! A body on the tilted table with a massless leg; two controls per hop,
+//! the leg angle alpha and the bow's cocking (Poisson's restitution e), as
+//! a bat has two. Units, frame and gravity as for the disk. The model is in
+//! [`model`], the feasible region in [`limits`], the ground in [`terrain`];
+//! the planner is `crate::plan::hop`, the same projected Levenberg–Marquardt
+//! as the disk's.
+
+pub mod limits;
+pub mod model;
+pub mod params;
+pub mod terrain;
+
+pub use limits::{HopLimits, HopLimitsError, HopLimitsSpec, HopViolation};
+pub use model::{
+    BodyState, Hop, HopError, HopForward, HopTrajectory, MAX_HOPS, apex_after, body_flight,
+    hop_forward, hop_step, simulate_hops,
+};
+pub use params::{HopperParamError, HopperParams, HopperParamsSpec};
+pub use terrain::{MAX_STONES, Stone, Terrain, TerrainError};

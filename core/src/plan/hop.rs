@@ -1,0 +1,886 @@
+//! The hopper as a system of the planner: its planning problem (model,
+//! goal, limits behind a control vector of fixed size M = 2N), its seeds,
+//! and its request and plan. The optimiser, the warm start and the
+//! multi-start driver are the disk's (`search`, `lm`).
+//!
+//! Residuals (R = 6 + 5 MAX_HOPS + 2 MAX_HOPS):
+//!
+//! - 6: the weighted apex error, sqrt(c_i) (apex_i - goal_i), with the
+//!   hopper's rho on the angular terms and phi mod 2 pi;
+//! - 5 per hop, zero unless a limit is near: the flight above its minimum,
+//!   the foot inside its stone's edges, the leg clear of slipping, the leg
+//!   compressing at touchdown, the body rising after it;
+//! - 2 per hop: alpha and e inside their box.
+//!
+//! Seeds: a beam search hop by hop. At each hop the candidates are a spread
+//! of leg angles (for a foothold, only angles that put the foot on the
+//! named stone, found from the touchdown geometry) times a spread of e,
+//! plus a Raibert-style inverse hop: the (alpha, e) whose impulse turns the
+//! touchdown velocity into the velocity that reaches the next target apex
+//! (exact for d = 0, where the impulse is lambda n through the centre of
+//! mass: n is along the velocity change, lambda its length). Partial
+//! sequences are ranked by how close their apex is to a target apex
+//! interpolated toward the goal and, with footholds, how central a leg
+//! angle the next stone needs; the best few full sequences seed
+//! Levenberg–Marquardt.
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+use super::search::{Candidate, Task, multi_start, warm_then_cold};
+use super::seeds::Seeds;
+use super::{Infeasibility, PlanError, PlannerOptions, Termination, WarmOutcome, WarmStart, lm};
+use crate::dual::Dual;
+use crate::hopper::{
+    BodyState, Hop, HopError, HopForward, HopLimits, HopViolation, HopperParams, MAX_HOPS,
+    Terrain, apex_after, hop_forward, hop_step, simulate_hops,
+};
+use crate::objective::{EXACT, Weights, objective, residuals};
+use crate::real::Real;
+
+/// Residual rows of the hopper problem.
+pub(super) const HOP_ROWS: usize = 6 + 5 * MAX_HOPS + 2 * MAX_HOPS;
+
+/// Margin residuals: zero inside the band, growing to MARGIN_WEIGHT across.
+const MARGIN_WEIGHT: f64 = 2.0;
+/// Band above the minimum flight, s.
+const FLIGHT_BAND: f64 = 0.02;
+/// Band inside the stone's edges beyond the margin, cm.
+const EDGE_BAND: f64 = 0.5;
+/// Band of leg angle inside the slip angle atan(mu), rad.
+const SLIP_BAND: f64 = 0.02;
+/// The hip should meet the ground along the leg at least this fast, cm/s.
+const COMPRESS_BAND: f64 = 5.0;
+/// The body should leave at least this fast upward, cm/s.
+const RISE_BAND: f64 = 5.0;
+/// Band inside alpha's and e's box.
+const BOX_BAND: f64 = 0.02;
+/// Largest change of alpha and of e in one iteration.
+const MAX_DALPHA: f64 = 0.1;
+const MAX_DE: f64 = 0.15;
+
+/// Default weights: N hops, apex x, height and forward speed.
+pub const HOP_WEIGHTS: Weights = Weights::HOPS;
+/// Default weights: one hop, height and forward speed.
+pub const ONE_HOP_WEIGHTS: Weights = Weights::ONE_HOP;
+
+/// A request for a hopper plan: from `state` through `hops` hops to the
+/// apex `goal`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HopRequest {
+    /// The body's state now.
+    pub state: BodyState,
+    /// The apex wanted after the last hop.
+    pub goal: BodyState,
+    /// Weights; `None`: (4, 4, 0, 1, 0, 0) for N hops, (0, 4, 0, 1, 0, 0)
+    /// for one.
+    pub weights: Option<Weights>,
+    /// Number of hops, 1..=MAX_HOPS.
+    pub hops: usize,
+    /// Model parameters.
+    pub params: HopperParams,
+    /// Feasible region.
+    pub limits: HopLimits,
+    /// The ground.
+    pub terrain: Terrain,
+    /// Optionally, the stone each hop must land on (at least `hops` long).
+    pub footholds: Option<Vec<usize>>,
+    /// Previous solution, if any.
+    pub warm: Option<WarmStart>,
+    /// Most model evaluations; `None`: unlimited.
+    pub max_evaluations: Option<u64>,
+    /// Search sizes (fast_starts, max_iterations are used).
+    pub options: PlannerOptions,
+}
+
+impl HopRequest {
+    /// A request with default parameters and limits on flat ground.
+    pub fn new(state: BodyState, goal: BodyState, hops: usize) -> Self {
+        Self {
+            state,
+            goal,
+            weights: None,
+            hops,
+            params: HopperParams::default(),
+            limits: HopLimits::default(),
+            terrain: Terrain::flat(),
+            footholds: None,
+            warm: None,
+            max_evaluations: None,
+            options: PlannerOptions::default(),
+        }
+    }
+
+    /// The weights in force.
+    pub fn effective_weights(&self) -> Weights {
+        self.weights.unwrap_or(if self.hops == 1 {
+            Weights::ONE_HOP
+        } else {
+            Weights::HOPS
+        })
+    }
+
+    /// The footholds of the plan's hops, if any.
+    pub fn footholds(&self) -> Option<&[usize]> {
+        self.footholds.as_deref().map(|f| &f[..self.hops.min(f.len())])
+    }
+}
+
+/// A hopper plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HopPlan {
+    /// (alpha_1, e_1, ..., alpha_N, e_N).
+    pub controls: Vec<f64>,
+    /// g(apex, goal).
+    pub objective: f64,
+    /// g <= 1e-9.
+    pub exact: bool,
+    /// Every limit holds.
+    pub feasible: bool,
+    /// The limits broken.
+    pub violations: Vec<HopViolation>,
+    /// Each planned hop.
+    pub hops: Vec<Hop>,
+    /// The apex after the last hop.
+    pub apex: BodyState,
+    /// When it is reached, s after the request's state.
+    pub apex_time: f64,
+    /// Model evaluations spent.
+    pub evaluations: u64,
+    /// Optimiser iterations.
+    pub iterations: u64,
+    /// Why the search stopped.
+    pub termination: Termination,
+    /// How the warm start went.
+    pub warm: WarmOutcome,
+    /// The weights used.
+    pub weights: Weights,
+}
+
+/// What stops every hopper candidate, counted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HopInfeasibility {
+    /// The foot landed on no stone.
+    pub no_stone: u64,
+    /// The leg could not be set (foot at or below a stone's top).
+    pub leg_blocked: u64,
+    /// The leg was not compressing at touchdown.
+    pub not_compressing: u64,
+    /// The body did not rise after a hop.
+    pub no_apex: u64,
+    /// A flight shorter than the minimum.
+    pub min_flight: u64,
+    /// The foot too near its stone's edge.
+    pub edge: u64,
+    /// The foot slipped.
+    pub slip: u64,
+    /// The foot on another stone than its foothold.
+    pub foothold: u64,
+}
+
+impl HopInfeasibility {
+    fn count_error(&mut self, e: &HopError) {
+        match e {
+            HopError::NoStone { .. } => self.no_stone += 1,
+            HopError::LegBlocked { .. } => self.leg_blocked += 1,
+            HopError::NotCompressing { .. } => self.not_compressing += 1,
+            HopError::NoApex { .. } => self.no_apex += 1,
+            _ => {}
+        }
+    }
+    fn count_violation(&mut self, v: &HopViolation) {
+        match v {
+            HopViolation::MinFlight { .. } => self.min_flight += 1,
+            HopViolation::Edge { .. } => self.edge += 1,
+            HopViolation::Slip { .. } => self.slip += 1,
+            HopViolation::Foothold { .. } => self.foothold += 1,
+            HopViolation::Alpha { .. } | HopViolation::Restitution { .. } => {}
+        }
+    }
+    /// The reason that stopped the most candidates.
+    pub fn dominant(&self) -> &'static str {
+        [
+            (self.foothold, "the foot lands on another stone than its foothold"),
+            (self.no_stone, "the foot lands on no stone"),
+            (self.edge, "the foot lands too near its stone's edge"),
+            (self.leg_blocked, "the leg cannot be set above the stone under it"),
+            (self.not_compressing, "the leg is not compressing at touchdown"),
+            (self.no_apex, "the body does not rise after a hop"),
+            (self.min_flight, "a flight shorter than the minimum"),
+            (self.slip, "the foot slips"),
+        ]
+        .iter()
+        .max_by_key(|(n, _)| *n)
+        .map_or("nothing tried", |(_, s)| s)
+    }
+}
+
+pub(super) struct HopProblem<'a, const N: usize, const M: usize> {
+    params: &'a HopperParams,
+    limits: &'a HopLimits,
+    terrain: &'a Terrain,
+    footholds: Option<&'a [usize]>,
+    z0: BodyState,
+    goal: BodyState,
+    weights: Weights,
+    /// Seeds are ranked without the orientation term (as for the disk).
+    seed_weights: Weights,
+    evaluations: u64,
+    budget: u64,
+    refused: HopInfeasibility,
+    lower: SVector<f64, M>,
+    upper: SVector<f64, M>,
+    margins: bool,
+    /// The leg angle beyond which the foot slips, atan(mu).
+    slip_alpha: f64,
+}
+
+impl<'a, const N: usize, const M: usize> HopProblem<'a, N, M> {
+    fn new(req: &'a HopRequest) -> Self {
+        debug_assert_eq!(M, 2 * N);
+        let s = req.limits.spec();
+        let mut lower = SVector::<f64, M>::zeros();
+        let mut upper = SVector::<f64, M>::zeros();
+        for k in 0..N {
+            lower[2 * k] = -s.max_abs_alpha;
+            upper[2 * k] = s.max_abs_alpha;
+            lower[2 * k + 1] = s.min_restitution;
+            upper[2 * k + 1] = s.max_restitution;
+        }
+        let weights = req.effective_weights();
+        let mut c = weights.get();
+        c[2] = 0.0;
+        Self {
+            params: &req.params,
+            limits: &req.limits,
+            terrain: &req.terrain,
+            footholds: req.footholds(),
+            z0: req.state,
+            goal: req.goal,
+            weights,
+            seed_weights: Weights::new(c).unwrap_or(weights),
+            evaluations: 0,
+            budget: req.max_evaluations.unwrap_or(u64::MAX),
+            refused: HopInfeasibility::default(),
+            lower,
+            upper,
+            margins: false,
+            slip_alpha: req.params.friction().atan(),
+        }
+    }
+
+    fn controls<T: Real>(u: &[T; M]) -> [(T, T); N] {
+        core::array::from_fn(|k| (u[2 * k], u[2 * k + 1]))
+    }
+
+    fn eval(&mut self, u: &SVector<f64, M>) -> Result<HopForward<f64, N>, HopError> {
+        self.evaluations += 1;
+        let a: [f64; M] = (*u).into();
+        hop_forward(self.params, self.terrain, &self.z0, &Self::controls(&a))
+    }
+
+    fn cost(&self, apex: &BodyState, w: &Weights) -> f64 {
+        objective(w, self.params.gyration_sq(), apex, &self.goal)
+    }
+
+    fn feasible(&self, hops: &[Hop]) -> bool {
+        self.limits
+            .is_feasible(hops, self.params.friction(), self.footholds)
+    }
+
+    fn rows<T: Real>(&self, u: &[T; M], fwd: &HopForward<T, N>) -> [T; HOP_ROWS] {
+        let mut out = [T::cst(0.0); HOP_ROWS];
+        let r = residuals(
+            &self.weights,
+            self.params.gyration_sq(),
+            &fwd.apex,
+            &self.goal,
+        );
+        out[..6].copy_from_slice(&r);
+        if !self.margins {
+            return out;
+        }
+        let s = self.limits.spec();
+        let band = |value: T, inner: f64, width: f64, below: bool| -> T {
+            // Zero inside; linear to MARGIN_WEIGHT across the band.
+            let v = value.re();
+            if below && v < inner {
+                (T::cst(inner) - value) * (MARGIN_WEIGHT / width)
+            } else if !below && v > inner {
+                (value - inner) * (MARGIN_WEIGHT / width)
+            } else {
+                T::cst(0.0)
+            }
+        };
+        for (k, h) in fwd.hops.iter().enumerate() {
+            let row = 6 + 5 * k;
+            out[row] = band(h.flight, s.min_flight + FLIGHT_BAND, FLIGHT_BAND, true);
+            let stone = self.terrain.stones()[h.stone];
+            let inner = s.edge_margin + EDGE_BAND;
+            if h.edge_distance < inner {
+                out[row + 1] = if h.foot_x.re() - stone.x_left <= stone.x_right - h.foot_x.re() {
+                    band(h.foot_x - stone.x_left, inner, EDGE_BAND, true)
+                } else {
+                    band(-h.foot_x + stone.x_right, inner, EDGE_BAND, true)
+                };
+            }
+            let a = if h.alpha.re() < 0.0 { -h.alpha } else { h.alpha };
+            out[row + 2] = band(a, self.slip_alpha - SLIP_BAND, SLIP_BAND, false);
+            out[row + 3] = band(h.compression, -COMPRESS_BAND, COMPRESS_BAND, false);
+            out[row + 4] = band(h.post.yd, RISE_BAND, RISE_BAND, true);
+        }
+        for (i, &ui) in u.iter().enumerate() {
+            let row = 6 + 5 * MAX_HOPS + i;
+            let (lo, hi) = (self.lower[i] + BOX_BAND, self.upper[i] - BOX_BAND);
+            out[row] = if ui.re() < lo {
+                band(ui, lo, BOX_BAND, true)
+            } else {
+                band(ui, hi, BOX_BAND, false)
+            };
+        }
+        out
+    }
+}
+
+impl<const N: usize, const M: usize> Task<M, HOP_ROWS> for HopProblem<'_, N, M> {
+    fn set_margins(&mut self, on: bool) {
+        self.margins = on;
+    }
+
+    fn eval_feasible(&mut self, u: &SVector<f64, M>) -> Option<(f64, f64)> {
+        match self.eval(u) {
+            Ok(fwd) => {
+                if !self.feasible(&fwd.hops) {
+                    let (friction, footholds) = (self.params.friction(), self.footholds);
+                    let refused = &mut self.refused;
+                    self.limits
+                        .for_each_violation(&fwd.hops, friction, footholds, |v| {
+                            refused.count_violation(&v)
+                        });
+                    return None;
+                }
+                let cost = self.cost(&fwd.apex, &self.weights);
+                if !cost.is_finite() {
+                    return None;
+                }
+                let merit = if self.margins {
+                    let a: [f64; M] = (*u).into();
+                    self.rows(&a, &fwd).iter().map(|r| r * r).sum()
+                } else {
+                    cost
+                };
+                Some((cost, merit))
+            }
+            Err(e) => {
+                self.refused.count_error(&e);
+                None
+            }
+        }
+    }
+
+    fn residuals_jacobian(
+        &mut self,
+        u: &SVector<f64, M>,
+    ) -> Option<(SVector<f64, HOP_ROWS>, SMatrix<f64, HOP_ROWS, M>)> {
+        self.evaluations += 1;
+        let ud: [Dual<M>; M] = core::array::from_fn(|i| Dual::var(u[i], i));
+        let z0 = BodyState::<Dual<M>>::lift(&self.z0);
+        let fwd = hop_forward(self.params, self.terrain, &z0, &Self::controls(&ud)).ok()?;
+        let r = self.rows(&ud, &fwd);
+        let mut rv = SVector::<f64, HOP_ROWS>::zeros();
+        let mut j = SMatrix::<f64, HOP_ROWS, M>::zeros();
+        for (k, rk) in r.iter().enumerate() {
+            rv[k] = rk.re;
+            for i in 0..M {
+                j[(k, i)] = rk.eps[i];
+            }
+        }
+        rv.iter()
+            .chain(j.iter())
+            .all(|v| v.is_finite())
+            .then_some((rv, j))
+    }
+
+    fn project(&self, u: &SVector<f64, M>) -> SVector<f64, M> {
+        u.zip_zip_map(&self.lower, &self.upper, |v, lo, hi| v.max(lo).min(hi))
+    }
+
+    fn exhausted(&self) -> bool {
+        self.evaluations >= self.budget
+    }
+
+    fn max_step(&self, i: usize) -> f64 {
+        if i % 2 == 0 { MAX_DALPHA } else { MAX_DE }
+    }
+}
+
+// ---- seeds ----
+
+/// Partial sequences kept per hop.
+const BEAM: usize = 6;
+/// Leg angles tried per hop.
+const ALPHAS: usize = 7;
+/// Values of e tried per hop.
+const RESTS: usize = 5;
+/// Candidates per beam entry: the grid plus the inverse hop.
+const PER_ENTRY: usize = ALPHAS * RESTS + 1;
+
+#[derive(Clone, Copy)]
+struct Partial<const M: usize> {
+    z: BodyState,
+    t: f64,
+    u: [f64; M],
+}
+
+/// The (alpha, e) that turn the touchdown velocity after setting the leg
+/// at `alpha` into `v_want`: n along the change of velocity, lambda its
+/// length, e = lambda / -c_n - 1 (exact for d = 0). Iterated: the
+/// touchdown velocity depends on alpha through the foot's height.
+fn inverse_hop<const N: usize, const M: usize>(
+    prob: &mut HopProblem<'_, N, M>,
+    z: &BodyState,
+    want_height: f64,
+    want_xd: f64,
+    hop: usize,
+) -> Option<(f64, f64)> {
+    let g = prob.params.gravity();
+    let (lo_a, hi_a) = (prob.lower[0], prob.upper[0]);
+    let (lo_e, hi_e) = (prob.lower[1], prob.upper[1]);
+    let mut alpha = 0.0;
+    let mut e = 1.0;
+    for _ in 0..3 {
+        prob.evaluations += 1;
+        let h = hop_step(prob.params, prob.terrain, z, 0.0, alpha, e, hop).ok()?;
+        let rise = want_height - h.pre.y;
+        let vy = if rise > 0.0 { (-2.0 * g * rise).sqrt() } else { 1.0 };
+        let (dvx, dvy) = (want_xd - h.pre.xd, vy - h.pre.yd);
+        let len = dvx.hypot(dvy);
+        if !(len > 0.0) {
+            return None;
+        }
+        alpha = (-dvx).atan2(dvy).clamp(lo_a, hi_a);
+        let (s, c) = alpha.sin_cos();
+        let c_n = -s * h.pre.xd + c * h.pre.yd;
+        if !(c_n < 0.0) {
+            return None;
+        }
+        // lambda is the velocity change's component along n.
+        let lambda = -s * dvx + c * dvy;
+        e = (lambda / -c_n - 1.0).clamp(lo_e, hi_e);
+    }
+    Some((alpha, e))
+}
+
+/// Leg angles that put the foot on `stone` (inside its margin) for a hop
+/// from `z`: `count` spread over the interval found by scanning.
+fn foothold_alphas<const N: usize, const M: usize>(
+    prob: &mut HopProblem<'_, N, M>,
+    z: &BodyState,
+    stone: usize,
+    hop: usize,
+    out: &mut [f64; ALPHAS],
+) -> usize {
+    const SCAN: usize = 25;
+    let (lo, hi) = (prob.lower[0], prob.upper[0]);
+    let margin = prob.limits.spec().edge_margin;
+    let mut first = None;
+    let mut last = None;
+    for i in 0..SCAN {
+        let a = lo + (hi - lo) * i as f64 / (SCAN - 1) as f64;
+        prob.evaluations += 1;
+        if let Ok(h) = hop_step(prob.params, prob.terrain, z, 0.0, a, 1.0, hop) {
+            if h.stone == stone && h.edge_distance >= margin {
+                first.get_or_insert(a);
+                last = Some(a);
+            }
+        }
+    }
+    let (Some(a0), Some(a1)) = (first, last) else {
+        return 0;
+    };
+    // Widen by half a scan step each side, still within the box.
+    let step = (hi - lo) / (SCAN - 1) as f64;
+    let (a0, a1) = ((a0 - 0.4 * step).max(lo), (a1 + 0.4 * step).min(hi));
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = a0 + (a1 - a0) * (i as f64 + 0.5) / ALPHAS as f64;
+    }
+    ALPHAS
+}
+
+/// The seeds: a beam search over hops (see the module's docs).
+fn hop_seeds<const N: usize, const M: usize>(
+    prob: &mut HopProblem<'_, N, M>,
+    starts: usize,
+) -> Seeds<M> {
+    let g = prob.params.gravity();
+    let mut seeds = Seeds::new(starts);
+    let mut beam = [Partial::<M> {
+        z: prob.z0,
+        t: 0.0,
+        u: [0.0; M],
+    }; BEAM];
+    let mut beam_len = 1;
+    let (lo_e, hi_e) = (prob.lower[1], prob.upper[1]);
+    let mut rests = [0.0; RESTS];
+    for (i, r) in rests.iter_mut().enumerate() {
+        *r = lo_e + (hi_e - lo_e) * (i as f64 + 0.5) / RESTS as f64;
+    }
+    let goal = prob.goal;
+    let w = prob.weights.get();
+    for k in 0..N {
+        let mut next = [(f64::INFINITY, Partial::<M> {
+            z: prob.z0,
+            t: 0.0,
+            u: [0.0; M],
+        }); BEAM * PER_ENTRY];
+        let mut n_next = 0;
+        let remaining = (N - k) as f64;
+        for b in 0..beam_len {
+            let p = beam[b];
+            // The apex this hop should aim for: the goal's height, and a
+            // forward speed that covers the remaining distance (when x is
+            // weighted) or the goal's speed.
+            let (apex_now, _) = if p.z.yd > 0.0 {
+                apex_after(g, &p.z, 0.0)
+            } else {
+                (p.z, 0.0)
+            };
+            let hop_time = 2.0 * (2.0 * (goal.y - prob.params.leg_length()).max(1.0) / -g).sqrt();
+            let want_xd = if w[0] > 0.0 && k + 1 < N {
+                let spread = (goal.x - apex_now.x) / (remaining * hop_time);
+                0.5 * (spread + goal.xd)
+            } else {
+                goal.xd
+            };
+            let mut alphas = [0.0; ALPHAS];
+            let n_alpha = match prob.footholds.and_then(|f| f.get(k)) {
+                Some(&stone) => foothold_alphas(prob, &p.z, stone, k + 1, &mut alphas),
+                None => {
+                    let (lo, hi) = (prob.lower[0], prob.upper[0]);
+                    for (i, a) in alphas.iter_mut().enumerate() {
+                        *a = lo + (hi - lo) * (i as f64 + 0.5) / ALPHAS as f64;
+                    }
+                    ALPHAS
+                }
+            };
+            let inverse = inverse_hop(prob, &p.z, goal.y, want_xd, k + 1);
+            let grid = (0..n_alpha).flat_map(|i| rests.iter().map(move |&e| (i, e)));
+            let cands = grid
+                .map(|(i, e)| (alphas[i], e))
+                .chain(inverse)
+                .collect::<heapless_vec::Buf<PER_ENTRY>>();
+            for &(alpha, e) in cands.as_slice() {
+                prob.evaluations += 1;
+                let h = match hop_step(prob.params, prob.terrain, &p.z, p.t, alpha, e, k + 1) {
+                    Ok(h) => h,
+                    Err(err) => {
+                        prob.refused.count_error(&err);
+                        continue;
+                    }
+                };
+                if !hop_ok(prob, &h, k) {
+                    continue;
+                }
+                let mut u = p.u;
+                u[2 * k] = alpha;
+                u[2 * k + 1] = e;
+                let (apex, _) = apex_after(g, &h.post, h.time);
+                let score = if k + 1 == N {
+                    prob.cost(&apex, &prob.seed_weights)
+                } else {
+                    // Distance to the target apex, and the next foothold's
+                    // demand on the leg.
+                    let mut s = w[1].max(1.0) * (apex.y - goal.y).powi(2)
+                        + w[3].max(0.5) * (apex.xd - want_xd).powi(2);
+                    if let Some(&stone) = prob.footholds.and_then(|f| f.get(k + 1)) {
+                        let st = prob.terrain.stones()[stone];
+                        let centre = if st.x_left.is_finite() && st.x_right.is_finite() {
+                            0.5 * (st.x_left + st.x_right)
+                        } else {
+                            apex.x
+                        };
+                        let fall = 2.0 * (apex.y - prob.params.leg_length() - st.top).max(0.0) / -g;
+                        let reach = centre - (apex.x + apex.xd * fall.sqrt());
+                        s += 40.0 * (reach / prob.params.leg_length()).powi(2);
+                    }
+                    s
+                };
+                if score.is_finite() {
+                    next[n_next] = (
+                        score,
+                        Partial {
+                            z: h.post,
+                            t: h.time,
+                            u,
+                        },
+                    );
+                    n_next += 1;
+                }
+            }
+        }
+        if n_next == 0 {
+            return seeds;
+        }
+        if k + 1 == N {
+            for (score, p) in &next[..n_next] {
+                let mut u = [0.0; M];
+                u.copy_from_slice(&p.u);
+                seeds.insert(*score, &u);
+            }
+            return seeds;
+        }
+        let slice = &mut next[..n_next];
+        slice.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        beam_len = n_next.min(BEAM);
+        for (b, (_, p)) in beam.iter_mut().zip(slice.iter()).take(beam_len) {
+            *b = *p;
+        }
+    }
+    seeds
+}
+
+/// This hop's own limits (flight, edge, slip, foothold k).
+fn hop_ok<const N: usize, const M: usize>(prob: &HopProblem<'_, N, M>, h: &Hop, k: usize) -> bool {
+    let want = prob.footholds.and_then(|f| f.get(k)).copied();
+    let mut ok = true;
+    prob.limits.for_each_violation(
+        core::slice::from_ref(h),
+        prob.params.friction(),
+        want.as_ref().map(core::slice::from_ref),
+        |_| ok = false,
+    );
+    ok
+}
+
+/// A tiny fixed-capacity buffer for the candidate list (no allocation).
+mod heapless_vec {
+    pub(super) struct Buf<const C: usize> {
+        items: [(f64, f64); C],
+        len: usize,
+    }
+    impl<const C: usize> Buf<C> {
+        pub fn as_slice(&self) -> &[(f64, f64)] {
+            &self.items[..self.len]
+        }
+    }
+    impl<const C: usize> FromIterator<(f64, f64)> for Buf<C> {
+        fn from_iter<I: IntoIterator<Item = (f64, f64)>>(iter: I) -> Self {
+            let mut b = Self {
+                items: [(0.0, 0.0); C],
+                len: 0,
+            };
+            for x in iter.into_iter().take(C) {
+                b.items[b.len] = x;
+                b.len += 1;
+            }
+            b
+        }
+    }
+}
+
+// ---- the driver ----
+
+/// The hopper's warm shift: hops whose touchdown has passed (by the
+/// previous plan's touchdown times, `events`) are dropped and the last
+/// (alpha, e) repeated; a state on the same flight keeps the controls as
+/// they are (times are not controls). `None` when every hop has passed.
+pub(super) fn shift_warm<const M: usize>(w: &WarmStart) -> Option<SVector<f64, M>> {
+    let passed = w.events.iter().filter(|&&t| t <= w.elapsed).count();
+    let hops = M / 2;
+    if passed >= hops || w.controls.len() != M {
+        return None;
+    }
+    let mut u = SVector::<f64, M>::zeros();
+    for k in 0..hops {
+        let src = (k + passed).min(hops - 1);
+        u[2 * k] = w.controls[2 * src];
+        u[2 * k + 1] = w.controls[2 * src + 1];
+    }
+    Some(u)
+}
+
+pub(super) fn solve<const N: usize, const M: usize>(
+    req: &HopRequest,
+    stop: &mut dyn FnMut() -> bool,
+) -> Result<HopPlan, PlanError> {
+    let mut prob = HopProblem::<N, M>::new(req);
+    let opts = &req.options;
+    let warm = req.warm.as_ref().map(|w| (shift_warm::<M>(w), w.objective));
+    let stop = core::cell::RefCell::new(stop);
+    let poll = || (stop.borrow_mut())();
+    let (best, warm) = warm_then_cold(
+        &mut prob,
+        warm,
+        |p, u| {
+            let u = p.project(&u);
+            lm::run(p, u, opts.max_iterations, &mut { poll })
+        },
+        |p| {
+            let seeds = hop_seeds(p, opts.fast_starts.min(if N == 1 { 4 } else { 12 }));
+            multi_start(p, seeds.iter(), opts.max_iterations, &mut { poll })
+        },
+    );
+    match best {
+        Some(c) => Ok(finish(req, &prob, c, warm)),
+        None => Err(PlanError::Infeasible(Infeasibility {
+            hopper: prob.refused,
+            ..Default::default()
+        })),
+    }
+}
+
+fn finish<const N: usize, const M: usize>(
+    req: &HopRequest,
+    prob: &HopProblem<'_, N, M>,
+    c: Candidate<M>,
+    warm: WarmOutcome,
+) -> HopPlan {
+    let controls: Vec<f64> = c.u.iter().copied().collect();
+    let (hops, apex, apex_time) = match simulate_hops(&req.params, &req.terrain, &req.state, &controls)
+    {
+        Ok(t) => (t.hops, t.apex, t.apex_time),
+        Err(_) => (Vec::new(), req.state, 0.0),
+    };
+    let violations = req
+        .limits
+        .violations(&hops, req.params.friction(), req.footholds());
+    let objective = objective(&prob.weights, req.params.gyration_sq(), &apex, &req.goal);
+    let exact = objective <= EXACT;
+    HopPlan {
+        feasible: violations.is_empty() && hops.len() == N,
+        controls,
+        objective,
+        exact,
+        violations,
+        hops,
+        apex,
+        apex_time,
+        evaluations: prob.evaluations,
+        iterations: c.iterations,
+        termination: if exact {
+            Termination::Exact
+        } else {
+            c.termination
+        },
+        warm,
+        weights: prob.weights,
+    }
+}
+
+/// Check a hopper request (the planner's own checks; the wire's are in
+/// flatland-proto).
+pub(super) fn validate(req: &HopRequest) -> Result<(), PlanError> {
+    if !(1..=MAX_HOPS).contains(&req.hops) {
+        return Err(PlanError::InvalidHops(req.hops));
+    }
+    const NAMES: [&str; 6] = ["x", "y", "phi", "xd", "yd", "phid"];
+    if let Some(i) = req.state.to_array().iter().position(|v| !v.is_finite()) {
+        return Err(PlanError::InvalidState(format!(
+            "{} is not a finite number",
+            NAMES[i]
+        )));
+    }
+    if let Some(i) = req.goal.to_array().iter().position(|v| !v.is_finite()) {
+        return Err(PlanError::InvalidGoal(i));
+    }
+    if let Some(f) = &req.footholds {
+        if f.len() < req.hops {
+            return Err(PlanError::InvalidFootholds(format!(
+                "{} footholds for {} hops",
+                f.len(),
+                req.hops
+            )));
+        }
+        let n = req.terrain.stones().len();
+        if let Some(&bad) = f.iter().find(|&&s| s >= n) {
+            return Err(PlanError::InvalidFootholds(format!(
+                "foothold {bad} names no stone (the terrain has {n})"
+            )));
+        }
+    }
+    if req.max_evaluations == Some(0) {
+        return Err(PlanError::EmptyBudget("max_evaluations is 0"));
+    }
+    if req.options.fast_starts == 0 || req.options.max_iterations == 0 {
+        return Err(PlanError::EmptyBudget(
+            "fast_starts and max_iterations must be >= 1",
+        ));
+    }
+    // The first leg set: if the foot is at or below the stone under it for
+    // every leg angle in range, no hop can start.
+    let s = req.limits.spec();
+    let mut blocked = None;
+    let mut any_ok = false;
+    for i in 0..=12 {
+        let a = -s.max_abs_alpha + 2.0 * s.max_abs_alpha * i as f64 / 12.0;
+        match hop_step(
+            &req.params,
+            &req.terrain,
+            &req.state,
+            0.0,
+            a,
+            0.5 * (s.min_restitution + s.max_restitution),
+            1,
+        ) {
+            Err(e @ HopError::LegBlocked { .. }) => blocked = Some(e),
+            _ => any_ok = true,
+        }
+    }
+    if let (false, Some(e)) = (any_ok, blocked) {
+        return Err(PlanError::InvalidState(e.to_string()));
+    }
+    if let Some(w) = &req.warm {
+        if w.controls.len() != 2 * req.hops {
+            return Err(PlanError::InvalidWarmStart(format!(
+                "{} controls for a {}-hop plan (needs {})",
+                w.controls.len(),
+                req.hops,
+                2 * req.hops
+            )));
+        }
+        if !w
+            .controls
+            .iter()
+            .chain([&w.elapsed, &w.objective])
+            .chain(&w.events)
+            .all(|v| v.is_finite())
+            || w.elapsed < 0.0
+        {
+            return Err(PlanError::InvalidWarmStart(
+                "non-finite numbers or negative elapsed time".into(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Plan hops, polling `stop` between iterations.
+pub fn plan_hops_until(
+    req: &HopRequest,
+    stop: &mut dyn FnMut() -> bool,
+) -> Result<HopPlan, PlanError> {
+    validate(req)?;
+    match req.hops {
+        1 => solve::<1, 2>(req, stop),
+        2 => solve::<2, 4>(req, stop),
+        3 => solve::<3, 6>(req, stop),
+        4 => solve::<4, 8>(req, stop),
+        5 => solve::<5, 10>(req, stop),
+        6 => solve::<6, 12>(req, stop),
+        n => Err(PlanError::InvalidHops(n)),
+    }
+}
+
+/// Plan hops with no deadline.
+///
+/// ```
+/// use flatland_core::hopper::BodyState;
+/// use flatland_core::plan::hop::{plan_hops, HopRequest};
+/// let z0 = BodyState::from_array([0.0, 30.0, 0.0, 10.0, 0.0, 0.0]);
+/// let goal = BodyState::from_array([0.0, 28.0, 0.0, 0.0, 0.0, 0.0]);
+/// let p = plan_hops(&HopRequest::new(z0, goal, 1)).unwrap();
+/// assert!(p.exact && p.feasible);
+/// ```
+pub fn plan_hops(req: &HopRequest) -> Result<HopPlan, PlanError> {
+    plan_hops_until(req, &mut || false)
+}
