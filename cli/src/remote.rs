@@ -56,6 +56,7 @@ pub fn wire_request(
             max_reach: Some(l.max_reach),
         }),
         max_evaluations: j.max_evaluations.unwrap_or(0),
+        ..Default::default()
     })
 }
 

@@ -17,7 +17,7 @@
 //!     ..Default::default()
 //! };
 //! let valid = validate_request(&req).unwrap();
-//! assert_eq!(valid.core.bats, 3);
+//! assert_eq!(valid.core.system(), "disk");
 //! ```
 
 use std::time::Duration;
@@ -26,6 +26,9 @@ use flatland_core::plan::{
     self as core_plan, Method as CoreMethod, Termination as CoreTermination,
     WarmOutcome as CoreWarm,
 };
+use flatland_core::hopper::{HopLimitsSpec, HopperParamsSpec, Stone as CoreStone, Terrain};
+use flatland_core::plan::hop::{HopPlan, HopRequest};
+use flatland_core::plan::{SystemPlan, SystemRequest};
 use flatland_core::{
     ContactMode as CoreMode, DiskState as CoreState, LimitsSpec, ParamsSpec, Weights,
 };
@@ -94,8 +97,9 @@ pub struct ValidRequest {
     pub request_id: u64,
     /// Warm-start stream ("" for none).
     pub stream_id: String,
-    /// The core planner's request (no warm start yet: the server adds it).
-    pub core: core_plan::PlanRequest,
+    /// The core planner's request, for the system it names (no warm start
+    /// yet: the server adds it).
+    pub core: SystemRequest,
     /// The state's stamp, sender's clock, s.
     pub state_stamp: f64,
     /// The request's deadline from receipt; `None`: the planner's default.
@@ -166,7 +170,8 @@ pub fn limits_spec(l: Option<&Limits>) -> LimitsSpec {
     }
 }
 
-/// Check every field of a request and build the core request.
+/// Check every field of a request and build the core request for the
+/// system it names.
 pub fn validate_request(r: &PlanRequest) -> Result<ValidRequest, WireError> {
     use plan_error::Code;
     let state = state_in(r.state.as_ref(), Code::InvalidState, "state")?;
@@ -177,6 +182,128 @@ pub fn validate_request(r: &PlanRequest) -> Result<ValidRequest, WireError> {
             "state_stamp is not a finite number",
         ));
     }
+    let core = match System::try_from(r.system) {
+        Ok(System::Unspecified | System::Disk) => {
+            SystemRequest::Disk(validate_disk(r, state, goal)?)
+        }
+        Ok(System::Hopper) => SystemRequest::Hopper(validate_hopper(r, state, goal)?),
+        Err(_) => {
+            return Err(WireError::new(
+                Code::BadRequest,
+                format!("unknown system {}", r.system),
+            ));
+        }
+    };
+    Ok(ValidRequest {
+        request_id: r.request_id,
+        stream_id: r.stream_id.clone(),
+        core,
+        state_stamp: r.state_stamp,
+        deadline: (r.deadline_us > 0).then(|| Duration::from_micros(r.deadline_us)),
+    })
+}
+
+/// Hopper parameters from the wire, absent fields taking the defaults.
+pub fn hopper_params_spec(p: Option<&HopperParams>) -> HopperParamsSpec {
+    let d = HopperParamsSpec::default();
+    let Some(p) = p else { return d };
+    HopperParamsSpec {
+        gravity: p.gravity.unwrap_or(d.gravity),
+        gyration_sq: p.gyration_sq.unwrap_or(d.gyration_sq),
+        leg_length: p.leg_length.unwrap_or(d.leg_length),
+        hip_offset: p.hip_offset.unwrap_or(d.hip_offset),
+        friction: p.friction.unwrap_or(d.friction),
+    }
+}
+
+/// Hopper limits from the wire, absent fields taking the defaults.
+pub fn hopper_limits_spec(l: Option<&HopperLimits>) -> HopLimitsSpec {
+    let d = HopLimitsSpec::default();
+    let Some(l) = l else { return d };
+    HopLimitsSpec {
+        max_abs_alpha: l.max_abs_alpha.unwrap_or(d.max_abs_alpha),
+        min_restitution: l.min_restitution.unwrap_or(d.min_restitution),
+        max_restitution: l.max_restitution.unwrap_or(d.max_restitution),
+        min_flight: l.min_flight.unwrap_or(d.min_flight),
+        edge_margin: l.edge_margin.unwrap_or(d.edge_margin),
+    }
+}
+
+/// Stones from the wire (absent edges unbounded).
+pub fn stones_from_wire(t: &[Stone]) -> Vec<CoreStone> {
+    t.iter()
+        .map(|s| CoreStone {
+            x_left: s.x_left.unwrap_or(f64::NEG_INFINITY),
+            x_right: s.x_right.unwrap_or(f64::INFINITY),
+            top: s.top,
+        })
+        .collect()
+}
+
+/// Stones onto the wire (unbounded edges absent).
+pub fn stones_to_wire(t: &[CoreStone]) -> Vec<Stone> {
+    t.iter()
+        .map(|s| Stone {
+            x_left: s.x_left.is_finite().then_some(s.x_left),
+            x_right: s.x_right.is_finite().then_some(s.x_right),
+            top: s.top,
+        })
+        .collect()
+}
+
+fn validate_hopper(
+    r: &PlanRequest,
+    state: CoreState,
+    goal: CoreState,
+) -> Result<HopRequest, WireError> {
+    use plan_error::Code;
+    let h = r.hopper.clone().unwrap_or_default();
+    let hops = if h.hops == 0 { 1 } else { h.hops as usize };
+    if hops > flatland_core::hopper::MAX_HOPS {
+        return Err(WireError::new(
+            Code::BadRequest,
+            format!(
+                "hops must be 1..={}, got {hops}",
+                flatland_core::hopper::MAX_HOPS
+            ),
+        ));
+    }
+    let params = hopper_params_spec(h.params.as_ref())
+        .validate()
+        .map_err(|e| WireError::new(Code::InvalidParams, e.to_string()))?;
+    let limits = hopper_limits_spec(h.limits.as_ref())
+        .validate()
+        .map_err(|e| WireError::new(Code::InvalidParams, e.to_string()))?;
+    if h.terrain.len() > flatland_core::hopper::MAX_STONES {
+        return Err(WireError::new(
+            Code::BadRequest,
+            format!(
+                "{} stones; at most {}",
+                h.terrain.len(),
+                flatland_core::hopper::MAX_STONES
+            ),
+        ));
+    }
+    let terrain = Terrain::new(stones_from_wire(&h.terrain))
+        .map_err(|e| WireError::new(Code::BadRequest, format!("terrain: {e}")))?;
+    let footholds = (!h.footholds.is_empty())
+        .then(|| h.footholds.iter().map(|&f| f as usize).collect::<Vec<_>>());
+    let mut core = HopRequest::new(state, goal, hops);
+    core.weights = weights_in(&r.weights)?;
+    core.params = params;
+    core.limits = limits;
+    core.terrain = terrain;
+    core.footholds = footholds;
+    core.max_evaluations = (r.max_evaluations > 0).then_some(r.max_evaluations);
+    Ok(core)
+}
+
+fn validate_disk(
+    r: &PlanRequest,
+    state: CoreState,
+    goal: CoreState,
+) -> Result<core_plan::PlanRequest, WireError> {
+    use plan_error::Code;
     let bats = if r.bats == 0 { 1 } else { r.bats as usize };
     if bats > core_plan::MAX_BATS {
         return Err(WireError::new(
@@ -217,13 +344,7 @@ pub fn validate_request(r: &PlanRequest) -> Result<ValidRequest, WireError> {
     core.params = params;
     core.limits = limits;
     core.max_evaluations = (r.max_evaluations > 0).then_some(r.max_evaluations);
-    Ok(ValidRequest {
-        request_id: r.request_id,
-        stream_id: r.stream_id.clone(),
-        core,
-        state_stamp: r.state_stamp,
-        deadline: (r.deadline_us > 0).then(|| Duration::from_micros(r.deadline_us)),
-    })
+    Ok(core)
 }
 
 /// A core state from the wire.
@@ -250,6 +371,8 @@ pub fn error_code(e: &core_plan::PlanError) -> plan_error::Code {
         core_plan::PlanError::InvalidState(_) => Code::InvalidState,
         core_plan::PlanError::InvalidGoal(_) => Code::InvalidGoal,
         core_plan::PlanError::InvalidBats(_)
+        | core_plan::PlanError::InvalidHops(_)
+        | core_plan::PlanError::InvalidFootholds(_)
         | core_plan::PlanError::EmptyBudget(_)
         | core_plan::PlanError::InvalidWarmStart(_) => Code::BadRequest,
         core_plan::PlanError::Infeasible(_) => Code::Infeasible,
@@ -295,13 +418,7 @@ pub fn plan_to_wire(p: &core_plan::Plan, req: &core_plan::PlanRequest, ctx: &Pla
             reach: i.pose.reach,
         })
         .collect();
-    let termination = match (p.termination, ctx.hit_deadline) {
-        (CoreTermination::Exact, _) => Termination::Exact,
-        (CoreTermination::Stopped, _) | (_, true) => Termination::Deadline,
-        (CoreTermination::Converged, _) => Termination::Converged,
-        (CoreTermination::MaxIterations, _) => Termination::MaxIterations,
-        (CoreTermination::Budget, _) => Termination::Budget,
-    };
+    let termination = termination_to_wire(p.termination, ctx.hit_deadline);
     Plan {
         request_id: ctx.request_id,
         stream_id: ctx.stream_id.clone(),
@@ -319,11 +436,7 @@ pub fn plan_to_wire(p: &core_plan::Plan, req: &core_plan::PlanRequest, ctx: &Pla
         solve_us: ctx.solve_us,
         evaluations: p.evaluations,
         iterations: p.iterations,
-        warm: match p.warm {
-            CoreWarm::Cold => WarmOutcome::Cold,
-            CoreWarm::Hit => WarmOutcome::Hit,
-            CoreWarm::MissFellBackCold => WarmOutcome::Miss,
-        } as i32,
+        warm: warm_to_wire(p.warm) as i32,
         termination: termination as i32,
         params: Some(ModelParams {
             gravity: Some(ps.gravity),
@@ -344,6 +457,103 @@ pub fn plan_to_wire(p: &core_plan::Plan, req: &core_plan::PlanRequest, ctx: &Pla
         state_stamp: ctx.state_stamp,
         valid_until: ctx.state_stamp + p.controls.first().copied().unwrap_or(0.0),
         planner_id: ctx.planner_id.clone(),
+        ..Default::default()
+    }
+}
+
+fn termination_to_wire(t: CoreTermination, hit_deadline: bool) -> Termination {
+    match (t, hit_deadline) {
+        (CoreTermination::Exact, _) => Termination::Exact,
+        (CoreTermination::Stopped, _) | (_, true) => Termination::Deadline,
+        (CoreTermination::Converged, _) => Termination::Converged,
+        (CoreTermination::MaxIterations, _) => Termination::MaxIterations,
+        (CoreTermination::Budget, _) => Termination::Budget,
+    }
+}
+
+fn warm_to_wire(w: CoreWarm) -> WarmOutcome {
+    match w {
+        CoreWarm::Cold => WarmOutcome::Cold,
+        CoreWarm::Hit => WarmOutcome::Hit,
+        CoreWarm::MissFellBackCold => WarmOutcome::Miss,
+    }
+}
+
+/// Any system's plan onto the wire.
+pub fn system_plan_to_wire(p: &SystemPlan, req: &SystemRequest, ctx: &PlanContext) -> Option<Plan> {
+    match (p, req) {
+        (SystemPlan::Disk(p), SystemRequest::Disk(r)) => Some(plan_to_wire(p, r, ctx)),
+        (SystemPlan::Hopper(p), SystemRequest::Hopper(r)) => Some(hop_plan_to_wire(p, r, ctx)),
+        _ => None,
+    }
+}
+
+/// A hopper plan onto the wire.
+pub fn hop_plan_to_wire(p: &HopPlan, req: &HopRequest, ctx: &PlanContext) -> Plan {
+    let ps = req.params.spec();
+    let ls = req.limits.spec();
+    let hops = p
+        .hops
+        .iter()
+        .map(|h| Hop {
+            time: h.time,
+            alpha: h.alpha,
+            restitution: h.restitution,
+            foot_x: h.foot_x,
+            stone: h.stone as u32,
+            pre: Some(state_to_wire(&h.pre)),
+            post: Some(state_to_wire(&h.post)),
+            set_time: h.set_time,
+            flight: h.flight,
+            impulse: h.impulse,
+            edge_distance: h.edge_distance,
+        })
+        .collect();
+    Plan {
+        request_id: ctx.request_id,
+        stream_id: ctx.stream_id.clone(),
+        controls: p.controls.clone(),
+        final_state: Some(state_to_wire(&p.apex)),
+        objective: p.objective,
+        exact: p.exact,
+        feasible: p.feasible,
+        solve_us: ctx.solve_us,
+        evaluations: p.evaluations,
+        iterations: p.iterations,
+        warm: warm_to_wire(p.warm) as i32,
+        termination: termination_to_wire(p.termination, ctx.hit_deadline) as i32,
+        weights: p.weights.get().to_vec(),
+        state_stamp: ctx.state_stamp,
+        // Good until the first touchdown, when the first hop is spent.
+        valid_until: ctx.state_stamp + p.hops.first().map_or(0.0, |h| h.time),
+        planner_id: ctx.planner_id.clone(),
+        system: System::Hopper as i32,
+        hops,
+        apex: Some(state_to_wire(&p.apex)),
+        apex_time: p.apex_time,
+        hopper: Some(HopperProblem {
+            hops: req.hops as u32,
+            params: Some(HopperParams {
+                gravity: Some(ps.gravity),
+                gyration_sq: Some(ps.gyration_sq),
+                leg_length: Some(ps.leg_length),
+                hip_offset: Some(ps.hip_offset),
+                friction: Some(ps.friction),
+            }),
+            limits: Some(HopperLimits {
+                max_abs_alpha: Some(ls.max_abs_alpha),
+                min_restitution: Some(ls.min_restitution),
+                max_restitution: Some(ls.max_restitution),
+                min_flight: Some(ls.min_flight),
+                edge_margin: Some(ls.edge_margin),
+            }),
+            terrain: stones_to_wire(req.terrain.stones()),
+            footholds: req
+                .footholds()
+                .map(|f| f.iter().map(|&s| s as u32).collect())
+                .unwrap_or_default(),
+        }),
+        ..Default::default()
     }
 }
 

@@ -10,6 +10,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use flatland_core::plan::{MAX_BATS, plan};
+use flatland_core::plan::SystemRequest;
 use flatland_proto::{self as pb, MAX_PAYLOAD, PlanContext, decode_request, validate_request};
 use proptest::prelude::*;
 use prost::Message;
@@ -104,6 +105,66 @@ fn limits() -> impl Strategy<Value = Option<pb::Limits>> {
     )
 }
 
+fn hopper() -> impl Strategy<Value = Option<pb::HopperProblem>> {
+    let stone = (opt(number(-50.0, 50.0)), opt(number(-50.0, 50.0)), number(-10.0, 10.0))
+        .prop_map(|(x_left, x_right, top)| pb::Stone {
+            x_left,
+            x_right,
+            top,
+        });
+    prop::option::weighted(
+        0.8,
+        (
+            prop_oneof![8 => 0u32..8, 1 => any::<u32>()],
+            prop::option::weighted(
+                0.3,
+                (
+                    opt(number(-200.0, 10.0)),
+                    opt(number(-5.0, 50.0)),
+                    opt(number(-5.0, 20.0)),
+                    opt(number(-5.0, 5.0)),
+                    opt(number(-1.0, 2.0)),
+                )
+                    .prop_map(|(gravity, gyration_sq, leg_length, hip_offset, friction)| {
+                        pb::HopperParams {
+                            gravity,
+                            gyration_sq,
+                            leg_length,
+                            hip_offset,
+                            friction,
+                        }
+                    }),
+            ),
+            prop::option::weighted(
+                0.3,
+                (
+                    opt(number(-1.0, 2.0)),
+                    opt(number(-1.0, 2.0)),
+                    opt(number(-1.0, 2.0)),
+                    opt(number(-0.5, 0.5)),
+                    opt(number(-1.0, 3.0)),
+                )
+                    .prop_map(|(a, e0, e1, f, m)| pb::HopperLimits {
+                        max_abs_alpha: a,
+                        min_restitution: e0,
+                        max_restitution: e1,
+                        min_flight: f,
+                        edge_margin: m,
+                    }),
+            ),
+            prop::collection::vec(stone, 0..6),
+            prop::collection::vec(prop_oneof![8 => 0u32..6, 1 => any::<u32>()], 0..7),
+        )
+            .prop_map(|(hops, params, limits, terrain, footholds)| pb::HopperProblem {
+                hops,
+                params,
+                limits,
+                terrain,
+                footholds,
+            }),
+    )
+}
+
 prop_compose! {
     fn request()(
         request_id in any::<u64>(),
@@ -126,6 +187,8 @@ prop_compose! {
         max_evaluations in prop_oneof![1 => Just(0u64), 6 => 1u64..400],
         no_state in prop::bool::weighted(0.05),
         no_goal in prop::bool::weighted(0.05),
+        system in prop_oneof![4 => 0i32..2, 3 => Just(2), 1 => any::<i32>()],
+        hopper in hopper(),
     ) -> pb::PlanRequest {
         pb::PlanRequest {
             request_id,
@@ -140,6 +203,8 @@ prop_compose! {
             params,
             limits,
             max_evaluations,
+            system,
+            hopper,
         }
     }
 }
@@ -149,7 +214,11 @@ prop_compose! {
 fn serve(bytes: &[u8]) {
     let Ok(r) = decode_request(bytes) else { return };
     let Ok(v) = validate_request(&r) else { return };
-    let core = &v.core;
+    let core = match &v.core {
+        SystemRequest::Disk(c) => c,
+        SystemRequest::Hopper(h) => return serve_hopper(h, &v),
+        _ => return,
+    };
     assert!(core.state.to_array().iter().all(|x| x.is_finite()));
     assert!(core.goal.to_array().iter().all(|x| x.is_finite()));
     assert!((1..=MAX_BATS).contains(&core.bats));
@@ -254,10 +323,40 @@ proptest! {
     }
 }
 
+/// The hopper's half of [`serve`].
+fn serve_hopper(h: &flatland_core::plan::hop::HopRequest, v: &pb::ValidRequest) {
+    assert!(h.state.is_finite() && h.goal.is_finite());
+    assert!((1..=flatland_core::hopper::MAX_HOPS).contains(&h.hops));
+    let mut h = h.clone();
+    if h.max_evaluations.is_none() {
+        h.max_evaluations = Some(400);
+    }
+    match flatland_core::plan::hop::plan_hops(&h) {
+        Ok(p) => {
+            assert_eq!(p.controls.len(), 2 * h.hops);
+            assert!(p.controls.iter().all(|c| c.is_finite()), "{:?}", p.controls);
+            assert!(p.objective.is_finite() && p.objective >= 0.0);
+            let ctx = PlanContext {
+                request_id: v.request_id,
+                ..Default::default()
+            };
+            let wire = pb::hop_plan_to_wire(&p, &h, &ctx);
+            assert!(pb::decode::<pb::PlanReply>(&pb::plan_reply(wire).encode_to_vec()).is_ok());
+        }
+        Err(e) => {
+            let _ = pb::error_code(&e);
+            assert!(!e.to_string().is_empty());
+        }
+    }
+}
+
 #[test]
 fn the_good_request_plans() {
     let v = validate_request(&decode_request(&good().encode_to_vec()).unwrap()).unwrap();
-    assert!(plan(&v.core).unwrap().feasible);
+    let SystemRequest::Disk(core) = &v.core else {
+        panic!("a request without a system is the disk's")
+    };
+    assert!(plan(core).unwrap().feasible);
 }
 
 #[test]

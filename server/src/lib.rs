@@ -13,7 +13,8 @@
 //! Warm starts: requests that name a stream are seeded from that stream's
 //! last feasible solution, kept in a bounded LRU cache with a time-to-live.
 //! The cache key holds everything that defines the problem but the state
-//! (stream, goal, weights, bats, method, parameters, limits), so a change of
+//! (system, stream, goal, weights, bats or hops, method, parameters, limits,
+//! terrain and footholds), so a change of
 //! any of them starts cold and a stale seed is never reused. The shift of
 //! the warm start is the difference of the requests' state stamps, both on
 //! the sender's clock.
@@ -31,7 +32,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use flatland_core::plan::{Plan as CorePlan, PlanRequest as CoreRequest, WarmStart, plan_until};
+use flatland_core::plan::{SystemPlan, SystemRequest, WarmStart};
 use flatland_proto::{self as proto, PlanContext, PlanReply, ValidRequest, plan_error::Code};
 use lru::LruCache;
 use prost::Message;
@@ -140,38 +141,10 @@ struct CacheKey {
 }
 
 impl CacheKey {
-    fn new(stream: &str, r: &CoreRequest) -> Self {
-        let p = r.params.spec();
-        let l = r.limits.spec();
-        let mut problem: Vec<u64> = r.goal.to_array().iter().map(|v| v.to_bits()).collect();
-        problem.extend(r.effective_weights().get().iter().map(|v| v.to_bits()));
-        problem.extend([r.bats as u64, r.method as u64]);
-        problem.extend(
-            [
-                p.gravity,
-                p.radius,
-                r.params.gyration_sq(),
-                p.batter_offset,
-                p.restitution,
-                p.friction,
-            ]
-            .iter()
-            .map(|v| v.to_bits()),
-        );
-        problem.extend(
-            [
-                l.min_flight,
-                l.theta_dot_min,
-                l.theta_dot_max,
-                l.max_abs_theta,
-                l.max_reach,
-            ]
-            .iter()
-            .map(|v| v.to_bits()),
-        );
+    fn new(stream: &str, r: &SystemRequest) -> Self {
         Self {
             stream: stream.to_string(),
-            problem,
+            problem: r.problem_key(),
         }
     }
 }
@@ -181,6 +154,8 @@ impl CacheKey {
 struct CacheEntry {
     controls: Vec<f64>,
     objective: f64,
+    /// The plan's event times (the hopper's touchdowns), for the shift.
+    events: Vec<f64>,
     state_stamp: f64,
     stored: Instant,
 }
@@ -356,8 +331,8 @@ fn plan_request(mut req: ValidRequest, deadline: Instant, shared: &Shared) -> Pl
             if let Some(e) = cache.get(k) {
                 let elapsed = req.state_stamp - e.state_stamp;
                 if e.stored.elapsed() <= ttl && elapsed >= 0.0 && elapsed.is_finite() {
-                    req.core.warm = Some(WarmStart {
-                        events: Vec::new(),
+                    req.core.set_warm(WarmStart {
+                        events: e.events.clone(),
                         controls: e.controls.clone(),
                         elapsed,
                         objective: e.objective,
@@ -371,7 +346,7 @@ fn plan_request(mut req: ValidRequest, deadline: Instant, shared: &Shared) -> Pl
         .checked_sub(deadline.saturating_duration_since(start) / 20)
         .unwrap_or(deadline);
     let mut hit_deadline = false;
-    let result = plan_until(&req.core, &mut || {
+    let result = req.core.plan_until(&mut || {
         let late = Instant::now() >= stop_at;
         hit_deadline |= late;
         late
@@ -379,7 +354,7 @@ fn plan_request(mut req: ValidRequest, deadline: Instant, shared: &Shared) -> Pl
     let solve_us = start.elapsed().as_secs_f64() * 1e6;
     match result {
         Ok(plan) => {
-            if let (Some(k), true) = (key, plan.feasible) {
+            if let (Some(k), true) = (key, plan.feasible()) {
                 remember(shared, k, &plan, req.state_stamp);
             }
             let ctx = PlanContext {
@@ -390,19 +365,28 @@ fn plan_request(mut req: ValidRequest, deadline: Instant, shared: &Shared) -> Pl
                 planner_id: id.clone(),
                 hit_deadline,
             };
-            proto::plan_reply(proto::plan_to_wire(&plan, &req.core, &ctx))
+            match proto::system_plan_to_wire(&plan, &req.core, &ctx) {
+                Some(wire) => proto::plan_reply(wire),
+                None => proto::error_reply(
+                    Code::Internal,
+                    "the planner answered for another system",
+                    req.request_id,
+                    id,
+                ),
+            }
         }
         Err(e) => proto::error_reply(proto::error_code(&e), e.to_string(), req.request_id, id),
     }
 }
 
-fn remember(shared: &Shared, key: CacheKey, plan: &CorePlan, state_stamp: f64) {
+fn remember(shared: &Shared, key: CacheKey, plan: &SystemPlan, state_stamp: f64) {
     if let Ok(mut cache) = shared.cache.lock() {
         cache.put(
             key,
             CacheEntry {
-                controls: plan.controls.clone(),
-                objective: plan.objective,
+                controls: plan.controls().to_vec(),
+                objective: plan.objective(),
+                events: plan.events(),
                 state_stamp,
                 stored: Instant::now(),
             },

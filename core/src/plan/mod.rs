@@ -32,6 +32,7 @@ mod lm;
 mod problem;
 mod search;
 mod seeds;
+pub mod system;
 
 use serde::{Deserialize, Serialize};
 
@@ -41,6 +42,7 @@ use crate::objective::Weights;
 use crate::params::Params;
 use crate::state::DiskState;
 
+pub use system::{SystemPlan, SystemRequest};
 pub use juggle::{ApexRecord, DoaPoint, JuggleOptions, JuggleReport, JuggleStop, doa, juggle};
 
 /// The most bats one plan may have.

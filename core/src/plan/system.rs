@@ -1,0 +1,157 @@
+//! One request type and one plan type for every system, so that the
+//! service, the cache and the CLI are written once. A system is its model,
+//! limits and seeds (the disk: `problem` and `seeds`; the hopper: `hop`);
+//! the optimiser, the warm start and the multi-start driver (`search`,
+//! `lm`) know no system. Dispatch on the system happens here, once per
+//! request, never in an inner loop.
+
+use super::hop::{HopPlan, HopRequest, plan_hops_until};
+use super::{Plan, PlanError, PlanRequest, WarmOutcome, WarmStart, plan_until};
+
+/// A request for any system.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum SystemRequest {
+    /// The disk batted by the 1JAG batter.
+    Disk(PlanRequest),
+    /// The bow-leg hopper.
+    Hopper(HopRequest),
+}
+
+/// A plan for any system.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum SystemPlan {
+    /// A disk plan.
+    Disk(Plan),
+    /// A hopper plan.
+    Hopper(HopPlan),
+}
+
+impl SystemRequest {
+    /// The system's name on the wire and in JSON: "disk" or "hopper".
+    pub fn system(&self) -> &'static str {
+        match self {
+            Self::Disk(_) => "disk",
+            Self::Hopper(_) => "hopper",
+        }
+    }
+
+    /// Plan, polling `stop` between iterations.
+    pub fn plan_until(&self, stop: &mut dyn FnMut() -> bool) -> Result<SystemPlan, PlanError> {
+        match self {
+            Self::Disk(r) => plan_until(r, stop).map(SystemPlan::Disk),
+            Self::Hopper(r) => plan_hops_until(r, stop).map(SystemPlan::Hopper),
+        }
+    }
+
+    /// Seed the next plan from a previous solution.
+    pub fn set_warm(&mut self, warm: WarmStart) {
+        match self {
+            Self::Disk(r) => r.warm = Some(warm),
+            Self::Hopper(r) => r.warm = Some(warm),
+        }
+    }
+
+    /// Everything that defines the problem but the state, as bits: a cached
+    /// warm start is reused only for an equal key (so changed parameters,
+    /// limits, terrain or goal never reuse a stale seed).
+    pub fn problem_key(&self) -> Vec<u64> {
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        match self {
+            Self::Disk(r) => {
+                let p = r.params.spec();
+                let l = r.limits.spec();
+                let mut k = vec![0];
+                k.extend(bits(&r.goal.to_array()));
+                k.extend(bits(&r.effective_weights().get()));
+                k.extend([r.bats as u64, r.method as u64]);
+                k.extend(bits(&[
+                    p.gravity,
+                    p.radius,
+                    r.params.gyration_sq(),
+                    p.batter_offset,
+                    p.restitution,
+                    p.friction,
+                ]));
+                k.extend(bits(&[
+                    l.min_flight,
+                    l.theta_dot_min,
+                    l.theta_dot_max,
+                    l.max_abs_theta,
+                    l.max_reach,
+                ]));
+                k
+            }
+            Self::Hopper(r) => {
+                let p = r.params.spec();
+                let l = r.limits.spec();
+                let mut k = vec![1, r.hops as u64];
+                k.extend(bits(&r.goal.to_array()));
+                k.extend(bits(&r.effective_weights().get()));
+                k.extend(bits(&[
+                    p.gravity,
+                    p.gyration_sq,
+                    p.leg_length,
+                    p.hip_offset,
+                    p.friction,
+                ]));
+                k.extend(bits(&[
+                    l.max_abs_alpha,
+                    l.min_restitution,
+                    l.max_restitution,
+                    l.min_flight,
+                    l.edge_margin,
+                ]));
+                for s in r.terrain.stones() {
+                    k.extend(bits(&[s.x_left, s.x_right, s.top]));
+                }
+                k.push(u64::MAX);
+                if let Some(f) = r.footholds() {
+                    k.extend(f.iter().map(|&s| s as u64));
+                }
+                k
+            }
+        }
+    }
+}
+
+impl SystemPlan {
+    /// The controls: (t1, w1, ..., tN+1) for the disk, (alpha_1, e_1, ...)
+    /// for the hopper.
+    pub fn controls(&self) -> &[f64] {
+        match self {
+            Self::Disk(p) => &p.controls,
+            Self::Hopper(p) => &p.controls,
+        }
+    }
+    /// The objective g.
+    pub fn objective(&self) -> f64 {
+        match self {
+            Self::Disk(p) => p.objective,
+            Self::Hopper(p) => p.objective,
+        }
+    }
+    /// Every limit holds.
+    pub fn feasible(&self) -> bool {
+        match self {
+            Self::Disk(p) => p.feasible,
+            Self::Hopper(p) => p.feasible,
+        }
+    }
+    /// How the warm start went.
+    pub fn warm(&self) -> WarmOutcome {
+        match self {
+            Self::Disk(p) => p.warm,
+            Self::Hopper(p) => p.warm,
+        }
+    }
+    /// The event times a warm start needs (see [`WarmStart::events`]):
+    /// the hopper's touchdowns; none for the disk.
+    pub fn events(&self) -> Vec<f64> {
+        match self {
+            Self::Disk(_) => Vec::new(),
+            Self::Hopper(p) => p.hops.iter().map(|h| h.time).collect(),
+        }
+    }
+}
