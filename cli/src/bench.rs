@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use clap::Args;
 use flatland_core::DiskState;
+use flatland_core::plan::hop::{HopPlan, HopRequest, plan_hops};
 use flatland_core::plan::{Method, Plan, PlanRequest, PlannerOptions, WarmOutcome, benchset, plan};
 use serde::Serialize;
 
@@ -84,7 +85,54 @@ pub struct Stats {
     pub median_evaluations: u64,
 }
 
-fn stats(name: &str, runs: &[(f64, Plan)]) -> Stats {
+/// What a row counts of one plan, for any system.
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    exact: bool,
+    feasible: bool,
+    warm: WarmOutcome,
+    evaluations: u64,
+}
+
+impl From<&Plan> for Run {
+    fn from(p: &Plan) -> Self {
+        Self {
+            exact: p.exact,
+            feasible: p.feasible,
+            warm: p.warm,
+            evaluations: p.evaluations,
+        }
+    }
+}
+
+impl From<&HopPlan> for Run {
+    fn from(p: &HopPlan) -> Self {
+        Self {
+            exact: p.exact,
+            feasible: p.feasible,
+            warm: p.warm,
+            evaluations: p.evaluations,
+        }
+    }
+}
+
+/// A planning error counts as neither exact nor feasible.
+const FAILED: Run = Run {
+    exact: false,
+    feasible: false,
+    warm: WarmOutcome::Cold,
+    evaluations: 0,
+};
+
+fn stats<P>(name: &str, runs: &[(f64, P)]) -> Stats
+where
+    for<'a> &'a P: Into<Run>,
+{
+    let runs: Vec<(f64, Run)> = runs.iter().map(|(us, p)| (*us, p.into())).collect();
+    stats_of(name, &runs)
+}
+
+fn stats_of(name: &str, runs: &[(f64, Run)]) -> Stats {
     let mut t: Vec<f64> = runs.iter().map(|(us, _)| *us).collect();
     t.sort_by(f64::total_cmp);
     let mut e: Vec<u64> = runs.iter().map(|(_, p)| p.evaluations).collect();
@@ -135,7 +183,7 @@ fn timed(req: &PlanRequest, repeats: usize) -> Option<(f64, Plan)> {
 /// Run `flatland bench`.
 pub fn run(a: &BenchArgs) -> Result<(), Failure> {
     match a.what.as_str() {
-        "planner" => {}
+        "planner" | "hopper" => {}
         "rtt" => return crate::bench_rtt::run(a.rounds, a.clients, a.seconds, a.json),
         "loop" => return crate::rig::bench_loop(a.seconds, a.json),
         "load" => {
@@ -145,7 +193,7 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
         }
         other => {
             return Err(Failure::Input(format!(
-                "bench measures planner, rtt, loop or load, not {other:?}"
+                "bench measures planner, hopper, rtt, loop or load, not {other:?}"
             )));
         }
     }
@@ -163,6 +211,10 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
         opts.fast_starts = v;
     }
     let mut rows = Vec::new();
+    if a.what == "hopper" {
+        hopper_rows(a, &mut rows);
+        return print_rows(a, &rows);
+    }
 
     // One-bat: juggle plans toward the apex (35, 35) from drops on a grid,
     // cold; then the same 1 ms later with a 1 mm / 1 cm/s error, warm.
@@ -242,6 +294,60 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
             &warm,
         ));
     }
+    hopper_rows(a, &mut rows);
+    print_rows(a, &rows)
+}
+
+fn timed_hop(req: &HopRequest, repeats: usize) -> (f64, Result<HopPlan, String>) {
+    let mut best = (f64::INFINITY, Err(String::new()));
+    for _ in 0..repeats {
+        let t = Instant::now();
+        let p = plan_hops(req).map_err(|e| e.to_string());
+        let us = t.elapsed().as_secs_f64() * 1e6;
+        if us < best.0 {
+            best = (us, p);
+        }
+    }
+    best
+}
+
+/// The hopper's rows: flat ground with 3 hops, one hop, stepping stones
+/// with 4 footholds (cold), and each replanned warm 1 ms later on the same
+/// flight with a 1 mm / 1 cm/s estimate error. A planning error counts as
+/// neither exact nor feasible.
+fn hopper_rows(a: &BenchArgs, rows: &mut Vec<Stats>) {
+    let sets = [
+        ("hopper 3 hops, flat", benchset::hop_flat(a.cases, 3, a.seed)),
+        ("hopper one hop, flat", benchset::hop_flat(a.cases, 1, a.seed)),
+        (
+            "hopper 4 hops, stepping stones",
+            benchset::hop_stones(a.cases, 4, a.seed),
+        ),
+    ];
+    for (name, cases) in sets {
+        let mut cold = Vec::new();
+        let mut warm = Vec::new();
+        for c in &cases {
+            let (us, p) = timed_hop(&c.request, 3);
+            match p {
+                Ok(p) => {
+                    let next = benchset::hop_perturbed(&c.request, &p, 0.001, 0.1, 1.0);
+                    let (wus, w) = timed_hop(&next, 3);
+                    warm.push((wus, w.as_ref().map_or(FAILED, Run::from)));
+                    cold.push((us, Run::from(&p)));
+                }
+                Err(_) => cold.push((us, FAILED)),
+            }
+        }
+        rows.push(stats_of(&format!("{name}, cold"), &cold));
+        rows.push(stats_of(
+            &format!("{name}, warm after 1 ms, 1 mm, 1 cm/s"),
+            &warm,
+        ));
+    }
+}
+
+fn print_rows(a: &BenchArgs, rows: &[Stats]) -> Result<(), Failure> {
     if a.json {
         return crate::print_json(&rows);
     }
@@ -249,7 +355,7 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
         "{:<48} {:>5} {:>11} {:>11} {:>11} {:>7} {:>7} {:>6} {:>8}",
         "case", "n", "median us", "p90 us", "max us", "exact", "feas", "warm", "evals"
     );
-    for s in &rows {
+    for s in rows {
         println!(
             "{:<48} {:>5} {:>11.1} {:>11.1} {:>11.1} {:>6.1}% {:>6.1}% {:>6} {:>8}",
             s.name,

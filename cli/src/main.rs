@@ -15,6 +15,7 @@ mod bench_load;
 mod bench_rtt;
 mod certs;
 mod figures;
+mod hop;
 mod juggle;
 mod plan;
 mod remote;

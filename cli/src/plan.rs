@@ -69,7 +69,56 @@ pub struct PlanArgs {
     #[command(flatten)]
     pub limits: LimitArgs,
     #[command(flatten)]
+    pub hopper: crate::hop::HopperArgs,
+    #[command(flatten)]
     pub zenoh: crate::zargs::ZenohArgs,
+}
+
+/// The hopper request the flags give.
+pub fn hop_flags(a: &PlanArgs) -> Result<crate::hop::HopJson, Failure> {
+    let mut h = crate::hop::HopJson::from_flags(
+        &a.hopper,
+        &a.model,
+        &a.limits,
+        a.state.as_deref().unwrap_or_default(),
+        a.goal.as_deref().unwrap_or_default(),
+        a.weights.as_deref(),
+    )?;
+    h.max_evaluations = a.max_evaluations;
+    h.budget_us = a.budget_us;
+    h.stream = a.stream.clone();
+    if let Some(w) = &a.warm {
+        h.warm = Some(WarmStart {
+            events: Vec::new(),
+            controls: args::numbers(w, "--warm").map_err(Failure::input)?,
+            elapsed: a.warm_elapsed,
+            objective: a.warm_objective,
+        });
+    }
+    Ok(h)
+}
+
+/// A `--jsonl` line: `Some` for a hopper request, `None` for the disk's
+/// (no `system`, or "disk"), or a refusal.
+pub fn parse_line(line: &str) -> Result<Option<crate::hop::HopJson>, String> {
+    let v: serde_json::Value =
+        serde_json::from_str(line).map_err(|e| format!("malformed request: {e}"))?;
+    match crate::hop::system_of(&v) {
+        Some("hopper") => serde_json::from_value(v)
+            .map(Some)
+            .map_err(|e| format!("malformed hopper request: {e}")),
+        Some("disk") => Ok(None),
+        Some(other) => Err(format!("unknown system {other:?}: disk or hopper")),
+        None => Err("system must be a string: disk or hopper".into()),
+    }
+}
+
+/// A disk line's `system`, if given, must say "disk".
+pub fn check_disk_system(j: JsonRequest) -> Result<JsonRequest, String> {
+    match j.system.as_deref() {
+        None | Some("disk") => Ok(j),
+        Some(other) => Err(format!("unknown system {other:?}")),
+    }
 }
 
 /// A plan request as JSON (a `--jsonl` line). Field names match the flags.
@@ -79,6 +128,9 @@ pub struct JsonRequest {
     /// Echoed in the reply, to match replies to requests.
     #[serde(default)]
     pub id: Option<serde_json::Value>,
+    /// "disk" (or absent).
+    #[serde(default)]
+    pub system: Option<String>,
     /// "one", "three" or a number.
     #[serde(default = "default_kind")]
     pub kind: KindField,
@@ -294,6 +346,7 @@ pub fn flags_request(a: &PlanArgs) -> Result<JsonRequest, String> {
     };
     Ok(JsonRequest {
         id: None,
+        system: None,
         kind: KindField::Name(a.kind.clone()),
         state: state.to_array(),
         goal: goal.to_array(),
@@ -316,6 +369,18 @@ pub fn run(a: &PlanArgs) -> Result<(), Failure> {
     }
     if a.jsonl {
         return run_jsonl();
+    }
+    if a.hopper.is_hopper()? {
+        let h = hop_flags(a)?;
+        let (req, budget) = h.to_request().map_err(|(_, m)| Failure::Input(m))?;
+        let (result, us) = crate::hop::timed_plan(&req, budget);
+        let r = crate::hop::HopReport::new(&result.map_err(Failure::input)?, us, None);
+        return if a.json {
+            crate::print_json(&r)
+        } else {
+            crate::hop::print_table(&r);
+            Ok(())
+        };
     }
     let j = flags_request(a).map_err(Failure::Input)?;
     let (req, budget) = to_request(&j).map_err(|(_, m)| Failure::Input(m))?;
@@ -356,14 +421,26 @@ fn run_jsonl() -> Result<(), Failure> {
         if line.trim().is_empty() {
             continue;
         }
-        let reply = match serde_json::from_str::<JsonRequest>(&line) {
-            Err(e) => serde_json::to_string(&ErrorReply {
-                id: None,
-                error: ErrorBody {
-                    code: "BAD_REQUEST",
-                    message: format!("malformed request: {e}"),
+        let refuse = |id, code, message| {
+            serde_json::to_string(&ErrorReply {
+                id,
+                error: ErrorBody { code, message },
+            })
+        };
+        let reply = match parse_line(&line) {
+            Err(m) => refuse(None, "BAD_REQUEST", m),
+            Ok(Some(h)) => match h.to_request() {
+                Err((code, m)) => refuse(h.id, code, m),
+                Ok((req, budget)) => match crate::hop::timed_plan(&req, budget) {
+                    (Ok(p), us) => serde_json::to_string(&crate::hop::HopReport::new(&p, us, h.id)),
+                    (Err(e), _) => refuse(h.id, error_code(&e), e.to_string()),
                 },
-            }),
+            },
+            Ok(None) => match serde_json::from_str::<JsonRequest>(&line)
+                .map_err(|e| format!("malformed request: {e}"))
+                .and_then(check_disk_system)
+            {
+            Err(m) => refuse(None, "BAD_REQUEST", m),
             Ok(j) => match to_request(&j) {
                 Err((code, message)) => serde_json::to_string(&ErrorReply {
                     id: j.id,
@@ -379,6 +456,7 @@ fn run_jsonl() -> Result<(), Failure> {
                         },
                     }),
                 },
+            },
             },
         };
         let reply = reply.map_err(|e| Failure::Other(e.into()))?;

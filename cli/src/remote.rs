@@ -101,18 +101,8 @@ pub fn report(
             .unwrap_or(final_state),
         evaluations: plan.evaluations,
         iterations: plan.iterations,
-        termination: match pb::Termination::try_from(plan.termination) {
-            Ok(pb::Termination::Exact) => Termination::Exact,
-            Ok(pb::Termination::MaxIterations) => Termination::MaxIterations,
-            Ok(pb::Termination::Budget) => Termination::Budget,
-            Ok(pb::Termination::Deadline) => Termination::Stopped,
-            _ => Termination::Converged,
-        },
-        warm: match pb::WarmOutcome::try_from(plan.warm) {
-            Ok(pb::WarmOutcome::Hit) => WarmOutcome::Hit,
-            Ok(pb::WarmOutcome::Miss) => WarmOutcome::MissFellBackCold,
-            _ => WarmOutcome::Cold,
-        },
+        termination: termination_of(plan.termination),
+        warm: warm_of(plan.warm),
         method: if plan.method == pb::Method::Paper as i32 {
             Method::Paper
         } else {
@@ -123,6 +113,26 @@ pub fn report(
     let mut r = PlanReport::new(&core, plan.solve_us, id);
     r.planner_id = Some(plan.planner_id.clone());
     Ok(r)
+}
+
+/// A wire termination as the core's.
+pub fn termination_of(t: i32) -> Termination {
+    match pb::Termination::try_from(t) {
+        Ok(pb::Termination::Exact) => Termination::Exact,
+        Ok(pb::Termination::MaxIterations) => Termination::MaxIterations,
+        Ok(pb::Termination::Budget) => Termination::Budget,
+        Ok(pb::Termination::Deadline) => Termination::Stopped,
+        _ => Termination::Converged,
+    }
+}
+
+/// A wire warm outcome as the core's.
+pub fn warm_of(w: i32) -> WarmOutcome {
+    match pb::WarmOutcome::try_from(w) {
+        Ok(pb::WarmOutcome::Hit) => WarmOutcome::Hit,
+        Ok(pb::WarmOutcome::Miss) => WarmOutcome::MissFellBackCold,
+        _ => WarmOutcome::Cold,
+    }
 }
 
 /// The wire code's name, as `--jsonl` replies spell it.
@@ -150,13 +160,16 @@ pub fn run_plan(a: &PlanArgs) -> Result<(), Failure> {
     let timeout = Duration::from_secs_f64(a.timeout);
     let single = if a.jsonl {
         None
+    } else if a.hopper.is_hopper()? {
+        let h = crate::plan::hop_flags(a)?;
+        h.to_request().map_err(|(_, m)| Failure::Input(m))?;
+        Some(Line::Hopper(h))
     } else {
-        Some(flags_request(a).map_err(Failure::Input)?)
-    };
-    if let Some(j) = &single {
+        let j = flags_request(a).map_err(Failure::Input)?;
         // Refuse what the planner would refuse, without a round trip.
-        crate::plan::to_request(j).map_err(|(_, m)| Failure::Input(m))?;
-    }
+        crate::plan::to_request(&j).map_err(|(_, m)| Failure::Input(m))?;
+        Some(Line::Disk(j))
+    };
     let json = a.json;
     let rt = crate::runtime()?;
     rt.block_on(async move {
@@ -173,23 +186,42 @@ pub fn run_plan(a: &PlanArgs) -> Result<(), Failure> {
     })
 }
 
-async fn one(
-    planner: &Planner,
-    j: &JsonRequest,
-    timeout: Duration,
-    json: bool,
-) -> Result<(), Failure> {
-    let req = wire_request(j, 1).map_err(|(_, m)| Failure::Input(m))?;
+/// A request for either system.
+enum Line {
+    Disk(JsonRequest),
+    Hopper(crate::hop::HopJson),
+}
+
+async fn one(planner: &Planner, j: &Line, timeout: Duration, json: bool) -> Result<(), Failure> {
+    let req = match j {
+        Line::Disk(j) => wire_request(j, 1),
+        Line::Hopper(h) => h.wire(1),
+    }
+    .map_err(|(_, m)| Failure::Input(m))?;
     let plan = planner.plan(&req, timeout).await.map_err(|e| match e {
         ClientError::Rejected { .. } => Failure::Input(e.to_string()),
         other => Failure::Other(other.into()),
     })?;
-    let r = report(&plan, &j.state, None).map_err(|e| Failure::Other(anyhow::anyhow!(e)))?;
-    if json {
-        crate::print_json(&r)
-    } else {
-        print_table(&r);
-        Ok(())
+    let bad = |e: String| Failure::Other(anyhow::anyhow!(e));
+    match j {
+        Line::Disk(j) => {
+            let r = report(&plan, &j.state, None).map_err(bad)?;
+            if json {
+                crate::print_json(&r)
+            } else {
+                print_table(&r);
+                Ok(())
+            }
+        }
+        Line::Hopper(h) => {
+            let r = crate::hop::HopReport::from_wire(&plan, &h.state, None).map_err(bad)?;
+            if json {
+                crate::print_json(&r)
+            } else {
+                crate::hop::print_table(&r);
+                Ok(())
+            }
+        }
     }
 }
 
@@ -207,8 +239,23 @@ async fn lines(planner: &Planner, timeout: Duration) -> Result<(), Failure> {
                 error: ErrorBody { code, message },
             })
         };
-        let reply = match serde_json::from_str::<JsonRequest>(&line) {
-            Err(e) => err(None, "BAD_REQUEST", format!("malformed request: {e}")),
+        let reply = match crate::plan::parse_line(&line) {
+            Err(m) => err(None, "BAD_REQUEST", m),
+            Ok(Some(h)) => match h.wire(n as u64 + 1) {
+                Err((code, m)) => err(h.id, code, m),
+                Ok(req) => match planner.plan(&req, timeout).await {
+                    Ok(p) => match crate::hop::HopReport::from_wire(&p, &h.state, h.id.clone()) {
+                        Ok(r) => serde_json::to_string(&r),
+                        Err(m) => err(h.id, "BAD_REPLY", m),
+                    },
+                    Err(e) => err(h.id, code_name(&e), e.to_string()),
+                },
+            },
+            Ok(None) => match serde_json::from_str::<JsonRequest>(&line)
+                .map_err(|e| format!("malformed request: {e}"))
+                .and_then(|j| crate::plan::check_disk_system(j))
+            {
+            Err(m) => err(None, "BAD_REQUEST", m),
             Ok(j) => match wire_request(&j, n as u64 + 1) {
                 Err((code, m)) => err(j.id, code, m),
                 Ok(req) => match planner.plan(&req, timeout).await {
@@ -218,6 +265,7 @@ async fn lines(planner: &Planner, timeout: Duration) -> Result<(), Failure> {
                     },
                     Err(e) => err(j.id, code_name(&e), e.to_string()),
                 },
+            },
             },
         };
         let reply = reply.map_err(|e| Failure::Other(e.into()))?;

@@ -24,6 +24,8 @@ pub struct SimulateArgs {
     pub model: ModelArgs,
     #[command(flatten)]
     pub limits: LimitArgs,
+    #[command(flatten)]
+    pub hopper: crate::hop::HopperArgs,
 }
 
 /// One bat as printed.
@@ -81,6 +83,16 @@ pub struct SimulateReport {
 
 /// Run `flatland simulate`.
 pub fn run(a: &SimulateArgs) -> Result<(), Failure> {
+    if a.hopper.is_hopper()? {
+        return crate::hop::simulate(
+            &a.hopper,
+            &a.model,
+            &a.limits,
+            &a.state,
+            &a.controls,
+            a.json,
+        );
+    }
     let z0 = args::state(&a.state, "--state").map_err(Failure::input)?;
     let u = args::numbers(&a.controls, "--controls").map_err(Failure::input)?;
     let params = a.model.spec().validate().map_err(Failure::input)?;

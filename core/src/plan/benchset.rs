@@ -105,3 +105,156 @@ pub fn perturbed(
     });
     r
 }
+
+/// One hopper benchmark case: a request, and the controls that made its
+/// goal.
+#[derive(Debug, Clone)]
+pub struct HopCase {
+    /// The request.
+    pub request: super::hop::HopRequest,
+    /// The controls whose simulation is the goal.
+    pub truth: Vec<f64>,
+}
+
+fn random_apex(rng: &mut Rng, xd: (f64, f64)) -> crate::hopper::BodyState {
+    crate::hopper::BodyState::from_array([
+        rng.range(-20.0, 20.0),
+        rng.range(22.0, 40.0),
+        0.0,
+        rng.range(xd.0, xd.1),
+        0.0,
+        0.0,
+    ])
+}
+
+/// `n` reachable hopper requests on flat ground with `hops` hops: random
+/// apex states, random feasible controls, the goal their apex. One hop uses
+/// the one-hop weights (height and speed), more the N-hop weights.
+pub fn hop_flat(n: usize, hops: usize, seed: u64) -> Vec<HopCase> {
+    use crate::hopper::{HopLimits, HopperParams, Terrain, simulate_hops};
+    let params = HopperParams::default();
+    let limits = HopLimits::default();
+    let terrain = Terrain::flat();
+    let mut rng = Rng::new(seed);
+    let mut out = Vec::with_capacity(n);
+    while out.len() < n {
+        let z0 = random_apex(&mut rng, (-15.0, 15.0));
+        let mut u = Vec::with_capacity(2 * hops);
+        for _ in 0..hops {
+            u.push(rng.range(-0.4, 0.4));
+            u.push(rng.range(0.6, 1.2));
+        }
+        let Ok(t) = simulate_hops(&params, &terrain, &z0, &u) else {
+            continue;
+        };
+        if !limits.is_feasible(&t.hops, params.friction(), None) || t.apex.y > 80.0 {
+            continue;
+        }
+        let request = super::hop::HopRequest::new(z0, t.apex, hops);
+        out.push(HopCase { request, truth: u });
+    }
+    out
+}
+
+/// `n` reachable stepping-stone courses of `hops` hops, each hop on a named
+/// stone: stones 3 to 8 cm wide, tops from -4 to 4 cm, gaps of 2 to 12 cm
+/// between them, built hop by hop around where random feasible controls put
+/// the foot; the goal is the apex after the last hop.
+pub fn hop_stones(n: usize, hops: usize, seed: u64) -> Vec<HopCase> {
+    use crate::hopper::{HopLimits, HopperParams, Stone, Terrain, hop_step, simulate_hops};
+    let params = HopperParams::default();
+    let limits = HopLimits::default();
+    let margin = limits.spec().edge_margin;
+    let mut rng = Rng::new(seed);
+    let mut out = Vec::with_capacity(n);
+    'case: while out.len() < n {
+        let z0 = random_apex(&mut rng, (6.0, 16.0));
+        let mut stones: Vec<Stone> = Vec::new();
+        let mut u = Vec::with_capacity(2 * hops);
+        let mut z = z0;
+        let mut t = 0.0;
+        for k in 0..hops {
+            let mut placed = false;
+            for _try in 0..20 {
+                let alpha = rng.range(-0.2, 0.3);
+                let e = rng.range(0.8, 1.2);
+                let top = rng.range(-4.0, 4.0);
+                let gap = rng.range(2.0, 12.0);
+                let from = stones.last().map_or(f64::NEG_INFINITY, |s| s.x_right + gap);
+                let mut trial = stones.clone();
+                trial.push(Stone {
+                    x_left: from,
+                    x_right: f64::INFINITY,
+                    top,
+                });
+                let Ok(terrain) = Terrain::new(trial) else {
+                    continue;
+                };
+                let Ok(h) = hop_step(&params, &terrain, &z, t, alpha, e, k + 1) else {
+                    continue;
+                };
+                if h.stone != k {
+                    continue;
+                }
+                let width = rng.range(3.0, 8.0);
+                let inside = rng.range(margin + 0.3, width - margin - 0.3);
+                let x_left = h.foot_x - inside;
+                if x_left < from {
+                    continue;
+                }
+                stones.push(Stone {
+                    x_left,
+                    x_right: x_left + width,
+                    top,
+                });
+                u.push(alpha);
+                u.push(e);
+                z = h.post;
+                t = h.time;
+                placed = true;
+                break;
+            }
+            if !placed {
+                continue 'case;
+            }
+        }
+        let Ok(terrain) = Terrain::new(stones) else {
+            continue;
+        };
+        let footholds: Vec<usize> = (0..hops).collect();
+        let Ok(tr) = simulate_hops(&params, &terrain, &z0, &u) else {
+            continue;
+        };
+        if !limits.is_feasible(&tr.hops, params.friction(), Some(&footholds)) {
+            continue;
+        }
+        let mut request = super::hop::HopRequest::new(z0, tr.apex, hops);
+        request.terrain = terrain;
+        request.footholds = Some(footholds);
+        out.push(HopCase { request, truth: u });
+    }
+    out
+}
+
+/// The hopper request `dt` s later on the same flight, off by `dx` cm in x
+/// and `dv` cm/s in yd, warm-started from `previous` (the plan's controls,
+/// objective and touchdown times).
+pub fn hop_perturbed(
+    req: &super::hop::HopRequest,
+    previous: &super::hop::HopPlan,
+    dt: f64,
+    dx: f64,
+    dv: f64,
+) -> super::hop::HopRequest {
+    let mut r = req.clone();
+    r.state = crate::hopper::body_flight(req.params.gravity(), &req.state, dt);
+    r.state.x += dx;
+    r.state.yd += dv;
+    r.warm = Some(WarmStart {
+        controls: previous.controls.clone(),
+        elapsed: dt,
+        objective: previous.objective,
+        events: previous.hops.iter().map(|h| h.time).collect(),
+    });
+    r
+}

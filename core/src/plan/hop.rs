@@ -640,14 +640,22 @@ fn hop_seeds<const N: usize, const M: usize>(
 }
 
 /// This hop's own limits (flight, edge, slip, foothold k).
-fn hop_ok<const N: usize, const M: usize>(prob: &HopProblem<'_, N, M>, h: &Hop, k: usize) -> bool {
+fn hop_ok<const N: usize, const M: usize>(
+    prob: &mut HopProblem<'_, N, M>,
+    h: &Hop,
+    k: usize,
+) -> bool {
     let want = prob.footholds.and_then(|f| f.get(k)).copied();
     let mut ok = true;
+    let refused = &mut prob.refused;
     prob.limits.for_each_violation(
         core::slice::from_ref(h),
         prob.params.friction(),
         want.as_ref().map(core::slice::from_ref),
-        |_| ok = false,
+        |v| {
+            refused.count_violation(&v);
+            ok = false;
+        },
     );
     ok
 }
