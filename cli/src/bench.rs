@@ -317,8 +317,14 @@ fn timed_hop(req: &HopRequest, repeats: usize) -> (f64, Result<HopPlan, String>)
 /// neither exact nor feasible.
 fn hopper_rows(a: &BenchArgs, rows: &mut Vec<Stats>) {
     let sets = [
-        ("hopper 3 hops, flat", benchset::hop_flat(a.cases, 3, a.seed)),
-        ("hopper one hop, flat", benchset::hop_flat(a.cases, 1, a.seed)),
+        (
+            "hopper 3 hops, flat",
+            benchset::hop_flat(a.cases, 3, a.seed),
+        ),
+        (
+            "hopper one hop, flat",
+            benchset::hop_flat(a.cases, 1, a.seed),
+        ),
         (
             "hopper 4 hops, stepping stones",
             benchset::hop_stones(a.cases, 4, a.seed),

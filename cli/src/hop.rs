@@ -426,7 +426,11 @@ impl HopReport {
     /// From a wire plan: the controls are simulated here with what the
     /// planner echoed (parameters, limits, terrain, footholds), so hops and
     /// violations are reported as `--local` reports them.
-    pub fn from_wire(plan: &pb::Plan, state: &[f64; 6], id: Option<serde_json::Value>) -> Result<Self, String> {
+    pub fn from_wire(
+        plan: &pb::Plan,
+        state: &[f64; 6],
+        id: Option<serde_json::Value>,
+    ) -> Result<Self, String> {
         let h = plan.hopper.clone().unwrap_or_default();
         let params = pb::hopper_params_spec(h.params.as_ref())
             .validate()
@@ -436,8 +440,13 @@ impl HopReport {
             .map_err(|e| e.to_string())?;
         let terrain = Terrain::new(pb::stones_from_wire(&h.terrain)).map_err(|e| e.to_string())?;
         let footholds: Vec<usize> = h.footholds.iter().map(|&f| f as usize).collect();
-        let traj = simulate_hops(&params, &terrain, &BodyState::from_array(*state), &plan.controls)
-            .map_err(|e| format!("the planner's controls do not simulate: {e}"))?;
+        let traj = simulate_hops(
+            &params,
+            &terrain,
+            &BodyState::from_array(*state),
+            &plan.controls,
+        )
+        .map_err(|e| format!("the planner's controls do not simulate: {e}"))?;
         let violations = limits.violations(
             &traj.hops,
             params.friction(),
@@ -510,7 +519,8 @@ pub fn simulate(
     let u = args::numbers(controls, "--controls").map_err(Failure::input)?;
     let params = h.params(m)?.validate().map_err(Failure::input)?;
     let limits = h.limits(l)?.validate().map_err(Failure::input)?;
-    let terrain = Terrain::new(stones(h.terrain()?.as_deref().unwrap_or(&[]))).map_err(Failure::input)?;
+    let terrain =
+        Terrain::new(stones(h.terrain()?.as_deref().unwrap_or(&[]))).map_err(Failure::input)?;
     let footholds = h.footholds()?;
     if let Some(f) = &footholds {
         if let Some(&bad) = f.iter().find(|&&s| s >= terrain.stones().len()) {
@@ -607,7 +617,11 @@ pub fn print_table(r: &HopReport) {
         r.hops.len(),
         r.objective,
         if r.exact { "exact" } else { "not exact" },
-        if r.feasible { "feasible" } else { "NOT feasible" },
+        if r.feasible {
+            "feasible"
+        } else {
+            "NOT feasible"
+        },
         r.termination,
         r.iterations,
         r.evaluations,

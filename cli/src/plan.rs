@@ -440,23 +440,23 @@ fn run_jsonl() -> Result<(), Failure> {
                 .map_err(|e| format!("malformed request: {e}"))
                 .and_then(check_disk_system)
             {
-            Err(m) => refuse(None, "BAD_REQUEST", m),
-            Ok(j) => match to_request(&j) {
-                Err((code, message)) => serde_json::to_string(&ErrorReply {
-                    id: j.id,
-                    error: ErrorBody { code, message },
-                }),
-                Ok((req, budget)) => match timed_plan(&req, budget) {
-                    (Ok(p), us) => serde_json::to_string(&PlanReport::new(&p, us, j.id)),
-                    (Err(e), _) => serde_json::to_string(&ErrorReply {
+                Err(m) => refuse(None, "BAD_REQUEST", m),
+                Ok(j) => match to_request(&j) {
+                    Err((code, message)) => serde_json::to_string(&ErrorReply {
                         id: j.id,
-                        error: ErrorBody {
-                            code: error_code(&e),
-                            message: e.to_string(),
-                        },
+                        error: ErrorBody { code, message },
                     }),
+                    Ok((req, budget)) => match timed_plan(&req, budget) {
+                        (Ok(p), us) => serde_json::to_string(&PlanReport::new(&p, us, j.id)),
+                        (Err(e), _) => serde_json::to_string(&ErrorReply {
+                            id: j.id,
+                            error: ErrorBody {
+                                code: error_code(&e),
+                                message: e.to_string(),
+                            },
+                        }),
+                    },
                 },
-            },
             },
         };
         let reply = reply.map_err(|e| Failure::Other(e.into()))?;

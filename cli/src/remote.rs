@@ -253,19 +253,19 @@ async fn lines(planner: &Planner, timeout: Duration) -> Result<(), Failure> {
             },
             Ok(None) => match serde_json::from_str::<JsonRequest>(&line)
                 .map_err(|e| format!("malformed request: {e}"))
-                .and_then(|j| crate::plan::check_disk_system(j))
+                .and_then(crate::plan::check_disk_system)
             {
-            Err(m) => err(None, "BAD_REQUEST", m),
-            Ok(j) => match wire_request(&j, n as u64 + 1) {
-                Err((code, m)) => err(j.id, code, m),
-                Ok(req) => match planner.plan(&req, timeout).await {
-                    Ok(p) => match report(&p, &j.state, j.id.clone()) {
-                        Ok(r) => serde_json::to_string(&r),
-                        Err(m) => err(j.id, "BAD_REPLY", m),
+                Err(m) => err(None, "BAD_REQUEST", m),
+                Ok(j) => match wire_request(&j, n as u64 + 1) {
+                    Err((code, m)) => err(j.id, code, m),
+                    Ok(req) => match planner.plan(&req, timeout).await {
+                        Ok(p) => match report(&p, &j.state, j.id.clone()) {
+                            Ok(r) => serde_json::to_string(&r),
+                            Err(m) => err(j.id, "BAD_REPLY", m),
+                        },
+                        Err(e) => err(j.id, code_name(&e), e.to_string()),
                     },
-                    Err(e) => err(j.id, code_name(&e), e.to_string()),
                 },
-            },
             },
         };
         let reply = reply.map_err(|e| Failure::Other(e.into()))?;

@@ -22,12 +22,12 @@
 
 use std::time::Duration;
 
+use flatland_core::hopper::{HopLimitsSpec, HopperParamsSpec, Stone as CoreStone, Terrain};
+use flatland_core::plan::hop::{HopPlan, HopRequest};
 use flatland_core::plan::{
     self as core_plan, Method as CoreMethod, Termination as CoreTermination,
     WarmOutcome as CoreWarm,
 };
-use flatland_core::hopper::{HopLimitsSpec, HopperParamsSpec, Stone as CoreStone, Terrain};
-use flatland_core::plan::hop::{HopPlan, HopRequest};
 use flatland_core::plan::{SystemPlan, SystemRequest};
 use flatland_core::{
     ContactMode as CoreMode, DiskState as CoreState, LimitsSpec, ParamsSpec, Weights,

@@ -9,8 +9,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use flatland_core::plan::{MAX_BATS, plan};
 use flatland_core::plan::SystemRequest;
+use flatland_core::plan::{MAX_BATS, plan};
 use flatland_proto::{self as pb, MAX_PAYLOAD, PlanContext, decode_request, validate_request};
 use proptest::prelude::*;
 use prost::Message;
@@ -106,7 +106,11 @@ fn limits() -> impl Strategy<Value = Option<pb::Limits>> {
 }
 
 fn hopper() -> impl Strategy<Value = Option<pb::HopperProblem>> {
-    let stone = (opt(number(-50.0, 50.0)), opt(number(-50.0, 50.0)), number(-10.0, 10.0))
+    let stone = (
+        opt(number(-50.0, 50.0)),
+        opt(number(-50.0, 50.0)),
+        number(-10.0, 10.0),
+    )
         .prop_map(|(x_left, x_right, top)| pb::Stone {
             x_left,
             x_right,
@@ -125,15 +129,17 @@ fn hopper() -> impl Strategy<Value = Option<pb::HopperProblem>> {
                     opt(number(-5.0, 5.0)),
                     opt(number(-1.0, 2.0)),
                 )
-                    .prop_map(|(gravity, gyration_sq, leg_length, hip_offset, friction)| {
-                        pb::HopperParams {
-                            gravity,
-                            gyration_sq,
-                            leg_length,
-                            hip_offset,
-                            friction,
-                        }
-                    }),
+                    .prop_map(
+                        |(gravity, gyration_sq, leg_length, hip_offset, friction)| {
+                            pb::HopperParams {
+                                gravity,
+                                gyration_sq,
+                                leg_length,
+                                hip_offset,
+                                friction,
+                            }
+                        },
+                    ),
             ),
             prop::option::weighted(
                 0.3,
@@ -155,13 +161,15 @@ fn hopper() -> impl Strategy<Value = Option<pb::HopperProblem>> {
             prop::collection::vec(stone, 0..6),
             prop::collection::vec(prop_oneof![8 => 0u32..6, 1 => any::<u32>()], 0..7),
         )
-            .prop_map(|(hops, params, limits, terrain, footholds)| pb::HopperProblem {
-                hops,
-                params,
-                limits,
-                terrain,
-                footholds,
-            }),
+            .prop_map(
+                |(hops, params, limits, terrain, footholds)| pb::HopperProblem {
+                    hops,
+                    params,
+                    limits,
+                    terrain,
+                    footholds,
+                },
+            ),
     )
 }
 

@@ -93,14 +93,8 @@ impl HopLimitsSpec {
 }
 
 /// Validated hopper limits.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct HopLimits(HopLimitsSpec);
-
-impl Default for HopLimits {
-    fn default() -> Self {
-        Self(HopLimitsSpec::default())
-    }
-}
 
 /// One broken hopper limit. Hops are numbered from 1.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

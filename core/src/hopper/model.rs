@@ -58,7 +58,9 @@ pub enum HopError {
         what: Input,
     },
     /// The controls do not have the shape (alpha_1, e_1, ..., alpha_N, e_N).
-    #[error("hopper controls must be alpha1,e1,...,alphaN,eN (an even count >= 2), got {len} numbers")]
+    #[error(
+        "hopper controls must be alpha1,e1,...,alphaN,eN (an even count >= 2), got {len} numbers"
+    )]
     ControlsShape {
         /// How many numbers were given.
         len: usize,
@@ -85,7 +87,9 @@ pub enum HopError {
         hop: usize,
     },
     /// At touchdown the hip moves away from the foot along the leg.
-    #[error("hop {hop}: the leg is not compressing at touchdown (hip velocity along the leg {normal_velocity:.6} cm/s >= 0)")]
+    #[error(
+        "hop {hop}: the leg is not compressing at touchdown (hip velocity along the leg {normal_velocity:.6} cm/s >= 0)"
+    )]
     NotCompressing {
         /// Which hop.
         hop: usize,
@@ -283,10 +287,7 @@ fn touchdown(
                         }
                     }
                 }
-                if tau > 0.0
-                    && stone.contains(foot_x(tau))
-                    && best.is_none_or(|(tb, _)| tau < tb)
-                {
+                if tau > 0.0 && stone.contains(foot_x(tau)) && best.is_none_or(|(tb, _)| tau < tb) {
                     best = Some((tau, i));
                 }
                 if best.is_some_and(|(tb, _)| tb <= t) {
@@ -336,15 +337,8 @@ pub fn hop_step<T: Real>(
     }
     // 2. Touchdown.
     let zs_re = zs.re();
-    let (tau0, stone) = touchdown(
-        params,
-        terrain,
-        &zs_re,
-        sin_a.re(),
-        cos_a.re(),
-        foot_set_y,
-    )
-    .ok_or(HopError::NoStone { hop })?;
+    let (tau0, stone) = touchdown(params, terrain, &zs_re, sin_a.re(), cos_a.re(), foot_set_y)
+        .ok_or(HopError::NoStone { hop })?;
     let top = terrain.stones()[stone].top;
     let tau = if d == 0.0 {
         // Falling root of (g/2) tau^2 + yd tau + (foot_y - top) = 0.

@@ -79,14 +79,8 @@ impl HopperParamsSpec {
 }
 
 /// Validated hopper parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct HopperParams(HopperParamsSpec);
-
-impl Default for HopperParams {
-    fn default() -> Self {
-        Self(HopperParamsSpec::default())
-    }
-}
 
 impl HopperParams {
     /// The fields.

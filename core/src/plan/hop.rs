@@ -32,8 +32,8 @@ use super::seeds::Seeds;
 use super::{Infeasibility, PlanError, PlannerOptions, Termination, WarmOutcome, WarmStart, lm};
 use crate::dual::Dual;
 use crate::hopper::{
-    BodyState, Hop, HopError, HopForward, HopLimits, HopViolation, HopperParams, MAX_HOPS,
-    Terrain, apex_after, hop_forward, hop_step, simulate_hops,
+    BodyState, Hop, HopError, HopForward, HopLimits, HopViolation, HopperParams, MAX_HOPS, Terrain,
+    apex_after, hop_forward, hop_step, simulate_hops,
 };
 use crate::objective::{EXACT, Weights, objective, residuals};
 use crate::real::Real;
@@ -122,7 +122,9 @@ impl HopRequest {
 
     /// The footholds of the plan's hops, if any.
     pub fn footholds(&self) -> Option<&[usize]> {
-        self.footholds.as_deref().map(|f| &f[..self.hops.min(f.len())])
+        self.footholds
+            .as_deref()
+            .map(|f| &f[..self.hops.min(f.len())])
     }
 }
 
@@ -200,11 +202,20 @@ impl HopInfeasibility {
     /// The reason that stopped the most candidates.
     pub fn dominant(&self) -> &'static str {
         [
-            (self.foothold, "the foot lands on another stone than its foothold"),
+            (
+                self.foothold,
+                "the foot lands on another stone than its foothold",
+            ),
             (self.no_stone, "the foot lands on no stone"),
             (self.edge, "the foot lands too near its stone's edge"),
-            (self.leg_blocked, "the leg cannot be set above the stone under it"),
-            (self.not_compressing, "the leg is not compressing at touchdown"),
+            (
+                self.leg_blocked,
+                "the leg cannot be set above the stone under it",
+            ),
+            (
+                self.not_compressing,
+                "the leg is not compressing at touchdown",
+            ),
             (self.no_apex, "the body does not rise after a hop"),
             (self.min_flight, "a flight shorter than the minimum"),
             (self.slip, "the foot slips"),
@@ -324,7 +335,11 @@ impl<'a, const N: usize, const M: usize> HopProblem<'a, N, M> {
                     band(-h.foot_x + stone.x_right, inner, EDGE_BAND, true)
                 };
             }
-            let a = if h.alpha.re() < 0.0 { -h.alpha } else { h.alpha };
+            let a = if h.alpha.re() < 0.0 {
+                -h.alpha
+            } else {
+                h.alpha
+            };
             out[row + 2] = band(a, self.slip_alpha - SLIP_BAND, SLIP_BAND, false);
             out[row + 3] = band(h.compression, -COMPRESS_BAND, COMPRESS_BAND, false);
             out[row + 4] = band(h.post.yd, RISE_BAND, RISE_BAND, true);
@@ -416,8 +431,10 @@ impl<const N: usize, const M: usize> Task<M, HOP_ROWS> for HopProblem<'_, N, M> 
 
 // ---- seeds ----
 
-/// Partial sequences kept per hop.
-const BEAM: usize = 6;
+/// Partial sequences kept per hop: on open ground, and with footholds
+/// (where many partial sequences cannot reach the next stone).
+const BEAM_OPEN: usize = 6;
+const BEAM: usize = 12;
 /// Leg angles tried per hop.
 const ALPHAS: usize = 7;
 /// Values of e tried per hop.
@@ -452,7 +469,11 @@ fn inverse_hop<const N: usize, const M: usize>(
         prob.evaluations += 1;
         let h = hop_step(prob.params, prob.terrain, z, 0.0, alpha, e, hop).ok()?;
         let rise = want_height - h.pre.y;
-        let vy = if rise > 0.0 { (-2.0 * g * rise).sqrt() } else { 1.0 };
+        let vy = if rise > 0.0 {
+            (-2.0 * g * rise).sqrt()
+        } else {
+            1.0
+        };
         let (dvx, dvy) = (want_xd - h.pre.xd, vy - h.pre.yd);
         let len = dvx.hypot(dvy);
         if !(len > 0.0) {
@@ -528,15 +549,17 @@ fn hop_seeds<const N: usize, const M: usize>(
     let goal = prob.goal;
     let w = prob.weights.get();
     for k in 0..N {
-        let mut next = [(f64::INFINITY, Partial::<M> {
-            z: prob.z0,
-            t: 0.0,
-            u: [0.0; M],
-        }); BEAM * PER_ENTRY];
+        let mut next = [(
+            f64::INFINITY,
+            Partial::<M> {
+                z: prob.z0,
+                t: 0.0,
+                u: [0.0; M],
+            },
+        ); BEAM * PER_ENTRY];
         let mut n_next = 0;
         let remaining = (N - k) as f64;
-        for b in 0..beam_len {
-            let p = beam[b];
+        for &p in beam.iter().take(beam_len) {
             // The apex this hop should aim for: the goal's height, and a
             // forward speed that covers the remaining distance (when x is
             // weighted) or the goal's speed.
@@ -554,7 +577,13 @@ fn hop_seeds<const N: usize, const M: usize>(
             };
             let mut alphas = [0.0; ALPHAS];
             let n_alpha = match prob.footholds.and_then(|f| f.get(k)) {
-                Some(&stone) => foothold_alphas(prob, &p.z, stone, k + 1, &mut alphas),
+                Some(&stone) => {
+                    let n = foothold_alphas(prob, &p.z, stone, k + 1, &mut alphas);
+                    if n == 0 {
+                        prob.refused.foothold += 1;
+                    }
+                    n
+                }
                 None => {
                     let (lo, hi) = (prob.lower[0], prob.upper[0]);
                     for (i, a) in alphas.iter_mut().enumerate() {
@@ -593,15 +622,11 @@ fn hop_seeds<const N: usize, const M: usize>(
                     let mut s = w[1].max(1.0) * (apex.y - goal.y).powi(2)
                         + w[3].max(0.5) * (apex.xd - want_xd).powi(2);
                     if let Some(&stone) = prob.footholds.and_then(|f| f.get(k + 1)) {
-                        let st = prob.terrain.stones()[stone];
-                        let centre = if st.x_left.is_finite() && st.x_right.is_finite() {
-                            0.5 * (st.x_left + st.x_right)
-                        } else {
-                            apex.x
-                        };
-                        let fall = 2.0 * (apex.y - prob.params.leg_length() - st.top).max(0.0) / -g;
-                        let reach = centre - (apex.x + apex.xd * fall.sqrt());
-                        s += 40.0 * (reach / prob.params.leg_length()).powi(2);
+                        // With footholds, reaching the next stone comes
+                        // first: the span of foot positions the leg's range
+                        // gives from this apex (d = 0 geometry) must hold
+                        // the stone's centre.
+                        s = 1e-3 * s + 100.0 * reach_penalty(prob, &apex, stone);
                     }
                     s
                 };
@@ -631,12 +656,55 @@ fn hop_seeds<const N: usize, const M: usize>(
         }
         let slice = &mut next[..n_next];
         slice.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-        beam_len = n_next.min(BEAM);
+        let cap = if prob.footholds.is_some() {
+            BEAM
+        } else {
+            BEAM_OPEN
+        };
+        beam_len = n_next.min(cap);
         for (b, (_, p)) in beam.iter_mut().zip(slice.iter()).take(beam_len) {
             *b = *p;
         }
     }
     seeds
+}
+
+/// How far the centre of `stone` is outside the foot positions the leg's
+/// range reaches from `apex` (0 inside), in leg lengths, squared, plus a
+/// small term for how far from the leg's middle it is: the d = 0 geometry,
+/// a heuristic for ranking seeds.
+fn reach_penalty<const N: usize, const M: usize>(
+    prob: &HopProblem<'_, N, M>,
+    apex: &BodyState,
+    stone: usize,
+) -> f64 {
+    let st = prob.terrain.stones()[stone];
+    let g = prob.params.gravity();
+    let l = prob.params.leg_length();
+    let foot = |a: f64| {
+        let (s, c) = a.sin_cos();
+        let drop = apex.y - l * c - st.top;
+        if drop <= 0.0 {
+            return None;
+        }
+        Some(apex.x + apex.xd * (2.0 * drop / -g).sqrt() + l * s)
+    };
+    let amax = prob.upper[0];
+    let (Some(lo), Some(mid), Some(hi)) = (foot(-amax), foot(0.0), foot(amax)) else {
+        return 1e3;
+    };
+    let (lo, hi) = (lo.min(hi), lo.max(hi));
+    let target = if st.x_left.is_finite() && st.x_right.is_finite() {
+        0.5 * (st.x_left + st.x_right)
+    } else if st.x_left.is_finite() {
+        st.x_left + 2.0
+    } else if st.x_right.is_finite() {
+        st.x_right - 2.0
+    } else {
+        mid
+    };
+    let outside = (lo - target).max(target - hi).max(0.0) / l;
+    100.0 * outside * outside + 0.1 * ((target - mid) / l).powi(2)
 }
 
 /// This hop's own limits (flight, edge, slip, foothold k).
@@ -744,11 +812,11 @@ fn finish<const N: usize, const M: usize>(
     warm: WarmOutcome,
 ) -> HopPlan {
     let controls: Vec<f64> = c.u.iter().copied().collect();
-    let (hops, apex, apex_time) = match simulate_hops(&req.params, &req.terrain, &req.state, &controls)
-    {
-        Ok(t) => (t.hops, t.apex, t.apex_time),
-        Err(_) => (Vec::new(), req.state, 0.0),
-    };
+    let (hops, apex, apex_time) =
+        match simulate_hops(&req.params, &req.terrain, &req.state, &controls) {
+            Ok(t) => (t.hops, t.apex, t.apex_time),
+            Err(_) => (Vec::new(), req.state, 0.0),
+        };
     let violations = req
         .limits
         .violations(&hops, req.params.friction(), req.footholds());

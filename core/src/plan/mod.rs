@@ -42,8 +42,8 @@ use crate::objective::Weights;
 use crate::params::Params;
 use crate::state::DiskState;
 
-pub use system::{SystemPlan, SystemRequest};
 pub use juggle::{ApexRecord, DoaPoint, JuggleOptions, JuggleReport, JuggleStop, doa, juggle};
+pub use system::{SystemPlan, SystemRequest};
 
 /// The most bats one plan may have.
 pub const MAX_BATS: usize = 4;

@@ -315,7 +315,10 @@ pub(super) fn solve<const N: usize, const M: usize>(
     let warm = req.warm.as_ref().map(|w| {
         let mut u = SVector::<f64, M>::from_column_slice(&w.controls);
         u[0] -= w.elapsed;
-        ((u[0] >= req.limits.spec().min_flight).then_some(u), w.objective)
+        (
+            (u[0] >= req.limits.spec().min_flight).then_some(u),
+            w.objective,
+        )
     });
     // The warm and the cold search both poll `stop`, one at a time.
     let stop = core::cell::RefCell::new(stop);
