@@ -7,6 +7,7 @@ generated from proto/flatland.proto (`flatland_pb2.py`, beside this file):
     pip install -r examples/python/requirements.txt
     flatland serve &                        # listens on tcp/127.0.0.1:7447
     python3 examples/python/plan.py         # Figure 9's three-bat, printed as JSON
+    python3 examples/python/plan.py --system hopper   # a 3-hop hopper plan
 
 Regenerate flatland_pb2.py after changing the schema:
 
@@ -63,7 +64,11 @@ def main():
     ap.add_argument("--state", default="40,40,0,5,20,10", help="x,y,phi,xd,yd,phid")
     ap.add_argument("--goal", default="35,35,0,0,0,2")
     ap.add_argument("--bats", type=int, default=3)
+    ap.add_argument("--system", default="disk", choices=["disk", "hopper"])
+    ap.add_argument("--hops", type=int, default=3, help="hopper: number of hops")
     args = ap.parse_args()
+    if args.system == "hopper":
+        return hopper(args)
 
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"')
@@ -95,6 +100,51 @@ def main():
                     ],
                     "final_state": [p.final_state.x, p.final_state.y, p.final_state.phi,
                                     p.final_state.xd, p.final_state.yd, p.final_state.phid],
+                    "solve_us": p.solve_us,
+                }
+            )
+        )
+    return 0
+
+
+def hopper(args):
+    """A hopper plan: from an apex at (0, 30) moving at 10 cm/s, three hops
+    on stepping stones to an apex at (30, 28) moving at 5 cm/s."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
+    with zenoh.open(conf) as session:
+        planner = wait_for_planner(session, args.prefix, args.timeout)
+        request = pb.PlanRequest(
+            request_id=2,
+            system=pb.SYSTEM_HOPPER,
+            state=state([0, 30, 0, 10, 0, 0]),
+            goal=state([20, 28, 0, 5, 0, 0]),
+            deadline_us=int(args.timeout * 1e6),
+            hopper=pb.HopperProblem(
+                hops=args.hops,
+                # Flat ground below x = 30 (no left edge), a raised stone after.
+                terrain=[pb.Stone(x_right=30.0, top=0.0),
+                         pb.Stone(x_left=32.0, x_right=40.0, top=2.0)],
+            ),
+        )
+        p = plan(session, args.prefix, request, args.timeout)
+        print(
+            json.dumps(
+                {
+                    "planner": planner,
+                    "system": pb.System.Name(p.system),
+                    "controls": list(p.controls),
+                    "objective": p.objective,
+                    "exact": p.exact,
+                    "feasible": p.feasible,
+                    "hops": [
+                        {"time": h.time, "alpha": h.alpha, "restitution": h.restitution,
+                         "foot_x": h.foot_x, "stone": h.stone}
+                        for h in p.hops
+                    ],
+                    "apex": [p.apex.x, p.apex.y, p.apex.phi, p.apex.xd, p.apex.yd, p.apex.phid],
                     "solve_us": p.solve_us,
                 }
             )

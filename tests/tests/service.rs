@@ -404,5 +404,144 @@ async fn the_python_example_gets_a_plan() {
         "{stdout}"
     );
     assert!(stdout.contains("CONTACT_MODE_"), "{stdout}");
+    // The same example asks for a hopper plan.
+    let out = ztimeout!(
+        tokio::process::Command::new("python3")
+            .arg(example.join("plan.py"))
+            .args([
+                "--connect",
+                &format!("tcp/127.0.0.1:{port}"),
+                "--timeout",
+                "10",
+                "--system",
+                "hopper"
+            ])
+            .env(
+                "PYTHONPATH",
+                format!("{}:{}", deps.display(), example.display())
+            )
+            .kill_on_drop(true)
+            .output()
+    )
+    .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    eprintln!(
+        "python hopper stdout: {stdout}\nstderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success());
+    assert!(
+        stdout.contains("\"SYSTEM_HOPPER\"")
+            && stdout.contains("\"exact\": true")
+            && stdout.contains("\"feasible\": true")
+            && stdout.contains("\"foot_x\""),
+        "{stdout}"
+    );
+    server.stop().await;
+}
+
+fn hopper_request(stream: &str, stamp: f64, x: f64) -> pb::PlanRequest {
+    pb::PlanRequest {
+        request_id: 7,
+        stream_id: stream.into(),
+        system: pb::System::Hopper as i32,
+        state: state([x, 30.0, 0.0, 10.0, 0.0, 0.0]),
+        state_stamp: stamp,
+        goal: state([20.0, 28.0, 0.0, 5.0, 0.0, 0.0]),
+        hopper: Some(pb::HopperProblem {
+            hops: 3,
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn one_planner_serves_the_disk_and_the_hopper_at_once() {
+    let port = free_port();
+    let server = Server::start(port, &[], ServerConfig::default()).await;
+    let (session, planner) = client(&[port]).await;
+    let timeout = Duration::from_secs(10);
+    let disk = juggle_from([15.0, 60.0, 0.0, 0.0, 0.0, 0.0], 0.0, "rig");
+    let mut tasks = Vec::new();
+    for i in 0..10 {
+        let planner = planner.clone();
+        let req = if i % 2 == 0 {
+            disk.clone()
+        } else {
+            hopper_request("", 0.0, 0.0)
+        };
+        tasks.push(tokio::spawn(
+            async move { planner.plan(&req, timeout).await },
+        ));
+    }
+    for (i, t) in tasks.into_iter().enumerate() {
+        let p = ztimeout!(t).unwrap().unwrap();
+        if i % 2 == 0 {
+            assert_eq!(p.system, 0, "a disk request's plan names no system");
+            assert_eq!(p.impacts.len(), 1);
+            assert!(p.hops.is_empty() && p.feasible);
+        } else {
+            assert_eq!(p.system, pb::System::Hopper as i32);
+            assert_eq!(p.hops.len(), 3);
+            assert_eq!(p.controls.len(), 6);
+            assert!(p.exact && p.feasible, "{p:?}");
+            assert!(p.impacts.is_empty());
+        }
+    }
+    // A hopper stream is warm on its next request, 1 ms later, 1 mm off.
+    let first = ztimeout!(planner.plan(&hopper_request("hop", 5.0, 0.0), timeout)).unwrap();
+    assert_eq!(first.warm, pb::WarmOutcome::Cold as i32);
+    let next = ztimeout!(planner.plan(&hopper_request("hop", 5.001, 0.1), timeout)).unwrap();
+    assert_eq!(next.warm, pb::WarmOutcome::Hit as i32);
+    assert!(next.exact && next.feasible);
+    // Bad hopper input: typed errors, and the planner goes on.
+    let mut bad = hopper_request("", 0.0, 0.0);
+    bad.hopper.as_mut().unwrap().terrain = vec![pb::Stone {
+        x_left: Some(3.0),
+        x_right: Some(1.0),
+        top: 0.0,
+    }];
+    let e = ztimeout!(planner.plan(&bad, timeout)).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ClientError::Rejected {
+                code: Code::BadRequest,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    let mut bad = hopper_request("", 0.0, 0.0);
+    bad.hopper.as_mut().unwrap().footholds = vec![0, 5, 0];
+    let e = ztimeout!(planner.plan(&bad, timeout)).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ClientError::Rejected {
+                code: Code::BadRequest,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    let mut bad = hopper_request("", 0.0, 0.0);
+    bad.state = state([0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]);
+    let e = ztimeout!(planner.plan(&bad, timeout)).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ClientError::Rejected {
+                code: Code::InvalidState,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    let ok = ztimeout!(planner.plan(&disk, timeout)).unwrap();
+    assert!(ok.feasible);
+    drop(planner);
+    ztimeout!(session.close()).unwrap();
     server.stop().await;
 }
