@@ -612,28 +612,16 @@ fn print_violations(feasible: bool, v: &[HopViolation]) {
 
 /// Print a hopper plan as a table.
 pub fn print_table(r: &HopReport) {
-    println!(
-        "hopper plan, {} hop(s): objective {:.3e} ({}), {}, {:?} after {} iterations, {} evaluations, {:.1} us",
-        r.hops.len(),
+    crate::plan::print_head(
+        &format!("hopper plan, {} hop(s)", r.hops.len()),
         r.objective,
-        if r.exact { "exact" } else { "not exact" },
-        if r.feasible {
-            "feasible"
-        } else {
-            "NOT feasible"
-        },
+        r.exact,
+        r.feasible,
         r.termination,
         r.iterations,
         r.evaluations,
-        r.solve_us
-    );
-    println!(
-        "controls: {}",
-        r.controls
-            .iter()
-            .map(|v| format!("{v:.6}"))
-            .collect::<Vec<_>>()
-            .join(",")
+        r.solve_us,
+        &r.controls,
     );
     for (k, o) in r.hops.iter().enumerate() {
         println!(

@@ -466,30 +466,46 @@ fn run_jsonl() -> Result<(), Failure> {
     Ok(())
 }
 
-pub fn print_table(r: &PlanReport) {
+/// The first two lines of a printed plan, for any system: what it is,
+/// how the search went, and the controls.
+#[allow(clippy::too_many_arguments)]
+pub fn print_head(
+    what: &str,
+    objective: f64,
+    exact: bool,
+    feasible: bool,
+    termination: flatland_core::plan::Termination,
+    iterations: u64,
+    evaluations: u64,
+    solve_us: f64,
+    controls: &[f64],
+) {
     println!(
-        "{} plan, {} bat(s): objective {:.3e} ({}), {}, {:?} after {} iterations, {} evaluations, {:.1} us",
-        r.method.as_str(),
-        r.bats.len(),
-        r.objective,
-        if r.exact { "exact" } else { "not exact" },
-        if r.feasible {
-            "feasible"
-        } else {
-            "NOT feasible"
-        },
-        r.termination,
-        r.iterations,
-        r.evaluations,
-        r.solve_us
+        "{what}: objective {objective:.3e} ({}), {}, {termination:?} after {iterations} iterations, {evaluations} evaluations, {solve_us:.1} us",
+        if exact { "exact" } else { "not exact" },
+        if feasible { "feasible" } else { "NOT feasible" },
     );
     println!(
         "controls: {}",
-        r.controls
+        controls
             .iter()
             .map(|v| format!("{v:.6}"))
             .collect::<Vec<_>>()
             .join(",")
+    );
+}
+
+pub fn print_table(r: &PlanReport) {
+    print_head(
+        &format!("{} plan, {} bat(s)", r.method.as_str(), r.bats.len()),
+        r.objective,
+        r.exact,
+        r.feasible,
+        r.termination,
+        r.iterations,
+        r.evaluations,
+        r.solve_us,
+        &r.controls,
     );
     println!(
         "{:>3} {:>8} {:>9} {:>9} {:>13}",

@@ -125,15 +125,7 @@ impl ModelError {
 /// ```
 #[inline(always)]
 pub fn flight<T: Real>(params: &Params, z: &DiskState<T>, t: T) -> DiskState<T> {
-    let g = params.gravity();
-    DiskState {
-        x: z.x + z.xd * t,
-        y: z.y + z.yd * t + t * t * (0.5 * g),
-        phi: z.phi + z.phid * t,
-        xd: z.xd,
-        yd: z.yd + t * g,
-        phid: z.phid,
-    }
+    z.ballistic(params.gravity(), t)
 }
 
 /// Where the batter must be to touch a disk centred at (x, y).

@@ -30,6 +30,20 @@ pub struct DiskState<T = f64> {
 }
 
 impl<T: Real> DiskState<T> {
+    /// Ballistic flight for `t` s under `gravity` (cm/s^2 along y): the
+    /// centre on a parabola, the orientation advancing at phid. The disk's
+    /// and the hopper body's flight alike.
+    #[inline(always)]
+    pub fn ballistic(&self, gravity: f64, t: T) -> Self {
+        Self {
+            x: self.x + self.xd * t,
+            y: self.y + self.yd * t + t * t * (0.5 * gravity),
+            phi: self.phi + self.phid * t,
+            xd: self.xd,
+            yd: self.yd + t * gravity,
+            phid: self.phid,
+        }
+    }
     /// From (x, y, phi, xd, yd, phid).
     #[inline]
     pub fn from_array(a: [T; 6]) -> Self {

@@ -30,6 +30,15 @@ def state(values):
     return pb.DiskState(x=x, y=y, phi=phi, xd=xd, yd=yd, phid=phid)
 
 
+def open_session(endpoint):
+    """A peer session that dials `endpoint` only (multicast scouting off)."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    return zenoh.open(conf)
+
+
 def wait_for_planner(session, prefix, timeout):
     """Wait until a planner's liveliness token is visible."""
     end = time.monotonic() + timeout
@@ -70,11 +79,7 @@ def main():
     if args.system == "hopper":
         return hopper(args)
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
-    with zenoh.open(conf) as session:
+    with open_session(args.connect) as session:
         planner = wait_for_planner(session, args.prefix, args.timeout)
         request = pb.PlanRequest(
             request_id=1,
@@ -110,11 +115,7 @@ def main():
 def hopper(args):
     """A hopper plan: from an apex at (0, 30) moving at 10 cm/s, three hops
     on stepping stones to an apex at (30, 28) moving at 5 cm/s."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
-    with zenoh.open(conf) as session:
+    with open_session(args.connect) as session:
         planner = wait_for_planner(session, args.prefix, args.timeout)
         request = pb.PlanRequest(
             request_id=2,

@@ -359,6 +359,41 @@ fn python_deps(root: &std::path::Path) -> std::path::PathBuf {
     deps
 }
 
+/// Run examples/python/plan.py against the planner on `port`: (exit
+/// success, stdout), with both streams printed for a failure's record.
+async fn run_example(
+    root: &std::path::Path,
+    deps: &std::path::Path,
+    port: u16,
+    extra: &[&str],
+) -> (bool, String) {
+    let example = root.join("examples/python");
+    let out = ztimeout!(
+        tokio::process::Command::new("python3")
+            .arg(example.join("plan.py"))
+            .args([
+                "--connect",
+                &format!("tcp/127.0.0.1:{port}"),
+                "--timeout",
+                "10"
+            ])
+            .args(extra)
+            .env(
+                "PYTHONPATH",
+                format!("{}:{}", deps.display(), example.display())
+            )
+            .kill_on_drop(true)
+            .output()
+    )
+    .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    eprintln!(
+        "python {extra:?} stdout: {stdout}\nstderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.success(), stdout)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_python_example_gets_a_plan() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -375,61 +410,16 @@ async fn the_python_example_gets_a_plan() {
         .unwrap();
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
-    let example = root.join("examples/python");
-    let out = ztimeout!(
-        tokio::process::Command::new("python3")
-            .arg(example.join("plan.py"))
-            .args([
-                "--connect",
-                &format!("tcp/127.0.0.1:{port}"),
-                "--timeout",
-                "10"
-            ])
-            .env(
-                "PYTHONPATH",
-                format!("{}:{}", deps.display(), example.display())
-            )
-            .kill_on_drop(true)
-            .output()
-    )
-    .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    eprintln!(
-        "python stdout: {stdout}\nstderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(out.status.success());
+    let (ok, stdout) = run_example(&root, &deps, port, &[]).await;
+    assert!(ok);
     assert!(
         stdout.contains("\"exact\": true") && stdout.contains("\"feasible\": true"),
         "{stdout}"
     );
     assert!(stdout.contains("CONTACT_MODE_"), "{stdout}");
     // The same example asks for a hopper plan.
-    let out = ztimeout!(
-        tokio::process::Command::new("python3")
-            .arg(example.join("plan.py"))
-            .args([
-                "--connect",
-                &format!("tcp/127.0.0.1:{port}"),
-                "--timeout",
-                "10",
-                "--system",
-                "hopper"
-            ])
-            .env(
-                "PYTHONPATH",
-                format!("{}:{}", deps.display(), example.display())
-            )
-            .kill_on_drop(true)
-            .output()
-    )
-    .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    eprintln!(
-        "python hopper stdout: {stdout}\nstderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(out.status.success());
+    let (ok, stdout) = run_example(&root, &deps, port, &["--system", "hopper"]).await;
+    assert!(ok);
     assert!(
         stdout.contains("\"SYSTEM_HOPPER\"")
             && stdout.contains("\"exact\": true")

@@ -174,14 +174,7 @@ pub struct HopForward<T, const N: usize> {
 /// Ballistic flight of the body for `t` s.
 #[inline(always)]
 pub fn body_flight<T: Real>(gravity: f64, z: &BodyState<T>, t: T) -> BodyState<T> {
-    BodyState {
-        x: z.x + z.xd * t,
-        y: z.y + z.yd * t + t * t * (0.5 * gravity),
-        phi: z.phi + z.phid * t,
-        xd: z.xd,
-        yd: z.yd + t * gravity,
-        phid: z.phid,
-    }
+    z.ballistic(gravity, t)
 }
 
 /// The hip's offset from the centre of mass, b = (-d sin phi, d cos phi).

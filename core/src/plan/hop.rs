@@ -27,7 +27,9 @@
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-use super::search::{Candidate, Task, multi_start, warm_then_cold};
+use super::search::{
+    Candidate, Task, check_warm, clamp, dual_controls, multi_start, split_dual, warm_then_cold,
+};
 use super::seeds::Seeds;
 use super::{Infeasibility, PlanError, PlannerOptions, Termination, WarmOutcome, WarmStart, lm};
 use crate::dual::Dual;
@@ -398,26 +400,14 @@ impl<const N: usize, const M: usize> Task<M, HOP_ROWS> for HopProblem<'_, N, M> 
         u: &SVector<f64, M>,
     ) -> Option<(SVector<f64, HOP_ROWS>, SMatrix<f64, HOP_ROWS, M>)> {
         self.evaluations += 1;
-        let ud: [Dual<M>; M] = core::array::from_fn(|i| Dual::var(u[i], i));
+        let ud = dual_controls(u);
         let z0 = BodyState::<Dual<M>>::lift(&self.z0);
         let fwd = hop_forward(self.params, self.terrain, &z0, &Self::controls(&ud)).ok()?;
-        let r = self.rows(&ud, &fwd);
-        let mut rv = SVector::<f64, HOP_ROWS>::zeros();
-        let mut j = SMatrix::<f64, HOP_ROWS, M>::zeros();
-        for (k, rk) in r.iter().enumerate() {
-            rv[k] = rk.re;
-            for i in 0..M {
-                j[(k, i)] = rk.eps[i];
-            }
-        }
-        rv.iter()
-            .chain(j.iter())
-            .all(|v| v.is_finite())
-            .then_some((rv, j))
+        split_dual(&self.rows(&ud, &fwd))
     }
 
     fn project(&self, u: &SVector<f64, M>) -> SVector<f64, M> {
-        u.zip_zip_map(&self.lower, &self.upper, |v, lo, hi| v.max(lo).min(hi))
+        clamp(u, &self.lower, &self.upper)
     }
 
     fn exhausted(&self) -> bool {
@@ -594,11 +584,7 @@ fn hop_seeds<const N: usize, const M: usize>(
             };
             let inverse = inverse_hop(prob, &p.z, goal.y, want_xd, k + 1);
             let grid = (0..n_alpha).flat_map(|i| rests.iter().map(move |&e| (i, e)));
-            let cands = grid
-                .map(|(i, e)| (alphas[i], e))
-                .chain(inverse)
-                .collect::<heapless_vec::Buf<PER_ENTRY>>();
-            for &(alpha, e) in cands.as_slice() {
+            for (alpha, e) in grid.map(|(i, e)| (alphas[i], e)).chain(inverse) {
                 prob.evaluations += 1;
                 let h = match hop_step(prob.params, prob.terrain, &p.z, p.t, alpha, e, k + 1) {
                     Ok(h) => h,
@@ -726,32 +712,6 @@ fn hop_ok<const N: usize, const M: usize>(
         },
     );
     ok
-}
-
-/// A tiny fixed-capacity buffer for the candidate list (no allocation).
-mod heapless_vec {
-    pub(super) struct Buf<const C: usize> {
-        items: [(f64, f64); C],
-        len: usize,
-    }
-    impl<const C: usize> Buf<C> {
-        pub fn as_slice(&self) -> &[(f64, f64)] {
-            &self.items[..self.len]
-        }
-    }
-    impl<const C: usize> FromIterator<(f64, f64)> for Buf<C> {
-        fn from_iter<I: IntoIterator<Item = (f64, f64)>>(iter: I) -> Self {
-            let mut b = Self {
-                items: [(0.0, 0.0); C],
-                len: 0,
-            };
-            for x in iter.into_iter().take(C) {
-                b.items[b.len] = x;
-                b.len += 1;
-            }
-            b
-        }
-    }
 }
 
 // ---- the driver ----
@@ -888,6 +848,9 @@ pub(super) fn validate(req: &HopRequest) -> Result<(), PlanError> {
     let mut blocked = None;
     let mut any_ok = false;
     for i in 0..=12 {
+        if any_ok {
+            break;
+        }
         let a = -s.max_abs_alpha + 2.0 * s.max_abs_alpha * i as f64 / 12.0;
         match hop_step(
             &req.params,
@@ -906,26 +869,7 @@ pub(super) fn validate(req: &HopRequest) -> Result<(), PlanError> {
         return Err(PlanError::InvalidState(e.to_string()));
     }
     if let Some(w) = &req.warm {
-        if w.controls.len() != 2 * req.hops {
-            return Err(PlanError::InvalidWarmStart(format!(
-                "{} controls for a {}-hop plan (needs {})",
-                w.controls.len(),
-                req.hops,
-                2 * req.hops
-            )));
-        }
-        if !w
-            .controls
-            .iter()
-            .chain([&w.elapsed, &w.objective])
-            .chain(&w.events)
-            .all(|v| v.is_finite())
-            || w.elapsed < 0.0
-        {
-            return Err(PlanError::InvalidWarmStart(
-                "non-finite numbers or negative elapsed time".into(),
-            ));
-        }
+        check_warm(w, 2 * req.hops, &format!("{}-hop plan", req.hops))?;
     }
     Ok(())
 }

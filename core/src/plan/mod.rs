@@ -451,25 +451,7 @@ fn validate(req: &PlanRequest) -> Result<(), PlanError> {
         return Err(PlanError::EmptyBudget("paper grid sizes must be >= 2"));
     }
     if let Some(w) = &req.warm {
-        if w.controls.len() != 2 * req.bats + 1 {
-            return Err(PlanError::InvalidWarmStart(format!(
-                "{} controls for a {}-bat plan (needs {})",
-                w.controls.len(),
-                req.bats,
-                2 * req.bats + 1
-            )));
-        }
-        if !w
-            .controls
-            .iter()
-            .chain([&w.elapsed, &w.objective])
-            .all(|v| v.is_finite())
-            || w.elapsed < 0.0
-        {
-            return Err(PlanError::InvalidWarmStart(
-                "non-finite numbers or negative elapsed time".into(),
-            ));
-        }
+        search::check_warm(w, 2 * req.bats + 1, &format!("{}-bat plan", req.bats))?;
     }
     Ok(())
 }

@@ -4,7 +4,9 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use super::search::{Candidate, Task, multi_start, warm_then_cold};
+use super::search::{
+    Candidate, Task, clamp, dual_controls, multi_start, split_dual, warm_then_cold,
+};
 use super::{Infeasibility, Method, Plan, PlanError, PlanRequest, WarmOutcome, bfgs, lm, seeds};
 use crate::dual::Dual;
 use crate::limits::{Limits, flight_times};
@@ -253,30 +255,15 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
         u: &SVector<f64, M>,
     ) -> Option<(SVector<f64, ROWS>, SMatrix<f64, ROWS, M>)> {
         self.evaluations += 1;
-        let mut ud = [Dual::<M>::default(); M];
-        for (i, d) in ud.iter_mut().enumerate() {
-            *d = Dual::var(u[i], i);
-        }
+        let ud = dual_controls(u);
         let z0 = DiskState::<Dual<M>>::lift(&self.z0);
         let fwd = forward(self.params, &z0, &Self::controls(&ud)).ok()?;
-        let r = self.rows(&ud, &fwd);
-        let mut rv = SVector::<f64, ROWS>::zeros();
-        let mut j = SMatrix::<f64, ROWS, M>::zeros();
-        for (k, rk) in r.iter().enumerate() {
-            rv[k] = rk.re;
-            for i in 0..M {
-                j[(k, i)] = rk.eps[i];
-            }
-        }
-        rv.iter()
-            .chain(j.iter())
-            .all(|v| v.is_finite())
-            .then_some((rv, j))
+        split_dual(&self.rows(&ud, &fwd))
     }
 
     /// Clamp into the box bounds.
     pub fn project(&self, u: &SVector<f64, M>) -> SVector<f64, M> {
-        u.zip_zip_map(&self.lower, &self.upper, |v, lo, hi| v.max(lo).min(hi))
+        clamp(u, &self.lower, &self.upper)
     }
 }
 

@@ -33,6 +33,67 @@ pub(crate) trait Task<const M: usize, const R: usize> {
     fn max_step(&self, i: usize) -> f64;
 }
 
+/// Residual rows computed on dual numbers, split into values and the
+/// Jacobian; `None` when any entry is not finite. Every task's
+/// `residuals_jacobian` ends here.
+pub(crate) fn split_dual<const M: usize, const R: usize>(
+    rows: &[crate::dual::Dual<M>; R],
+) -> Option<(SVector<f64, R>, SMatrix<f64, R, M>)> {
+    let mut rv = SVector::<f64, R>::zeros();
+    let mut j = SMatrix::<f64, R, M>::zeros();
+    for (k, rk) in rows.iter().enumerate() {
+        rv[k] = rk.re;
+        for i in 0..M {
+            j[(k, i)] = rk.eps[i];
+        }
+    }
+    rv.iter()
+        .chain(j.iter())
+        .all(|v| v.is_finite())
+        .then_some((rv, j))
+}
+
+/// The controls as dual variables: control i carries d/du_i = 1.
+pub(crate) fn dual_controls<const M: usize>(u: &SVector<f64, M>) -> [crate::dual::Dual<M>; M] {
+    core::array::from_fn(|i| crate::dual::Dual::var(u[i], i))
+}
+
+/// Clamp `u` into the box [lower, upper].
+pub(crate) fn clamp<const M: usize>(
+    u: &SVector<f64, M>,
+    lower: &SVector<f64, M>,
+    upper: &SVector<f64, M>,
+) -> SVector<f64, M> {
+    u.zip_zip_map(lower, upper, |v, lo, hi| v.max(lo).min(hi))
+}
+
+/// Check a warm start's shape (`needed` controls for a `what`) and numbers.
+pub(crate) fn check_warm(
+    w: &super::WarmStart,
+    needed: usize,
+    what: &str,
+) -> Result<(), super::PlanError> {
+    if w.controls.len() != needed {
+        return Err(super::PlanError::InvalidWarmStart(format!(
+            "{} controls for a {what} (needs {needed})",
+            w.controls.len()
+        )));
+    }
+    if !w
+        .controls
+        .iter()
+        .chain([&w.elapsed, &w.objective])
+        .chain(&w.events)
+        .all(|v| v.is_finite())
+        || w.elapsed < 0.0
+    {
+        return Err(super::PlanError::InvalidWarmStart(
+            "non-finite numbers or negative elapsed time".into(),
+        ));
+    }
+    Ok(())
+}
+
 /// A candidate solution.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Candidate<const M: usize> {
