@@ -429,8 +429,9 @@ const BEAM: usize = 12;
 const ALPHAS: usize = 7;
 /// Values of e tried per hop.
 const RESTS: usize = 5;
-/// Candidates per beam entry: the grid plus the inverse hop.
-const PER_ENTRY: usize = ALPHAS * RESTS + 1;
+/// Candidates per beam entry: the grid, the inverse hop, and with
+/// footholds an aimed e per leg angle.
+const PER_ENTRY: usize = ALPHAS * RESTS + 1 + ALPHAS;
 
 #[derive(Clone, Copy)]
 struct Partial<const M: usize> {
@@ -499,7 +500,7 @@ fn foothold_alphas<const N: usize, const M: usize>(
     for i in 0..SCAN {
         let a = lo + (hi - lo) * i as f64 / (SCAN - 1) as f64;
         prob.evaluations += 1;
-        if let Ok(h) = hop_step(prob.params, prob.terrain, z, 0.0, a, 1.0, hop) {
+        if let Ok(h) = hop_step(prob.params, prob.terrain, z, 0.0, a, prob.upper[1], hop) {
             if h.stone == stone && h.edge_distance >= margin {
                 first.get_or_insert(a);
                 last = Some(a);
@@ -583,8 +584,19 @@ fn hop_seeds<const N: usize, const M: usize>(
                 }
             };
             let inverse = inverse_hop(prob, &p.z, goal.y, want_xd, k + 1);
+            let mut aimed = [None; ALPHAS];
+            if let Some(&next) = prob.footholds.and_then(|f| f.get(k + 1)) {
+                for (a, &alpha) in aimed.iter_mut().zip(&alphas[..n_alpha]) {
+                    *a = aimed_restitution(prob, &p.z, alpha, k + 1, next).map(|e| (alpha, e));
+                }
+            }
             let grid = (0..n_alpha).flat_map(|i| rests.iter().map(move |&e| (i, e)));
-            for (alpha, e) in grid.map(|(i, e)| (alphas[i], e)).chain(inverse) {
+            let aimed = aimed.into_iter().flatten();
+            for (alpha, e) in grid
+                .map(|(i, e)| (alphas[i], e))
+                .chain(inverse)
+                .chain(aimed)
+            {
                 prob.evaluations += 1;
                 let h = match hop_step(prob.params, prob.terrain, &p.z, p.t, alpha, e, k + 1) {
                     Ok(h) => h,
@@ -664,22 +676,33 @@ fn reach_penalty<const N: usize, const M: usize>(
     apex: &BodyState,
     stone: usize,
 ) -> f64 {
+    let Some((lo, mid, hi, target)) = foot_reach(prob, apex, stone) else {
+        return 1e3;
+    };
+    let l = prob.params.leg_length();
+    let outside = (lo - target).max(target - hi).max(0.0) / l;
+    100.0 * outside * outside + 0.1 * ((target - mid) / l).powi(2)
+}
+
+/// From `apex`, where the foot lands on `stone`'s height with the leg at
+/// -max, 0 and +max (lowest and highest first, then the middle), and the
+/// point of the stone to aim at (its centre): (lo, mid, hi, target). The
+/// d = 0 geometry; `None` when the stone's top is above the foot.
+fn foot_reach<const N: usize, const M: usize>(
+    prob: &HopProblem<'_, N, M>,
+    apex: &BodyState,
+    stone: usize,
+) -> Option<(f64, f64, f64, f64)> {
     let st = prob.terrain.stones()[stone];
     let g = prob.params.gravity();
     let l = prob.params.leg_length();
     let foot = |a: f64| {
         let (s, c) = a.sin_cos();
         let drop = apex.y - l * c - st.top;
-        if drop <= 0.0 {
-            return None;
-        }
-        Some(apex.x + apex.xd * (2.0 * drop / -g).sqrt() + l * s)
+        (drop > 0.0).then(|| apex.x + apex.xd * (2.0 * drop / -g).sqrt() + l * s)
     };
     let amax = prob.upper[0];
-    let (Some(lo), Some(mid), Some(hi)) = (foot(-amax), foot(0.0), foot(amax)) else {
-        return 1e3;
-    };
-    let (lo, hi) = (lo.min(hi), lo.max(hi));
+    let (lo, mid, hi) = (foot(-amax)?, foot(0.0)?, foot(amax)?);
     let target = if st.x_left.is_finite() && st.x_right.is_finite() {
         0.5 * (st.x_left + st.x_right)
     } else if st.x_left.is_finite() {
@@ -689,8 +712,56 @@ fn reach_penalty<const N: usize, const M: usize>(
     } else {
         mid
     };
-    let outside = (lo - target).max(target - hi).max(0.0) / l;
-    100.0 * outside * outside + 0.1 * ((target - mid) / l).powi(2)
+    Some((lo.min(hi), mid, lo.max(hi), target))
+}
+
+/// With footholds: the e for this hop (at leg angle `alpha`) after which a
+/// vertical leg would put the foot on the centre of the next stone, found
+/// by a scan over e's range and bisection. Long jumps between stones leave
+/// a narrow band of e, which a grid of e misses.
+fn aimed_restitution<const N: usize, const M: usize>(
+    prob: &mut HopProblem<'_, N, M>,
+    z: &BodyState,
+    alpha: f64,
+    hop: usize,
+    next_stone: usize,
+) -> Option<f64> {
+    const SCAN: usize = 9;
+    let g = prob.params.gravity();
+    let (lo_e, hi_e) = (prob.lower[1], prob.upper[1]);
+    let miss = |prob: &mut HopProblem<'_, N, M>, e: f64| {
+        prob.evaluations += 1;
+        let h = hop_step(prob.params, prob.terrain, z, 0.0, alpha, e, hop).ok()?;
+        let (apex, _) = apex_after(g, &h.post, 0.0);
+        let (_, mid, _, target) = foot_reach(prob, &apex, next_stone)?;
+        Some(mid - target)
+    };
+    let mut prev: Option<(f64, f64)> = None;
+    for i in 0..SCAN {
+        let e = lo_e + (hi_e - lo_e) * i as f64 / (SCAN - 1) as f64;
+        let Some(m) = miss(prob, e) else {
+            prev = None;
+            continue;
+        };
+        if let Some((e0, m0)) = prev {
+            if m0.signum() != m.signum() {
+                let (mut a, mut fa, mut b) = (e0, m0, e);
+                for _ in 0..12 {
+                    let c = 0.5 * (a + b);
+                    let Some(fc) = miss(prob, c) else { break };
+                    if fc.signum() == fa.signum() {
+                        a = c;
+                        fa = fc;
+                    } else {
+                        b = c;
+                    }
+                }
+                return Some(0.5 * (a + b));
+            }
+        }
+        prev = Some((e, m));
+    }
+    None
 }
 
 /// This hop's own limits (flight, edge, slip, foothold k).
