@@ -245,6 +245,16 @@ impl SimLog {
 
 /// The simulated rig. Its log is shared, so a test or the demo can watch
 /// the truth while the bridge runs it.
+///
+/// The rig runs inside the bridge's 1 kHz loop, so it never waits for a
+/// reader of the log (a reader copying a long log under the lock, and
+/// preempted while it holds it, would hold the loop up as long): it writes
+/// its own copy and, after each [`Rig::wait_until`] and [`Rig::command`],
+/// appends what is new to the shared one if the lock is free at once
+/// (`try_lock`), or on a later call if a reader holds it. Nothing is
+/// dropped: what was not shown yet is shown at the next free call, and all
+/// of it when the rig is dropped. Used from one thread, the shared log is
+/// always current after each call.
 pub struct SimRig {
     cfg: SimConfig,
     params: Params,
@@ -260,7 +270,11 @@ pub struct SimRig {
     next_record: f64,
     falling_seen: bool,
     wall_start: Instant,
+    /// The rig's own log, complete.
+    own: SimLog,
+    /// The shared log and how many impacts, apexes and samples it holds.
     log: Arc<Mutex<SimLog>>,
+    shown: [usize; 3],
 }
 
 /// Why a simulation could not be set up.
@@ -325,7 +339,9 @@ impl SimRig {
             next_record: 0.0,
             falling_seen: false,
             wall_start: Instant::now(),
+            own: log.clone(),
             log: Arc::new(Mutex::new(log)),
+            shown: [0; 3],
             cfg,
         })
     }
@@ -340,10 +356,37 @@ impl SimRig {
         &self.params
     }
 
-    fn with_log(&self, f: impl FnOnce(&mut SimLog)) {
-        if let Ok(mut l) = self.log.lock() {
-            f(&mut l);
-        }
+    /// Append what the shared log lacks; with `wait` false, only if its
+    /// lock is free now (see [`SimRig`]).
+    fn share(&mut self, wait: bool) {
+        let mut shared = if wait {
+            self.log
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+        } else {
+            match self.log.try_lock() {
+                Ok(l) => l,
+                Err(std::sync::TryLockError::Poisoned(p)) => p.into_inner(),
+                Err(std::sync::TryLockError::WouldBlock) => return,
+            }
+        };
+        let o = &self.own;
+        let [i, a, s] = self.shown;
+        shared.impacts.extend_from_slice(&o.impacts[i..]);
+        shared.apexes.extend_from_slice(&o.apexes[a..]);
+        shared.samples.extend_from_slice(&o.samples[s..]);
+        self.shown = [o.impacts.len(), o.apexes.len(), o.samples.len()];
+        shared.lost_at = o.lost_at;
+        shared.lost_why.clone_from(&o.lost_why);
+        shared.max_torque = o.max_torque;
+        shared.max_torque_asked = o.max_torque_asked;
+        shared.max_speed = o.max_speed;
+        shared.max_theta = o.max_theta;
+        shared.limit_hits = o.limit_hits;
+        shared.frames = o.frames;
+        shared.frames_lost = o.frames_lost;
+        shared.disk = o.disk;
+        shared.time = o.time;
     }
 
     /// Advance the physics by `dt` (<= one step) under the held torque.
@@ -408,7 +451,7 @@ impl SimRig {
                 mode: mode_name(mode),
             };
             tracing::debug!(t = rec.time, theta = th, theta_dot = w, "sim impact");
-            self.with_log(|l| l.impacts.push(rec));
+            self.own.impacts.push(rec);
         } else if let Some(z0) = self.disk {
             let z1 = flight(&self.params, &z0, dt);
             // Apex: yd crosses zero from above within the step.
@@ -416,7 +459,7 @@ impl SimRig {
                 let ta = z0.yd / -self.params.gravity();
                 let apex = flight(&self.params, &z0, ta);
                 let t = self.t + ta;
-                self.with_log(|l| l.apexes.push((t, apex)));
+                self.own.apexes.push((t, apex));
             }
             self.disk = Some(z1);
         }
@@ -442,7 +485,8 @@ impl SimRig {
         let (t, speed, theta) = (self.t, self.omega.abs(), self.theta.abs());
         let disk = if lost.is_some() { None } else { self.disk };
         self.disk = disk;
-        self.with_log(|l| {
+        {
+            let l = &mut self.own;
             l.max_speed = l.max_speed.max(speed);
             l.max_theta = l.max_theta.max(theta);
             l.limit_hits += u64::from(hit);
@@ -454,7 +498,7 @@ impl SimRig {
             }
             l.disk = disk;
             l.time = t;
-        });
+        }
     }
 
     fn capture(&mut self) {
@@ -474,10 +518,11 @@ impl SimRig {
             let drop = self.rng.unit() < cam.dropout
                 || cam.blackouts.iter().any(|[a, b]| (*a..*b).contains(&t));
             self.frame_sequence += 1;
-            self.with_log(|l| {
+            {
+                let l = &mut self.own;
                 l.frames += 1;
                 l.frames_lost += u64::from(drop);
-            });
+            }
             if drop {
                 continue;
             }
@@ -507,7 +552,7 @@ impl SimRig {
             theta: self.theta,
             theta_dot: self.omega,
         };
-        self.with_log(|l| l.samples.push(s));
+        self.own.samples.push(s);
     }
 }
 
@@ -527,6 +572,7 @@ impl Rig for SimRig {
             self.capture();
             self.record();
         }
+        self.share(false);
         if self.cfg.speed > 0.0 {
             let wall = Duration::from_secs_f64((t / self.cfg.speed).max(0.0));
             let elapsed = self.wall_start.elapsed();
@@ -559,10 +605,18 @@ impl Rig for SimRig {
         let asked = if torque.is_finite() { torque } else { 0.0 };
         self.torque = asked.clamp(-m.torque_max, m.torque_max);
         let (a, c) = (asked.abs(), self.torque.abs());
-        self.with_log(|l| {
+        {
+            let l = &mut self.own;
             l.max_torque_asked = l.max_torque_asked.max(a);
             l.max_torque = l.max_torque.max(c);
-        });
+        }
+        self.share(false);
+    }
+}
+
+impl Drop for SimRig {
+    fn drop(&mut self) {
+        self.share(true);
     }
 }
 
@@ -657,6 +711,50 @@ mod tests {
         assert!(l.max_torque <= 12.0 && l.max_torque_asked > 12.0);
         assert!(l.max_speed <= 8.0 + 1e-12 && l.max_theta <= 1.2 + 1e-12);
         assert!(l.limit_hits > 0);
+    }
+
+    #[test]
+    fn a_reader_holding_the_log_neither_stops_the_rig_nor_loses_anything() {
+        let run = |hold: bool| {
+            let mut rig = SimRig::new(SimConfig {
+                speed: 0.0,
+                initial: [30.0, 20.0, 0.0, 0.0, 0.0, 0.0],
+                ..quiet()
+            })
+            .unwrap();
+            let log = rig.log();
+            let guard = hold.then(|| log.lock().unwrap());
+            // Bounces on the still batter, with the log held throughout.
+            for k in 1..=1500 {
+                rig.command(0.0);
+                rig.wait_until(f64::from(k) * 1e-3);
+            }
+            if let Some(g) = &guard {
+                assert!(g.impacts.is_empty() && g.samples.is_empty());
+            }
+            drop(guard);
+            rig.wait_until(1.501);
+            log.lock().unwrap().clone()
+        };
+        let (held, free) = (run(true), run(false));
+        assert!(!free.impacts.is_empty() && !free.apexes.is_empty());
+        assert_eq!(held.impacts.len(), free.impacts.len());
+        assert_eq!(held.apexes.len(), free.apexes.len());
+        assert_eq!(held.samples.len(), free.samples.len());
+        assert_eq!(held.frames, free.frames);
+        assert_eq!(held.time, free.time);
+        assert_eq!(
+            held.disk.map(|d| d.to_array()),
+            free.disk.map(|d| d.to_array())
+        );
+        // Dropping the rig shows what its last call left.
+        let mut rig = SimRig::new(quiet()).unwrap();
+        let log = rig.log();
+        let guard = log.lock().unwrap();
+        rig.command(1e6);
+        drop(guard);
+        drop(rig);
+        assert!(log.lock().unwrap().max_torque_asked >= 1e6);
     }
 
     #[test]

@@ -5,7 +5,9 @@
 //! `flatland.v1.PlanRequest`, each answer a `PlanReply` (a plan or a typed
 //! error). The zenoh callback does no planning: it stamps the query and
 //! hands it to a bounded queue, answering `OVERLOADED` at once when the
-//! queue is full. A pool of worker threads, one per core by default, takes
+//! queue is full. A pool of worker threads (one per core by default, less
+//! one when the per-rig loop runs here; below the rig loops' priority, see
+//! [`ServerConfig::worker_nice`]) takes
 //! queries from the queue; a query that waited past its deadline is answered
 //! `DEADLINE_EXCEEDED` without being computed, and planning stops in time to
 //! answer within the deadline.
@@ -52,8 +54,20 @@ pub struct ServerConfig {
     /// This planner's id in its liveliness token and replies; empty: the
     /// zenoh session's id.
     pub planner_id: String,
-    /// Planning threads; 0: one per core.
+    /// Planning threads; 0: one per core, less one (at least one) when the
+    /// per-rig loop is enabled, so that a rig's planning thread has a core
+    /// that busy query workers do not fill.
     pub workers: usize,
+    /// The query workers' nice value (Linux; 0..=19, 0 leaves them at the
+    /// process's priority). Queries are best-effort work and a flood of
+    /// them must not take the CPU from the per-rig loops, which run on
+    /// threads of their own at the process's priority and whose plans a
+    /// batter waits for: at nice 10 a worker weighs about a tenth of a
+    /// rig thread in the kernel's fair scheduler, so a rig loop competing
+    /// with busy workers for a core still gets about nine tenths of it.
+    /// Raising a thread's nice value needs no privilege; lowering the rig
+    /// threads' instead would.
+    pub worker_nice: i32,
     /// Queries waiting for a worker before new ones are answered OVERLOADED.
     pub queue: usize,
     /// Warm-start streams remembered (least recently used dropped first).
@@ -72,6 +86,7 @@ impl Default for ServerConfig {
             prefix: "flatland".into(),
             planner_id: String::new(),
             workers: 0,
+            worker_nice: 10,
             queue: 64,
             cache_size: 1024,
             cache_ttl_s: 10.0,
@@ -105,6 +120,12 @@ impl ServerConfig {
                 self.prefix
             )));
         }
+        if !(0..=19).contains(&self.worker_nice) {
+            return Err(ServerError::Config(format!(
+                "worker_nice {} is outside 0..=19",
+                self.worker_nice
+            )));
+        }
         if self.queue == 0 || self.cache_size == 0 {
             return Err(ServerError::Config(
                 "queue and cache_size must be >= 1".into(),
@@ -124,6 +145,27 @@ impl ServerConfig {
     pub fn plan_key(&self) -> String {
         format!("{}/planner/plan", self.prefix)
     }
+}
+
+/// Raise the calling thread's nice value by `nice` (see
+/// [`ServerConfig::worker_nice`]). On Linux `setpriority(PRIO_PROCESS,
+/// tid)` applies to that one thread. Where it fails or the system has no
+/// per-thread nice value, the worker runs at the process's priority and
+/// says so in the log; planning is unaffected.
+fn lower_priority(nice: i32) {
+    if nice == 0 {
+        return;
+    }
+    #[cfg(target_os = "linux")]
+    {
+        let tid = rustix::thread::gettid();
+        let now = rustix::process::getpriority_process(Some(tid)).unwrap_or(0);
+        if let Err(e) = rustix::process::setpriority_process(Some(tid), now + nice) {
+            tracing::warn!("cannot lower a query worker's priority: {e}");
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    tracing::debug!("per-thread nice values are Linux only; the worker keeps its priority");
 }
 
 /// A query waiting for a worker.
@@ -181,7 +223,13 @@ pub async fn run(
         config.planner_id.clone()
     };
     let workers = if config.workers == 0 {
-        std::thread::available_parallelism().map_or(1, |n| n.get())
+        // With rig loops in this process, one core is left to them.
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        if config.rig.enabled {
+            cores.saturating_sub(1).max(1)
+        } else {
+            cores
+        }
     } else {
         config.workers
     };
@@ -197,9 +245,13 @@ pub async fn run(
     for i in 0..workers {
         let rx = Arc::clone(&rx);
         let shared = Arc::clone(&shared);
+        let nice = config.worker_nice;
         let h = std::thread::Builder::new()
             .name(format!("flatland-plan-{i}"))
-            .spawn(move || worker(&rx, &shared))
+            .spawn(move || {
+                lower_priority(nice);
+                worker(&rx, &shared);
+            })
             .map_err(|e| ServerError::Config(format!("cannot start a worker thread: {e}")))?;
         handles.push(h);
     }
@@ -391,5 +443,27 @@ fn remember(shared: &Shared, key: CacheKey, plan: &SystemPlan, state_stamp: f64)
                 stored: Instant::now(),
             },
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn worker_nice_is_checked() {
+        let with = |worker_nice| ServerConfig {
+            worker_nice,
+            ..ServerConfig::default()
+        };
+        assert_eq!(ServerConfig::default().worker_nice, 10);
+        assert!(with(0).validate().is_ok() && with(19).validate().is_ok());
+        for bad in [-1, 20, i32::MIN] {
+            let e = with(bad).validate().unwrap_err().to_string();
+            assert!(e.contains("worker_nice"), "{e}");
+        }
+        let parsed: ServerConfig = toml::from_str("worker_nice = 3").unwrap();
+        assert_eq!(parsed.worker_nice, 3);
     }
 }

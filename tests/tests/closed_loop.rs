@@ -3,6 +3,7 @@
 //! with a fixed 2 ms delivery delay, all in simulated time. Deterministic
 //! and quick; the zenoh tests (rig.rs) run the same loop for real.
 
+use crate::common::shared_turn_blocking;
 use flatland_bridge::{BridgeConfig, BridgeCore, Rig, SimConfig, SimLog, SimRig};
 use flatland_core::{DiskState, wrap_angle};
 use flatland_proto::rig::{decode_estimate, decode_goal, decode_rig_plan};
@@ -142,6 +143,7 @@ fn errors(z: &DiskState, g: [f64; 6]) -> [f64; 4] {
 
 #[test]
 fn offline_drop_settles_into_a_juggle() {
+    let _turn = shared_turn_blocking();
     let (log, _) = run_offline(
         SimConfig::default(),
         &goal(RigMode::Juggle, [35.0, 35.0, 0.0, 0.0, 0.0, 0.0]),
@@ -160,6 +162,7 @@ fn offline_drop_settles_into_a_juggle() {
 
 #[test]
 fn offline_reach_figure_9_goal() {
+    let _turn = shared_turn_blocking();
     let sim = SimConfig {
         initial: [40.0, 40.0, 0.0, 5.0, 20.0, 10.0],
         ..SimConfig::default()
@@ -180,6 +183,7 @@ fn offline_reach_figure_9_goal() {
 #[test]
 #[ignore = "diagnostic: the demo's reach from a juggle"]
 fn offline_reach_from_a_juggle() {
+    let _turn = shared_turn_blocking();
     let g = [35.0, 35.0, 0.0, 0.0, 0.0, 2.0];
     let mut reach = goal(RigMode::Reach, g);
     reach.sequence = 2;

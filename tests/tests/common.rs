@@ -17,6 +17,27 @@ macro_rules! ztimeout {
     };
 }
 
+/// Who may run now. The real-time loop tests each run a 1 kHz loop
+/// against the wall clock: they take the turn alone ([`real_time_turn`]),
+/// since on a 2-core machine anything beside them (another loop, a solver
+/// flood, a Python process) would be testing the scheduler, not the
+/// bridge. Every other test shares it ([`shared_turn`],
+/// [`shared_turn_blocking`]).
+static TURN: tokio::sync::RwLock<()> = tokio::sync::RwLock::const_new(());
+
+pub async fn real_time_turn() -> tokio::sync::RwLockWriteGuard<'static, ()> {
+    TURN.write().await
+}
+
+pub async fn shared_turn() -> tokio::sync::RwLockReadGuard<'static, ()> {
+    TURN.read().await
+}
+
+/// [`shared_turn`] for a test that is not async.
+pub fn shared_turn_blocking() -> tokio::sync::RwLockReadGuard<'static, ()> {
+    TURN.blocking_read()
+}
+
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()

@@ -14,17 +14,7 @@ use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 
 use crate::closed_loop::goal;
-use crate::common::{Server, free_port, zconfig};
-
-/// The real-time loop tests take turns: each runs a 1 kHz loop against
-/// the wall clock, and on a 2-core machine seven at once would be testing
-/// the scheduler, not the bridge.
-async fn one_at_a_time() -> tokio::sync::MutexGuard<'static, ()> {
-    static TURN: std::sync::OnceLock<tokio::sync::Mutex<()>> = std::sync::OnceLock::new();
-    TURN.get_or_init(|| tokio::sync::Mutex::new(()))
-        .lock()
-        .await
-}
+use crate::common::{Server, free_port, real_time_turn, zconfig};
 
 /// A simulated bridge running in this process.
 struct Bridge {
@@ -87,9 +77,12 @@ impl Bridge {
     async fn until(&self, seconds: f64, done: impl Fn(&SimLog) -> bool) -> SimLog {
         let t0 = tokio::time::Instant::now();
         loop {
-            let l = self.log();
-            if done(&l) || l.lost_at.is_some() || t0.elapsed().as_secs_f64() > seconds {
-                return l;
+            {
+                // Judge under the lock; copy the log only once, at the end.
+                let l = self.log.lock().unwrap();
+                if done(&l) || l.lost_at.is_some() || t0.elapsed().as_secs_f64() > seconds {
+                    return l.clone();
+                }
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
@@ -131,7 +124,7 @@ fn juggle_goal() -> RigGoal {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_drop_settles_into_a_juggle_within_20_bats() {
-    let _turn = one_at_a_time().await;
+    let _turn = real_time_turn().await;
     let (_, server, bridge) = planner_and_bridge(SimConfig {
         seed: 11,
         ..SimConfig::default()
@@ -153,7 +146,7 @@ async fn a_drop_settles_into_a_juggle_within_20_bats() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn from_figure_9_start_the_disk_reaches_the_goal() {
-    let _turn = one_at_a_time().await;
+    let _turn = real_time_turn().await;
     let sim = SimConfig {
         seed: 12,
         initial: [40.0, 40.0, 0.0, 5.0, 20.0, 10.0],
@@ -180,7 +173,7 @@ async fn from_figure_9_start_the_disk_reaches_the_goal() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn planner_loss_holds_within_100_ms_and_a_new_planner_resumes() {
-    let _turn = one_at_a_time().await;
+    let _turn = real_time_turn().await;
     let (port, server, bridge) = planner_and_bridge(SimConfig {
         seed: 13,
         ..SimConfig::default()
@@ -251,7 +244,7 @@ async fn a_client_flooding_the_planner_does_not_starve_the_rig_loop() {
     use flatland_client::{ClientConfig, ClientError, Planner};
     use flatland_proto as pb;
 
-    let _turn = one_at_a_time().await;
+    let _turn = real_time_turn().await;
     let (port, server, bridge) = planner_and_bridge(SimConfig {
         seed: 11,
         ..SimConfig::default()
@@ -334,7 +327,7 @@ async fn a_client_flooding_the_planner_does_not_starve_the_rig_loop() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_burst_of_dropped_frames_does_not_lose_the_disk() {
-    let _turn = one_at_a_time().await;
+    let _turn = real_time_turn().await;
     let mut sim = SimConfig {
         seed: 14,
         ..SimConfig::default()
@@ -367,7 +360,7 @@ async fn a_burst_of_dropped_frames_does_not_lose_the_disk() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn stop_goal_holds_and_bad_goals_change_nothing() {
-    let _turn = one_at_a_time().await;
+    let _turn = real_time_turn().await;
     let (_, server, bridge) = planner_and_bridge(SimConfig {
         seed: 15,
         ..SimConfig::default()
@@ -423,7 +416,7 @@ fn rig_plan(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_bridge_never_applies_an_older_plan_after_a_newer_one() {
-    let _turn = one_at_a_time().await;
+    let _turn = real_time_turn().await;
     // No planner: this test is the planner, sending plans out of order.
     let port = free_port();
     let peer = ztimeout!(zenoh::open(zconfig(&[port], &[]))).unwrap();
@@ -536,7 +529,7 @@ fn udp_peers(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_real_rig_wire_juggles_through_fake_vision_and_driver_processes() {
-    let _turn = one_at_a_time().await;
+    let _turn = real_time_turn().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));

@@ -7,7 +7,7 @@
 
 use std::time::Duration;
 
-use crate::common::{Server, free_port, zconfig};
+use crate::common::{Server, free_port, shared_turn, zconfig};
 
 use flatland_client::{ClientConfig, ClientError, Planner};
 use flatland_proto::{self as pb, plan_error::Code, plan_reply};
@@ -51,6 +51,7 @@ const T: Duration = Duration::from_secs(10);
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn one_bat_and_three_bat_plans() {
+    let _turn = shared_turn().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let (s, planner) = client(&[port]).await;
@@ -74,6 +75,7 @@ async fn one_bat_and_three_bat_plans() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn warm_hit_on_a_stream_is_cheaper_and_as_good() {
+    let _turn = shared_turn().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let (s, planner) = client(&[port]).await;
@@ -146,6 +148,7 @@ fn code_of(r: &pb::PlanReply) -> Code {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn bad_input_gets_typed_errors() {
+    let _turn = shared_turn().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let (s, planner) = client(&[port]).await;
@@ -232,6 +235,7 @@ async fn bad_input_gets_typed_errors() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn two_planners_dropping_one_loses_no_query() {
+    let _turn = shared_turn().await;
     let (pa, pb_) = (free_port(), free_port());
     let a = Server::start(
         pa,
@@ -282,6 +286,7 @@ async fn two_planners_dropping_one_loses_no_query() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_flood_beyond_the_queue_is_refused_quickly_and_the_planner_survives() {
+    let _turn = shared_turn().await;
     let port = free_port();
     let config = ServerConfig {
         workers: 1,
@@ -396,6 +401,7 @@ async fn run_example(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_python_example_gets_a_plan() {
+    let _turn = shared_turn().await;
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
         .unwrap()
@@ -448,6 +454,7 @@ fn hopper_request(stream: &str, stamp: f64, x: f64) -> pb::PlanRequest {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn one_planner_serves_the_disk_and_the_hopper_at_once() {
+    let _turn = shared_turn().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
     let (session, planner) = client(&[port]).await;
@@ -534,4 +541,59 @@ async fn one_planner_serves_the_disk_and_the_hopper_at_once() {
     drop(planner);
     ztimeout!(session.close()).unwrap();
     server.stop().await;
+}
+
+/// Threads of this process whose name starts with `prefix`, with their
+/// nice values (from /proc; the name is inside the parentheses of `stat`).
+#[cfg(target_os = "linux")]
+fn threads_named(prefix: &str) -> Vec<i64> {
+    let mut nice = Vec::new();
+    for t in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
+        let Ok(stat) = std::fs::read_to_string(t.path().join("stat")) else {
+            continue;
+        };
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            continue;
+        };
+        if stat[open + 1..close].starts_with(prefix) {
+            // After the name: state is field 3, nice field 19.
+            let fields: Vec<&str> = stat[close + 1..].split_whitespace().collect();
+            nice.push(fields[16].parse().unwrap());
+        }
+    }
+    nice
+}
+
+/// The query workers run at their configured nice value, below the
+/// process's priority that the rig loops' threads keep, and are gone when
+/// the server stops.
+#[cfg(target_os = "linux")]
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn query_workers_run_below_the_rig_loops_priority() {
+    let _turn = shared_turn().await;
+    let port = free_port();
+    let config = ServerConfig {
+        workers: 3,
+        worker_nice: 7,
+        ..ServerConfig::default()
+    };
+    let at_seven = || {
+        threads_named("flatland-plan-")
+            .iter()
+            .filter(|n| **n == 7)
+            .count()
+    };
+    let server = Server::start(port, &[], config).await;
+    let t0 = std::time::Instant::now();
+    while at_seven() < 3 && t0.elapsed() < Duration::from_secs(5) {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert_eq!(at_seven(), 3, "{:?}", threads_named("flatland-plan-"));
+    // A plan still comes from them.
+    let (session, planner) = client(&[port]).await;
+    let r = ztimeout!(planner.plan(&fig9(), Duration::from_secs(5)));
+    assert!(r.is_ok(), "{r:?}");
+    let _ = session.close().await;
+    server.stop().await;
+    assert_eq!(at_seven(), 0, "workers outlived the server");
 }
