@@ -318,3 +318,30 @@ fn real_sin_cos_derivative() {
     assert!((c.eps[0] + 0.3f64.sin()).abs() < 1e-15);
     assert_eq!(s.re(), 0.3f64.sin());
 }
+
+/// With a hip offset and the body upright and not spinning, the foot's
+/// crossing of the top falls exactly at an end of the touchdown search's
+/// window (d cos phi = d); it used to be missed (NoStone) for any leg
+/// angle but 0. The touchdown must agree with the d = 0 body shifted by d.
+#[test]
+fn an_upright_body_with_a_hip_offset_lands() {
+    for d in [2.0, -2.0] {
+        let p = HopperParamsSpec {
+            hip_offset: d,
+            ..HopperParamsSpec::default()
+        }
+        .validate()
+        .unwrap();
+        let z = BodyState::from_array([0.0, 30.0, 0.0, 8.0, 0.0, 0.0]);
+        for alpha in [-0.3, 0.03, 0.1, 0.5] {
+            let t = simulate_hops(&p, &Terrain::flat(), &z, &[alpha, 1.0]).unwrap();
+            // The hip is d above the CoM: the CoM falls to L cos alpha - d.
+            let drop = 30.0 - (10.0 * f64::cos(alpha) - d);
+            let want = (2.0 * drop / 85.5).sqrt();
+            assert!(
+                close(t.hops[0].time, want, 1e-9),
+                "d {d} alpha {alpha}: {t:?}"
+            );
+        }
+    }
+}

@@ -244,7 +244,10 @@ fn touchdown(
             }
             (-zs.yd - (zs.yd * zs.yd - 2.0 * g * a).sqrt()) / g
         };
-        let (lo, hi) = (fall_to(ad), fall_to(-ad));
+        // Padded: with phi = 0 the crossing is exactly at an end (d cos phi
+        // = d), and rounding there would lose it.
+        let pad = 1e-9 * (1.0 + ad + q0.abs());
+        let (lo, hi) = (fall_to(ad + pad), fall_to(-ad - pad));
         if !(hi > 0.0) || !hi.is_finite() {
             continue;
         }
