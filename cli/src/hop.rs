@@ -273,8 +273,7 @@ impl HopJson {
         if self.hops == 0 {
             return Err(("BAD_REQUEST", "hops must be 1..=6, got 0".into()));
         }
-        let p = self.params;
-        let l = self.limits;
+        let footholds: Vec<usize> = self.footholds.iter().flatten().copied().collect();
         Ok(pb::PlanRequest {
             request_id,
             stream_id: self.stream.clone().unwrap_or_default(),
@@ -284,30 +283,13 @@ impl HopJson {
             deadline_us: self.budget_us.unwrap_or(0),
             max_evaluations: self.max_evaluations.unwrap_or(0),
             system: pb::System::Hopper as i32,
-            hopper: Some(pb::HopperProblem {
-                hops: u32::try_from(self.hops).unwrap_or(u32::MAX),
-                params: Some(pb::HopperParams {
-                    gravity: Some(p.gravity),
-                    gyration_sq: Some(p.gyration_sq),
-                    leg_length: Some(p.leg_length),
-                    hip_offset: Some(p.hip_offset),
-                    friction: Some(p.friction),
-                }),
-                limits: Some(pb::HopperLimits {
-                    max_abs_alpha: Some(l.max_abs_alpha),
-                    min_restitution: Some(l.min_restitution),
-                    max_restitution: Some(l.max_restitution),
-                    min_flight: Some(l.min_flight),
-                    edge_margin: Some(l.edge_margin),
-                }),
-                terrain: pb::stones_to_wire(&stones(self.terrain.as_deref().unwrap_or(&[]))),
-                footholds: self
-                    .footholds
-                    .iter()
-                    .flatten()
-                    .map(|&f| u32::try_from(f).unwrap_or(u32::MAX))
-                    .collect(),
-            }),
+            hopper: Some(pb::hopper_problem_to_wire(
+                &self.params,
+                &self.limits,
+                &stones(self.terrain.as_deref().unwrap_or(&[])),
+                self.hops,
+                &footholds,
+            )),
             ..Default::default()
         })
     }

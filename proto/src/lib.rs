@@ -240,6 +240,39 @@ pub fn stones_from_wire(t: &[Stone]) -> Vec<CoreStone> {
         .collect()
 }
 
+/// A hopper problem onto the wire: every parameter and limit spelled out.
+pub fn hopper_problem_to_wire(
+    params: &HopperParamsSpec,
+    limits: &HopLimitsSpec,
+    stones: &[CoreStone],
+    hops: usize,
+    footholds: &[usize],
+) -> HopperProblem {
+    let (p, l) = (params, limits);
+    HopperProblem {
+        hops: u32::try_from(hops).unwrap_or(u32::MAX),
+        params: Some(HopperParams {
+            gravity: Some(p.gravity),
+            gyration_sq: Some(p.gyration_sq),
+            leg_length: Some(p.leg_length),
+            hip_offset: Some(p.hip_offset),
+            friction: Some(p.friction),
+        }),
+        limits: Some(HopperLimits {
+            max_abs_alpha: Some(l.max_abs_alpha),
+            min_restitution: Some(l.min_restitution),
+            max_restitution: Some(l.max_restitution),
+            min_flight: Some(l.min_flight),
+            edge_margin: Some(l.edge_margin),
+        }),
+        terrain: stones_to_wire(stones),
+        footholds: footholds
+            .iter()
+            .map(|&f| u32::try_from(f).unwrap_or(u32::MAX))
+            .collect(),
+    }
+}
+
 /// Stones onto the wire (unbounded edges absent).
 pub fn stones_to_wire(t: &[CoreStone]) -> Vec<Stone> {
     t.iter()

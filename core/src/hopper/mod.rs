@@ -17,8 +17,8 @@ pub mod terrain;
 
 pub use limits::{HopLimits, HopLimitsError, HopLimitsSpec, HopViolation};
 pub use model::{
-    BodyState, Hop, HopError, HopForward, HopTrajectory, MAX_HOPS, apex_after, body_flight,
-    hop_forward, hop_step, simulate_hops,
+    BodyState, Hop, HopError, HopForward, HopTrajectory, MAX_HOPS, Stance, apex_after, body_flight,
+    hop_forward, hop_step, simulate_hops, stance,
 };
 pub use params::{HopperParamError, HopperParams, HopperParamsSpec};
 pub use raibert::{RaibertHop, raibert_hop};

@@ -297,6 +297,51 @@ fn touchdown(
     best
 }
 
+/// The stance of one touchdown.
+#[derive(Debug, Clone, Copy)]
+pub struct Stance<T = f64> {
+    /// The body just after liftoff.
+    pub post: BodyState<T>,
+    /// lambda, cm/s (unit mass).
+    pub impulse: T,
+    /// c_n, the hip's velocity along the leg before (< 0: compressing).
+    pub compression: T,
+}
+
+/// The strut impulse through a torque-free hip (DESIGN.md): the leg at
+/// angle alpha (given by its sine and cosine), restitution `e`, body state
+/// `pre` at touchdown. A `compression` >= 0 means the leg is not
+/// compressing and the stance does not happen (the caller decides what
+/// that is; [`hop_step`] refuses the hop).
+#[inline]
+pub fn stance<T: Real>(
+    params: &HopperParams,
+    pre: &BodyState<T>,
+    sin_a: T,
+    cos_a: T,
+    e: T,
+) -> Stance<T> {
+    let (bx, by) = hip_offset(params.hip_offset(), pre.phi);
+    let (nx, ny) = (-sin_a, cos_a);
+    let cx = pre.xd - pre.phid * by;
+    let cy = pre.yd + pre.phid * bx;
+    let c_n = cx * nx + cy * ny;
+    let rho2 = params.gyration_sq();
+    let b_cross_n = bx * ny - by * nx;
+    let k_nn = b_cross_n * b_cross_n * (1.0 / rho2) + 1.0;
+    let lambda = -(e + 1.0) * c_n / k_nn;
+    Stance {
+        post: BodyState {
+            xd: pre.xd + lambda * nx,
+            yd: pre.yd + lambda * ny,
+            phid: pre.phid + lambda * b_cross_n * (1.0 / rho2),
+            ..*pre
+        },
+        impulse: lambda,
+        compression: c_n,
+    }
+}
+
 /// One hop from `z` at time `t`; `hop` numbers it from 1 for errors.
 pub fn hop_step<T: Real>(
     params: &HopperParams,
@@ -350,30 +395,21 @@ pub fn hop_step<T: Real>(
         t0 - f / rate
     };
     let pre = body_flight(g, &zs, tau);
-    let (bx, by) = hip_offset(d, pre.phi);
+    let (bx, _) = hip_offset(d, pre.phi);
     let foot_x = pre.x + bx + sin_a * l;
     let edge_distance = terrain.stones()[stone].edge_distance(foot_x.re());
     // 3. Stance impulse along the leg, through the hip.
-    let (nx, ny) = (-sin_a, cos_a);
-    let cx = pre.xd - pre.phid * by;
-    let cy = pre.yd + pre.phid * bx;
-    let c_n = cx * nx + cy * ny;
+    let Stance {
+        post,
+        impulse: lambda,
+        compression: c_n,
+    } = stance(params, &pre, sin_a, cos_a, e);
     if !(c_n.re() < 0.0) {
         return Err(HopError::NotCompressing {
             hop,
             normal_velocity: c_n.re(),
         });
     }
-    let rho2 = params.gyration_sq();
-    let b_cross_n = bx * ny - by * nx;
-    let k_nn = b_cross_n * b_cross_n * (1.0 / rho2) + 1.0;
-    let lambda = -(e + 1.0) * c_n / k_nn;
-    let post = BodyState {
-        xd: pre.xd + lambda * nx,
-        yd: pre.yd + lambda * ny,
-        phid: pre.phid + lambda * b_cross_n * (1.0 / rho2),
-        ..pre
-    };
     // 4. It must rise.
     if !(post.yd.re() > 0.0) {
         return Err(HopError::NoApex {
