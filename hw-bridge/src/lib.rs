@@ -9,6 +9,9 @@
 //!   feedforward, the motor's limits, and the watchdog hold.
 //! - [`BridgeCore`]: one tick of all of it, without I/O; [`run`] puts it on
 //!   zenoh with its 1 kHz loop on a thread of its own.
+//! - [`HopperSim`]: a simulated bow-leg hopper (rate-limited leg servo,
+//!   quantised cocking, touchdowns and falls from the geometry, a late and
+//!   noisy state estimate), which the hopper controller drives.
 //!
 //! ```
 //! use flatland_bridge::{Rig, SimConfig, SimRig};
@@ -21,6 +24,7 @@ pub mod bridge;
 pub mod control;
 pub mod estimator;
 mod geom;
+pub mod hopper_sim;
 pub mod node;
 pub mod rig;
 pub mod sim;
@@ -30,6 +34,7 @@ pub mod udp;
 pub use bridge::{BridgeConfig, BridgeCore, TickOutput};
 pub use control::{Controller, ControllerConfig, Phase, Refusal};
 pub use estimator::{Estimator, EstimatorConfig};
+pub use hopper_sim::{BodyEstimate, HopperLog, HopperSensor, HopperSim, HopperSimConfig};
 pub use node::{BridgeError, LoopReport, Spread, run};
 pub use rig::{Frame, Joint, Rig, RigFault};
 pub use sim::{SimConfig, SimLog, SimRig};
