@@ -628,3 +628,119 @@ pub fn system_of(line: &serde_json::Value) -> Option<&str> {
         Some(_) => None,
     }
 }
+
+/// `flatland hop`: the planner, a simulated hopper and its controller in
+/// this process over zenoh on loopback, across a course of stones.
+#[derive(Debug, Args)]
+pub struct HopCourseArgs {
+    /// The course (JSON: stones, start, height, speed); default the easy
+    /// course of examples/courses/easy.json.
+    #[arg(long)]
+    pub course: Option<std::path::PathBuf>,
+    /// Noise seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Camera-like noise on the hopper's state estimate.
+    #[arg(long)]
+    pub noisy: bool,
+    /// Hops per plan (the first is flown, then it replans).
+    #[arg(long, default_value_t = 3)]
+    pub hops: usize,
+    /// Give up after this long, s.
+    #[arg(long, default_value_t = 40.0)]
+    pub max_time: f64,
+    /// Last line: the report as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The easy course, compiled in so `flatland hop` needs no file.
+pub const EASY_COURSE: &str = include_str!("../../examples/courses/easy.json");
+
+/// Run `flatland hop`.
+pub fn run_course(a: &HopCourseArgs) -> Result<(), Failure> {
+    use flatland_bridge::{Course, CourseOptions, HopControllerConfig, HopperNodeConfig};
+    let text = match &a.course {
+        Some(p) => std::fs::read_to_string(p)
+            .map_err(|e| Failure::Input(format!("{}: {e}", p.display())))?,
+        None => EASY_COURSE.to_string(),
+    };
+    let course = Course::from_json(&text).map_err(Failure::Input)?;
+    if !(1..=6).contains(&a.hops) {
+        return Err(Failure::Input(format!(
+            "--hops must be 1..=6, got {}",
+            a.hops
+        )));
+    }
+    let opts = CourseOptions {
+        seed: a.seed,
+        noisy: a.noisy,
+        max_time: a.max_time,
+        node: HopperNodeConfig {
+            controller: HopControllerConfig {
+                hops: a.hops,
+                ..HopControllerConfig::default()
+            },
+            ..HopperNodeConfig::default()
+        },
+    };
+    let report = crate::runtime()?
+        .block_on(async {
+            let local = crate::rig::LocalPlanner::start().await?;
+            // Let the sessions meet before the first request.
+            tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+            let r = flatland_bridge::fly_course(local.robot_session.clone(), &course, &opts).await;
+            local.stop().await?;
+            Ok::<_, anyhow::Error>(r?)
+        })
+        .map_err(Failure::Other)?;
+    println!(
+        "course {:?}: {} stones, seed {}{}",
+        course.name,
+        course.stones.len(),
+        a.seed,
+        if a.noisy { ", noisy estimate" } else { "" }
+    );
+    for (k, f) in report.footholds.iter().enumerate() {
+        println!(
+            "hop {:2}  t {:6.2} s  stone {}{}  foot {:7.2} cm ({:+.2} from its centre, {:.2} inside)  apex {:5.2} cm above, {:+6.2} cm/s",
+            k + 1,
+            f.time,
+            f.stone,
+            if f.on_stone { " " } else { "!" },
+            f.foot_x,
+            f.from_centre,
+            f.edge_distance,
+            f.apex_height,
+            f.apex_speed
+        );
+    }
+    let c = &report.controller;
+    println!(
+        "{} hops, {} off the wanted stone, {}; plans {}, fallbacks {}, estimate to plan p50 {:.2} ms p99 {:.2} ms{}",
+        report.hops,
+        report.footholds.iter().filter(|f| !f.on_stone).count(),
+        if report.finished {
+            "stopped on the last stone"
+        } else {
+            "did not finish"
+        },
+        c.plans,
+        c.fallbacks,
+        c.estimate_to_plan_ms.p50,
+        c.estimate_to_plan_ms.p99,
+        if report.falls.is_empty() {
+            String::new()
+        } else {
+            format!("; fell: {}", report.falls.join("; "))
+        }
+    );
+    if !c.errors.is_empty() {
+        let e: Vec<String> = c.errors.iter().map(|(m, n)| format!("{n} x {m}")).collect();
+        println!("request errors: {}", e.join("; "));
+    }
+    if a.json {
+        crate::print_json(&report)?;
+    }
+    Ok(())
+}

@@ -63,6 +63,9 @@ enum Command {
     Demo(rig::DemoArgs),
     /// Make a CA and node certificates for zenoh's mutual TLS (deploy/).
     Certs(certs::CertsArgs),
+    /// The planner, a simulated bow-leg hopper and its controller in one
+    /// process over zenoh: across a course of stepping stones.
+    Hop(hop::HopCourseArgs),
 }
 
 /// How a subcommand failed: bad input (exit 2) or anything else (exit 1).
@@ -118,6 +121,7 @@ fn main() -> ExitCode {
         Command::Plot(a) => rig::run_plot(a),
         Command::Demo(a) => rig::run_demo(a),
         Command::Certs(a) => certs::run(a),
+        Command::Hop(a) => hop::run_course(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -396,27 +396,62 @@ pub fn run_demo(a: &DemoArgs) -> Result<(), Failure> {
 }
 
 /// The demo itself; prints progress when `talk`.
+/// A planner in this process on a free loopback port, and a second session
+/// connected to it: what `demo` and `hop` run their robot on.
+pub struct LocalPlanner {
+    /// The planner's session.
+    pub planner_session: zenoh::Session,
+    /// The robot's session.
+    pub robot_session: zenoh::Session,
+    stop: tokio::sync::oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<Result<(), flatland_server::ServerError>>,
+}
+
+impl LocalPlanner {
+    /// Start one (one worker: the machine is shared with the robot's loop).
+    pub async fn start() -> anyhow::Result<Self> {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")?
+            .local_addr()?
+            .port();
+        let planner_session = zenoh::open(loopback(Some(port), None)?)
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let robot_session = zenoh::open(loopback(None, Some(port))?)
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let (stop, server_rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(flatland_server::run(
+            planner_session.clone(),
+            ServerConfig {
+                workers: 1,
+                ..ServerConfig::default()
+            },
+            async {
+                let _ = server_rx.await;
+            },
+        ));
+        Ok(Self {
+            planner_session,
+            robot_session,
+            stop,
+            task,
+        })
+    }
+
+    /// Stop the planner and close both sessions.
+    pub async fn stop(self) -> anyhow::Result<()> {
+        let _ = self.stop.send(());
+        self.task.await??;
+        let _ = self.robot_session.close().await;
+        let _ = self.planner_session.close().await;
+        Ok(())
+    }
+}
+
 pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
-    let planner_session = zenoh::open(loopback(Some(port), None)?)
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let bridge_session = zenoh::open(loopback(None, Some(port))?)
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (stop_server, server_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(flatland_server::run(
-        planner_session.clone(),
-        ServerConfig {
-            workers: 1,
-            ..ServerConfig::default()
-        },
-        async {
-            let _ = server_rx.await;
-        },
-    ));
+    let local = LocalPlanner::start().await?;
+    let (planner_session, bridge_session) =
+        (local.planner_session.clone(), local.robot_session.clone());
     let sim = SimConfig {
         seed: a.seed,
         initial: [15.0, 60.0, 0.0, 0.0, 0.0, 0.0],
@@ -580,8 +615,6 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
     }
     let _ = stop_bridge.send(());
     let report = bridge.await??;
-    let _ = stop_server.send(());
-    let _ = server.await?;
     let l = log
         .lock()
         .map_err(|_| anyhow::anyhow!("sim log poisoned"))?
@@ -594,8 +627,8 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
     let last5 = errs[..juggle_n][juggle_n.saturating_sub(5)..].to_vec();
     let closest = reach_from.and_then(|t0| l.closest_to(&fig9, t0, REACH_TOLERANCE));
     let reached = closest.is_some_and(|e| (0..4).all(|i| e[i] <= REACH_TOLERANCE[i]));
-    let _ = bridge_session.close().await;
-    let _ = planner_session.close().await;
+    drop((planner_session, bridge_session));
+    local.stop().await?;
     Ok(DemoSummary {
         bats: l.impacts.len(),
         juggle_last_apexes_cm: last5,

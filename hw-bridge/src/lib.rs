@@ -12,6 +12,9 @@
 //! - [`HopperSim`]: a simulated bow-leg hopper (rate-limited leg servo,
 //!   quantised cocking, touchdowns and falls from the geometry, a late and
 //!   noisy state estimate), which the hopper controller drives.
+//! - [`HopController`]: plans per hop from the service, a Raibert-style
+//!   fallback; [`run_hopper`] puts it on zenoh for any [`HopperRobot`], and
+//!   [`fly_course`] is the stepping-stone scenario (`flatland hop`).
 //!
 //! ```
 //! use flatland_bridge::{Rig, SimConfig, SimRig};
@@ -24,6 +27,8 @@ pub mod bridge;
 pub mod control;
 pub mod estimator;
 mod geom;
+pub mod hopper;
+pub mod hopper_node;
 pub mod hopper_sim;
 pub mod node;
 pub mod rig;
@@ -34,6 +39,11 @@ pub mod udp;
 pub use bridge::{BridgeConfig, BridgeCore, TickOutput};
 pub use control::{Controller, ControllerConfig, Phase, Refusal};
 pub use estimator::{Estimator, EstimatorConfig};
+pub use hopper::{Course, HopAsk, HopController, HopControllerConfig, HopGoal, LegCommand};
+pub use hopper_node::{
+    CourseOptions, CourseReport, Foothold, HopperNodeConfig, HopperNodeReport, HopperRobot,
+    fly_course, run_hopper,
+};
 pub use hopper_sim::{BodyEstimate, HopperLog, HopperSensor, HopperSim, HopperSimConfig};
 pub use node::{BridgeError, LoopReport, Spread, run};
 pub use rig::{Frame, Joint, Rig, RigFault};

@@ -1,0 +1,558 @@
+//! The hopper controller's logic, without I/O: what to ask the planner at
+//! each flight, what to command when its answer comes, and the local law
+//! to fall back on when it does not come in time.
+//!
+//! Receding horizon, one flight at a time. After each touchdown (the foot
+//! switch), the first estimate of the new flight is the state of a request
+//! for the next hops to the goal (up to [`HopControllerConfig::hops`]; on a
+//! course, the next stones as footholds); the plan's first hop (alpha, e)
+//! is commanded and the rest is thrown away: the next flight asks again
+//! from its own estimate. The request's deadline leaves the leg time to
+//! swing: the earliest touchdown the flight can have (a vertical leg onto
+//! the highest stone in reach) less the worst swing time and a margin. A
+//! plan that has not come by then is late, and the flight is flown on
+//! [`raibert_hop`] (and counted and said so). The leg is only swung once
+//! the foot clears every stone near it, or from the deadline on (the body
+//! is then falling, its foot high), so a swing never digs the foot in.
+//! The planning model sets the leg at the apex; the servo may set it
+//! later, which changes nothing as long as it is set by the touchdown.
+//!
+//! Decisions:
+//! - The course's stones are planned with a wider edge margin than the
+//!   planner's default (1 cm, [`HopControllerConfig::edge_margin`]): the
+//!   estimate's noise, the quantised cocking and the leg still swinging
+//!   move the real touchdown by a few millimetres from the planned one.
+//! - Which stone a touchdown was on is read from the estimate and the
+//!   commanded angle (where the foot must be), not told by the simulator:
+//!   a real robot knows no more.
+//! - With the planner gone on a course, the fallback hops in place (stops
+//!   over the stone it lands on) rather than guessing at the next stone:
+//!   when a plan comes again, the course resumes from wherever it stands.
+//! - From rest (the start, or after a stop) the next stone is out of the
+//!   leg's reach; the plan's first foothold is then the stone the hopper
+//!   stands on, one hop to get going.
+
+use flatland_core::hopper::{
+    BodyState, HopLimits, HopLimitsSpec, HopperParams, Stone, Terrain, body_flight, raibert_hop,
+};
+use flatland_proto as pb;
+use serde::{Deserialize, Serialize};
+
+use crate::hopper_sim::BodyEstimate;
+
+/// A course: stones, a start and what to do on them (a JSON file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Course {
+    /// For reports.
+    #[serde(default)]
+    pub name: String,
+    /// The stones, left to right; the hopper starts over the first and
+    /// stops on the last.
+    pub stones: Vec<Stone>,
+    /// The body's state at the start (x, y, phi, xd, yd, phid).
+    pub start: [f64; 6],
+    /// Apex height of the centre of mass above the stone it leaves, cm.
+    pub height: f64,
+    /// Forward speed between stones, cm/s.
+    pub speed: f64,
+}
+
+impl Course {
+    /// Parse and check a course.
+    pub fn from_json(text: &str) -> Result<Self, String> {
+        let c: Self = serde_json::from_str(text).map_err(|e| format!("bad course: {e}"))?;
+        c.check()?;
+        Ok(c)
+    }
+
+    /// The stones make a terrain, there are at least two, the start is
+    /// over the first (its first touchdown), the numbers are finite and the
+    /// height and speed sensible.
+    pub fn check(&self) -> Result<(), String> {
+        if self.stones.len() < 2 {
+            return Err("a course needs at least two stones".into());
+        }
+        if !self.stones[0].contains(self.start[0]) {
+            return Err("bad course: the start must be over the first stone".into());
+        }
+        Terrain::new(self.stones.clone()).map_err(|e| format!("bad course: {e}"))?;
+        if !(self.start.iter().all(|v| v.is_finite())
+            && self.height.is_finite()
+            && self.height > 0.0
+            && self.speed.is_finite())
+        {
+            return Err("bad course: start, height and speed must be finite, height > 0".into());
+        }
+        Ok(())
+    }
+}
+
+/// What the hopper is to do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum HopGoal {
+    /// Hop in place, the apex `height` cm above the stone under it.
+    InPlace {
+        /// cm above the stone's top.
+        height: f64,
+    },
+    /// Hop at a forward speed.
+    Speed {
+        /// cm above the stone's top.
+        height: f64,
+        /// cm/s.
+        speed: f64,
+    },
+    /// Cross the stones in order and stop on the last (apex at rest over
+    /// it); they must be the terrain's, left to right, and the first
+    /// touchdown is on the first (the start is over it).
+    Course {
+        /// cm above the stone left.
+        height: f64,
+        /// cm/s between stones.
+        speed: f64,
+    },
+}
+
+/// The controller's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HopControllerConfig {
+    /// Hops per plan on a course (1..=6); the first is flown.
+    pub hops: usize,
+    /// Edge margin asked of the planner on a course, cm.
+    pub edge_margin: f64,
+    /// The leg's worst swing (|alpha| bound to bound), s: the commands
+    /// must be set this long before the earliest touchdown.
+    pub swing_time: f64,
+    /// And this much more, s.
+    pub margin: f64,
+    /// Foot clearance over nearby stones before the leg may swing, cm.
+    pub clearance: f64,
+    /// Within this of the last stone's centre and this slow (cm, cm/s), a
+    /// course is finished.
+    pub finish_x: f64,
+    /// cm/s.
+    pub finish_speed: f64,
+}
+
+impl Default for HopControllerConfig {
+    fn default() -> Self {
+        Self {
+            hops: 3,
+            edge_margin: 1.0,
+            swing_time: 0.2,
+            margin: 0.02,
+            clearance: 1.0,
+            finish_x: 3.0,
+            finish_speed: 3.0,
+        }
+    }
+}
+
+/// A request the controller wants sent.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HopAsk {
+    /// For this flight (touchdowns so far).
+    pub flight: u64,
+    /// The request.
+    pub request: pb::PlanRequest,
+    /// How long the answer is worth waiting for, s.
+    pub deadline: f64,
+}
+
+/// The controller.
+#[derive(Debug, Clone)]
+pub struct HopController {
+    cfg: HopControllerConfig,
+    params: HopperParams,
+    limits: HopLimits,
+    terrain: Terrain,
+    goal: HopGoal,
+    flight: u64,
+    contact_at: f64,
+    asked: Option<u64>,
+    set: Option<(u64, pb::HopSource)>,
+    alpha: f64,
+    e: f64,
+    due: Option<f64>,
+    stone: Option<usize>,
+    next_stone: Option<usize>,
+    finished: bool,
+    plans: u64,
+    fallbacks: u64,
+    last: Option<BodyEstimate>,
+    request_id: u64,
+    planned_footholds: Vec<(u64, Option<usize>)>,
+}
+
+/// What to command the leg now.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LegCommand {
+    /// rad.
+    pub alpha: f64,
+    /// Restitution.
+    pub restitution: f64,
+}
+
+impl HopController {
+    /// A controller for a hopper with these parameters on this terrain.
+    pub fn new(
+        cfg: HopControllerConfig,
+        params: HopperParams,
+        terrain: Terrain,
+        goal: HopGoal,
+        alpha0: f64,
+    ) -> Self {
+        // From rest over the first stone the first touchdown is on it.
+        let first = matches!(goal, HopGoal::Course { .. }).then_some(0);
+        Self {
+            cfg,
+            params,
+            limits: HopLimits::default(),
+            terrain,
+            goal,
+            flight: 0,
+            contact_at: f64::NEG_INFINITY,
+            asked: None,
+            set: None,
+            alpha: alpha0,
+            e: 1.0,
+            due: None,
+            stone: None,
+            next_stone: first,
+            finished: false,
+            plans: 0,
+            fallbacks: 0,
+            last: None,
+            request_id: 0,
+            planned_footholds: Vec::new(),
+        }
+    }
+
+    /// Touchdowns so far.
+    pub fn flight(&self) -> u64 {
+        self.flight
+    }
+
+    /// Flights flown on a plan and on the fallback.
+    pub fn counts(&self) -> (u64, u64) {
+        (self.plans, self.fallbacks)
+    }
+
+    /// On the course's last stone, at rest over it.
+    pub fn finished(&self) -> bool {
+        self.finished
+    }
+
+    /// The stone last landed on and the course's next foothold.
+    pub fn stones(&self) -> (Option<usize>, Option<usize>) {
+        (self.stone, self.next_stone)
+    }
+
+    /// For each flight, the stone the course wanted it to land on.
+    pub fn planned_footholds(&self) -> &[(u64, Option<usize>)] {
+        &self.planned_footholds
+    }
+
+    /// The status message.
+    pub fn status(&self, stamp: f64, sequence: u64, fallen: bool) -> pb::HopperStatus {
+        let idx = |s: Option<usize>| s.map_or(-1, |i| i64::try_from(i).unwrap_or(-1));
+        pb::HopperStatus {
+            sequence,
+            stamp,
+            touchdowns: self.flight,
+            stone: idx(self.stone),
+            next_stone: idx(self.next_stone),
+            source: self
+                .set
+                .filter(|(f, _)| *f == self.flight)
+                .map_or(pb::HopSource::Unspecified, |(_, s)| s) as i32,
+            alpha: self.alpha,
+            restitution: self.e,
+            plans: self.plans,
+            fallbacks: self.fallbacks,
+            finished: self.finished,
+            fallen,
+            faults: if self
+                .set
+                .is_some_and(|(f, s)| f == self.flight && s == pb::HopSource::Fallback)
+            {
+                vec!["no plan in time: this flight is on the fallback law".into()]
+            } else {
+                Vec::new()
+            },
+        }
+    }
+
+    /// The foot switch closed at `t`: a touchdown. Which stone it was on
+    /// follows from the last estimate and the leg's angle.
+    pub fn on_contact(&mut self, t: f64) {
+        self.flight += 1;
+        self.contact_at = t;
+        self.due = None;
+        let Some(est) = self.last else { return };
+        // The last estimate is a few ms old: the foot moved less than a
+        // millimetre since.
+        let z = est.state;
+        let l = self.params.leg_length();
+        let foot_x = z.x - self.params.hip_offset() * z.phi.sin() + l * self.alpha.sin();
+        self.stone = self.terrain.under(foot_x).map(|(i, _)| i);
+        if let (HopGoal::Course { .. }, Some(s)) = (&self.goal, self.stone) {
+            let last = self.terrain.stones().len() - 1;
+            self.next_stone = (s < last).then_some(s + 1);
+        }
+    }
+
+    /// A new estimate: remember it, and for the first one of a flight,
+    /// return the plan request to send.
+    pub fn on_estimate(&mut self, est: BodyEstimate, now: f64) -> Option<HopAsk> {
+        self.last = Some(est);
+        if est.stamp <= self.contact_at {
+            // Measured before the touchdown, delivered after: not this
+            // flight's state.
+            return None;
+        }
+        let z = est.state;
+        let due = self.due_at(est);
+        self.due.get_or_insert(due);
+        if self.asked == Some(self.flight) {
+            return None;
+        }
+        self.check_finished(&z);
+        self.asked = Some(self.flight);
+        let deadline = (due - now).max(0.0);
+        let request = self.request(&est, deadline)?;
+        Some(HopAsk {
+            flight: self.flight,
+            request,
+            deadline,
+        })
+    }
+
+    /// When this flight's commands must be set: the earliest touchdown (a
+    /// vertical leg onto the highest stone within the leg's reach of the
+    /// apex) less the swing time and the margin.
+    fn due_at(&self, est: BodyEstimate) -> f64 {
+        let z = est.state;
+        let g = -self.params.gravity();
+        let l = self.params.leg_length();
+        let rise = (z.yd / g).max(0.0);
+        let apex = body_flight(self.params.gravity(), &z, rise);
+        let top = self
+            .terrain
+            .stones()
+            .iter()
+            .filter(|s| s.x_right >= apex.x - l && s.x_left <= apex.x + l)
+            .map(|s| s.top)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let drop = (apex.y + self.params.hip_offset() - l - top).max(0.0);
+        let fall = if top.is_finite() {
+            (2.0 * drop / g).sqrt()
+        } else {
+            0.0
+        };
+        est.stamp + rise + fall - self.cfg.swing_time - self.cfg.margin
+    }
+
+    /// The first stone the next touchdown can reach from this flight: the
+    /// course's next, or the one it stands on if the next is beyond the
+    /// leg's reach (a hop from rest, or after a stop).
+    fn first_foothold(&self, z: &BodyState, next: usize) -> usize {
+        let Some(here) = self.stone else { return next };
+        if here + 1 != next {
+            return next;
+        }
+        let g = -self.params.gravity();
+        let l = self.params.leg_length();
+        let rise = (z.yd / g).max(0.0);
+        let apex = body_flight(self.params.gravity(), z, rise);
+        let s = self.terrain.stones()[next];
+        let fall = (2.0 * (apex.y - l - s.top).max(0.0) / g).sqrt();
+        let reach = apex.x + apex.xd * fall + l * self.limits.spec().max_abs_alpha.sin();
+        if reach < s.x_left + self.cfg.edge_margin + 1.0 {
+            here
+        } else {
+            next
+        }
+    }
+
+    fn check_finished(&mut self, z: &BodyState) {
+        if let (HopGoal::Course { .. }, Some(s)) = (&self.goal, self.stone) {
+            let stones = self.terrain.stones();
+            if s == stones.len() - 1 {
+                let c = 0.5 * (stones[s].x_left + stones[s].x_right);
+                // At rest over it: judged at the apex this flight reaches.
+                if (z.x + z.xd * (z.yd / -self.params.gravity()).max(0.0) - c).abs()
+                    <= self.cfg.finish_x
+                    && z.xd.abs() <= self.cfg.finish_speed
+                {
+                    self.finished = true;
+                }
+            }
+        }
+    }
+
+    fn top_under(&self, x: f64) -> f64 {
+        self.terrain.under(x).map_or_else(
+            || self.stone.map_or(0.0, |i| self.terrain.stones()[i].top),
+            |(_, s)| s.top,
+        )
+    }
+
+    fn request(&mut self, est: &BodyEstimate, deadline: f64) -> Option<pb::PlanRequest> {
+        let stones = self.terrain.stones().to_vec();
+        let centre = |s: &Stone| 0.5 * (s.x_left + s.x_right);
+        let z = est.state;
+        let (hops, footholds, goal, weights) = match self.goal {
+            HopGoal::InPlace { height } => {
+                let top = self.top_under(z.x);
+                (
+                    1,
+                    Vec::new(),
+                    [z.x, top + height, 0.0, 0.0, 0.0, 0.0],
+                    Vec::new(),
+                )
+            }
+            HopGoal::Speed { height, speed } => {
+                let top = self.top_under(z.x);
+                (
+                    1,
+                    Vec::new(),
+                    [z.x, top + height, 0.0, speed, 0.0, 0.0],
+                    Vec::new(),
+                )
+            }
+            HopGoal::Course { height, speed } => {
+                let last = stones.len() - 1;
+                let next = self.first_foothold(&z, self.next_stone.unwrap_or(last));
+                let n = self.cfg.hops.clamp(1, 6).min(last + 1 - next);
+                let fh: Vec<usize> = (next..next + n).collect();
+                let end = fh[n - 1];
+                let goal = if end == last {
+                    let s = &stones[last];
+                    [centre(s), s.top + height, 0.0, 0.0, 0.0, 0.0]
+                } else {
+                    let (a, b) = (&stones[end], &stones[end + 1]);
+                    [
+                        0.5 * (centre(a) + centre(b)),
+                        a.top + height,
+                        0.0,
+                        speed,
+                        0.0,
+                        0.0,
+                    ]
+                };
+                (n, fh, goal, vec![4.0, 4.0, 0.0, 1.0, 0.0, 0.0])
+            }
+        };
+        self.planned_footholds
+            .push((self.flight, footholds.first().copied()));
+        self.request_id += 1;
+        let mut limits: HopLimitsSpec = self.limits.spec();
+        if matches!(self.goal, HopGoal::Course { .. }) {
+            limits.edge_margin = self.cfg.edge_margin;
+        }
+        Some(pb::PlanRequest {
+            request_id: self.request_id,
+            state: Some(pb::state_to_wire(&z)),
+            state_stamp: est.stamp,
+            goal: Some(pb::state_to_wire(&BodyState::from_array(goal))),
+            weights,
+            deadline_us: (deadline * 1e6) as u64,
+            system: pb::System::Hopper as i32,
+            hopper: Some(pb::hopper_problem_to_wire(
+                &self.params.spec(),
+                &limits,
+                if self.terrain.is_flat() { &[] } else { &stones },
+                hops,
+                &footholds,
+            )),
+            ..Default::default()
+        })
+    }
+
+    /// A plan for `flight` came: fly its first hop if it is still this
+    /// flight's and nothing is set yet. Returns whether it was taken.
+    pub fn on_plan(&mut self, flight: u64, plan: &pb::Plan) -> bool {
+        if flight != self.flight || self.set.is_some_and(|(f, _)| f == flight) {
+            return false;
+        }
+        let Some(h) = plan.hops.first() else {
+            return false;
+        };
+        if !(h.alpha.is_finite() && h.restitution.is_finite()) {
+            return false;
+        }
+        self.alpha = h.alpha;
+        self.e = h.restitution;
+        self.set = Some((flight, pb::HopSource::Plan));
+        self.plans += 1;
+        true
+    }
+
+    /// The command at hopper time `now`; falls back when the apex is near
+    /// and no plan is set.
+    pub fn tick(&mut self, now: f64, leg_now: f64) -> LegCommand {
+        let due = self.due.is_some_and(|a| now >= a);
+        if due && self.set.is_none_or(|(f, _)| f != self.flight) {
+            if let Some(est) = self.last {
+                self.fall_back(&est.state);
+            }
+        }
+        // Swing only with the foot clear of every stone near it, or from
+        // the apex on (the body then only falls toward the touchdown).
+        let swing = due || self.last.is_some_and(|e| self.clear(&e.state));
+        LegCommand {
+            alpha: if swing { self.alpha } else { leg_now },
+            restitution: self.e,
+        }
+    }
+
+    fn clear(&self, z: &BodyState) -> bool {
+        let l = self.params.leg_length();
+        let hip_y = z.y + self.params.hip_offset() * z.phi.cos();
+        let highest = self
+            .terrain
+            .stones()
+            .iter()
+            .filter(|s| s.x_right >= z.x - l && s.x_left <= z.x + l)
+            .map(|s| s.top)
+            .fold(f64::NEG_INFINITY, f64::max);
+        hip_y - l > highest + self.cfg.clearance
+    }
+
+    fn fall_back(&mut self, z: &BodyState) {
+        let (height, speed) = match self.goal {
+            HopGoal::InPlace { height } | HopGoal::Course { height, .. } => (height, 0.0),
+            HopGoal::Speed { height, speed } => (height, speed),
+        };
+        let here = self
+            .stone
+            .map_or_else(|| self.top_under(z.x), |i| self.terrain.stones()[i].top);
+        let mut top = here;
+        let mut h = raibert_hop(&self.params, &self.limits, z, top, here + height, speed);
+        // Land where the foot will be: with that stone's top, once more.
+        let g = -self.params.gravity();
+        let apex_y = z.y + z.yd.max(0.0).powi(2) / (2.0 * g);
+        let l = self.params.leg_length();
+        let fall = (2.0 * (apex_y - top - l * h.alpha.cos()).max(0.0) / g).sqrt();
+        let apex_x = z.x + z.xd * (z.yd / g).max(0.0);
+        if let Some((_, s)) = self.terrain.under(apex_x + z.xd * fall + l * h.alpha.sin()) {
+            if s.top != top {
+                top = s.top;
+                h = raibert_hop(&self.params, &self.limits, z, top, here + height, speed);
+            }
+        }
+        tracing::warn!(
+            flight = self.flight,
+            alpha = h.alpha,
+            e = h.restitution,
+            "no plan in time: one hop on the fallback law"
+        );
+        self.alpha = h.alpha;
+        self.e = h.restitution;
+        self.set = Some((self.flight, pb::HopSource::Fallback));
+        self.fallbacks += 1;
+    }
+}

@@ -1,0 +1,476 @@
+//! The hopper controller on zenoh, and the course scenario that the CLI
+//! (`flatland hop`) and the tests run.
+//!
+//! [`run_hopper`] drives any [`HopperRobot`] (the [`HopperSim`] here, a
+//! lab's own robot through the same five calls) from a 1 kHz loop on a
+//! thread of its own; plan requests go to `<prefix>/planner/plan` from
+//! tokio tasks, so a slow planner never holds the loop, and answers come
+//! back through a channel the loop drains every tick. The controller
+//! publishes `<prefix>/hopper/<id>/estimate` (every estimate) and
+//! `.../status` (each touchdown, each change, and at 10 Hz), both with
+//! congestion control `Drop`.
+//!
+//! [`fly_course`] is the scenario: a course's stones and start, a seed,
+//! the simulated hopper and the controller on a session the caller gives
+//! (connected to a planner), until the hopper has stopped on the last stone
+//! (judged from the truth, not from what the controller believes), fallen,
+//! or run out of time.
+
+use std::future::Future;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::Duration;
+
+use flatland_client::{ClientConfig, Planner};
+use flatland_core::hopper::{Terrain, body_flight};
+use flatland_proto as pb;
+use prost::Message;
+use serde::Serialize;
+use zenoh::Session;
+use zenoh::qos::CongestionControl;
+
+use crate::hopper::{Course, HopController, HopControllerConfig, HopGoal};
+use crate::hopper_sim::{BodyEstimate, HopperLog, HopperSensor, HopperSim, HopperSimConfig};
+use crate::node::{BridgeError, Spread};
+
+/// What a hopper gives its controller.
+pub trait HopperRobot: Send + 'static {
+    /// Its clock, s.
+    fn now(&self) -> f64;
+    /// Block until its clock reads `t` (a real robot: sleep; the
+    /// simulator: integrate).
+    fn wait_until(&mut self, t: f64);
+    /// The leg's measured angle, rad.
+    fn leg_angle(&self) -> f64;
+    /// Command the leg's angle and the cocking for the next touchdown.
+    fn command(&mut self, alpha: f64, restitution: f64);
+    /// The next state estimate delivered, if any.
+    fn next_estimate(&mut self) -> Option<BodyEstimate>;
+    /// The next foot-switch closing (a touchdown's time), if any.
+    fn next_contact(&mut self) -> Option<f64>;
+}
+
+impl HopperRobot for HopperSim {
+    fn now(&self) -> f64 {
+        HopperSim::now(self)
+    }
+    fn wait_until(&mut self, t: f64) {
+        HopperSim::wait_until(self, t);
+    }
+    fn leg_angle(&self) -> f64 {
+        HopperSim::leg_angle(self)
+    }
+    fn command(&mut self, alpha: f64, restitution: f64) {
+        HopperSim::command(self, alpha, restitution);
+    }
+    fn next_estimate(&mut self) -> Option<BodyEstimate> {
+        HopperSim::next_estimate(self)
+    }
+    fn next_contact(&mut self) -> Option<f64> {
+        HopperSim::next_contact(self)
+    }
+}
+
+/// The node's settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HopperNodeConfig {
+    /// Key prefix, as the planner's.
+    pub prefix: String,
+    /// This hopper's id in its keys.
+    pub id: String,
+    /// The controller.
+    pub controller: HopControllerConfig,
+    /// Loop rate, Hz.
+    pub tick_hz: f64,
+}
+
+impl Default for HopperNodeConfig {
+    fn default() -> Self {
+        Self {
+            prefix: "flatland".into(),
+            id: "hopper1".into(),
+            controller: HopControllerConfig::default(),
+            tick_hz: 1000.0,
+        }
+    }
+}
+
+/// What the controller did.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct HopperNodeReport {
+    /// Touchdowns seen by the foot switch.
+    pub touchdowns: u64,
+    /// Flights flown on a plan, and on the fallback law.
+    pub plans: u64,
+    /// Flights flown on the fallback.
+    pub fallbacks: u64,
+    /// From the estimate a request was made from to the plan in hand,
+    /// hopper time, ms (plans taken only).
+    pub estimate_to_plan_ms: Spread,
+    /// Answers that came after their flight had its commands.
+    pub late: u64,
+    /// Requests that failed (timeouts, refusals): how many of each.
+    pub errors: std::collections::BTreeMap<String, u64>,
+    /// For each flight, the stone the course wanted (None: not a course).
+    pub planned_footholds: Vec<(u64, Option<usize>)>,
+    /// Whether the controller believed the course finished.
+    pub finished: bool,
+}
+
+enum Out {
+    Estimate(Vec<u8>),
+    Status(Vec<u8>),
+}
+
+type Answer = (u64, f64, Result<pb::Plan, String>);
+
+/// Run the controller on `robot` until `shutdown` completes.
+pub async fn run_hopper<R: HopperRobot>(
+    session: Session,
+    cfg: HopperNodeConfig,
+    mut robot: R,
+    terrain: Terrain,
+    params: flatland_core::hopper::HopperParams,
+    goal: HopGoal,
+    shutdown: impl Future<Output = ()>,
+) -> Result<HopperNodeReport, BridgeError> {
+    if !(cfg.tick_hz.is_finite() && cfg.tick_hz > 0.0) || cfg.id.is_empty() {
+        return Err(BridgeError::Config(
+            "tick_hz must be > 0 and the id not empty".into(),
+        ));
+    }
+    let zerr = |e: zenoh::Error| BridgeError::Zenoh(e.to_string());
+    let key = |what: &str| format!("{}/hopper/{}/{what}", cfg.prefix, cfg.id);
+    let estimate_pub = session
+        .declare_publisher(key("estimate"))
+        .congestion_control(CongestionControl::Drop)
+        .await
+        .map_err(zerr)?;
+    let status_pub = session
+        .declare_publisher(key("status"))
+        .congestion_control(CongestionControl::Drop)
+        .await
+        .map_err(zerr)?;
+    let planner = Arc::new(Planner::connect(
+        session.clone(),
+        ClientConfig {
+            prefix: cfg.prefix.clone(),
+            ..ClientConfig::default()
+        },
+    ));
+    let (out_tx, mut out_rx) = tokio::sync::mpsc::channel::<Out>(256);
+    let sender = tokio::spawn(async move {
+        while let Some(m) = out_rx.recv().await {
+            let r = match m {
+                Out::Estimate(b) => estimate_pub.put(b).await,
+                Out::Status(b) => status_pub.put(b).await,
+            };
+            if let Err(e) = r {
+                tracing::warn!("publish failed: {e}");
+            }
+        }
+    });
+    let (ask_tx, mut ask_rx) = tokio::sync::mpsc::channel::<(u64, f64, pb::PlanRequest, f64)>(16);
+    let (answer_tx, answer_rx) = mpsc::channel::<Answer>();
+    let asker = tokio::spawn(async move {
+        while let Some((flight, stamp, req, deadline)) = ask_rx.recv().await {
+            let (p, tx) = (Arc::clone(&planner), answer_tx.clone());
+            tokio::spawn(async move {
+                let wait = Duration::from_secs_f64(deadline.max(0.002));
+                let r = p.plan(&req, wait).await.map_err(|e| e.to_string());
+                let _ = tx.send((flight, stamp, r));
+            });
+        }
+    });
+    let ctrl = HopController::new(
+        cfg.controller.clone(),
+        params,
+        terrain,
+        goal,
+        robot.leg_angle(),
+    );
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop_loop = Arc::clone(&stop);
+    let period = 1.0 / cfg.tick_hz;
+    let handle = std::thread::Builder::new()
+        .name(format!("flatland-hop-{}", cfg.id))
+        .spawn(move || {
+            hop_loop(
+                &mut robot, ctrl, period, &ask_tx, &answer_rx, &out_tx, &stop_loop,
+            )
+        })
+        .map_err(|e| BridgeError::Config(format!("cannot start the loop thread: {e}")))?;
+    shutdown.await;
+    stop.store(true, Ordering::Relaxed);
+    let report = tokio::task::spawn_blocking(move || handle.join())
+        .await
+        .ok()
+        .and_then(Result::ok)
+        .unwrap_or_default();
+    asker.abort();
+    let _ = sender.await;
+    Ok(report)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn hop_loop<R: HopperRobot>(
+    robot: &mut R,
+    mut ctrl: HopController,
+    period: f64,
+    asks: &tokio::sync::mpsc::Sender<(u64, f64, pb::PlanRequest, f64)>,
+    answers: &mpsc::Receiver<Answer>,
+    out: &tokio::sync::mpsc::Sender<Out>,
+    stop: &AtomicBool,
+) -> HopperNodeReport {
+    let mut report = HopperNodeReport::default();
+    let mut latency = Vec::new();
+    let mut t = robot.now();
+    let (mut est_seq, mut status_seq) = (0u64, 0u64);
+    let mut last_status = f64::NEG_INFINITY;
+    let mut shown = None;
+    while !stop.load(Ordering::Relaxed) {
+        t += period;
+        robot.wait_until(t);
+        let now = robot.now();
+        let mut changed = false;
+        while let Some(tc) = robot.next_contact() {
+            ctrl.on_contact(tc);
+            changed = true;
+        }
+        while let Some(est) = robot.next_estimate() {
+            est_seq += 1;
+            let msg = pb::HopperEstimate {
+                sequence: est_seq,
+                stamp: est.stamp,
+                state: Some(pb::state_to_wire(&est.state)),
+                leg_angle: robot.leg_angle(),
+                touchdowns: ctrl.flight(),
+            };
+            let _ = out.try_send(Out::Estimate(msg.encode_to_vec()));
+            if let Some(ask) = ctrl.on_estimate(est, now) {
+                if asks
+                    .try_send((ask.flight, est.stamp, ask.request, ask.deadline))
+                    .is_err()
+                {
+                    *report
+                        .errors
+                        .entry("request queue full".into())
+                        .or_default() += 1;
+                }
+            }
+        }
+        while let Ok((flight, stamp, r)) = answers.try_recv() {
+            match r {
+                Ok(plan) => {
+                    if ctrl.on_plan(flight, &plan) {
+                        latency.push((now - stamp) * 1e3);
+                        changed = true;
+                    } else {
+                        report.late += 1;
+                    }
+                }
+                Err(e) => *report.errors.entry(e).or_default() += 1,
+            }
+        }
+        let c = ctrl.tick(now, robot.leg_angle());
+        robot.command(c.alpha, c.restitution);
+        let counts = ctrl.counts();
+        if shown != Some(counts) {
+            shown = Some(counts);
+            changed = true;
+        }
+        if changed || now - last_status >= 0.1 {
+            last_status = now;
+            status_seq += 1;
+            let s = ctrl.status(now, status_seq, false);
+            let _ = out.try_send(Out::Status(s.encode_to_vec()));
+        }
+    }
+    let (plans, fallbacks) = ctrl.counts();
+    report.touchdowns = ctrl.flight();
+    report.plans = plans;
+    report.fallbacks = fallbacks;
+    report.estimate_to_plan_ms = Spread::of(latency);
+    report.planned_footholds = ctrl.planned_footholds().to_vec();
+    report.finished = ctrl.finished();
+    report
+}
+
+/// How to fly a course.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CourseOptions {
+    /// Noise seed.
+    pub seed: u64,
+    /// Camera-like estimate noise ([`HopperSensor::noisy`]) or none.
+    pub noisy: bool,
+    /// Give up after this long, s (hopper time = wall time).
+    pub max_time: f64,
+    /// The node's settings.
+    pub node: HopperNodeConfig,
+}
+
+impl Default for CourseOptions {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            noisy: false,
+            max_time: 40.0,
+            node: HopperNodeConfig::default(),
+        }
+    }
+}
+
+/// One touchdown of a course run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Foothold {
+    /// Touchdown time, s.
+    pub time: f64,
+    /// The stone landed on.
+    pub stone: usize,
+    /// Where the foot came down, cm.
+    pub foot_x: f64,
+    /// Foot to the stone's centre, cm.
+    pub from_centre: f64,
+    /// Foot to the stone's nearer edge, cm.
+    pub edge_distance: f64,
+    /// It landed on the stone the course wanted at that hop (the first
+    /// from the start, then the next one, the last once there).
+    pub on_stone: bool,
+    /// The apex after it: height above the stone, cm, and forward speed.
+    pub apex_height: f64,
+    /// cm/s.
+    pub apex_speed: f64,
+}
+
+/// A course run.
+#[derive(Debug, Clone, Serialize)]
+pub struct CourseReport {
+    /// The course's name.
+    pub course: String,
+    /// The seed.
+    pub seed: u64,
+    /// Touchdowns.
+    pub hops: usize,
+    /// Every touchdown.
+    pub footholds: Vec<Foothold>,
+    /// Stopped on the last stone: an apex over it (within 3 cm of its
+    /// centre) at under 3 cm/s, from the truth.
+    pub finished: bool,
+    /// Falls (at most one: a fall ends the run), with why.
+    pub falls: Vec<String>,
+    /// The controller's side.
+    pub controller: HopperNodeReport,
+    /// Hopper time flown, s.
+    pub time: f64,
+    /// The true path (for figures).
+    #[serde(skip)]
+    pub log: HopperLog,
+}
+
+/// Whether the log shows the hopper stopped on stone `last`.
+fn stopped_on(log: &HopperLog, course: &Course, last: usize) -> bool {
+    let s = &course.stones[last];
+    let centre = 0.5 * (s.x_left + s.x_right);
+    let Some(td) = log.touchdowns.last() else {
+        return false;
+    };
+    td.stone == last
+        && log
+            .apexes
+            .last()
+            .is_some_and(|(t, a)| *t > td.time && (a.x - centre).abs() <= 3.0 && a.xd.abs() <= 3.0)
+}
+
+/// Fly `course` with the controller on `session` (which must reach a
+/// planner), the simulated hopper in this process.
+pub async fn fly_course(
+    session: Session,
+    course: &Course,
+    opts: &CourseOptions,
+) -> Result<CourseReport, BridgeError> {
+    course.check().map_err(BridgeError::Config)?;
+    let sim = HopperSim::new(HopperSimConfig {
+        seed: opts.seed,
+        stones: course.stones.clone(),
+        initial: course.start,
+        sensor: if opts.noisy {
+            HopperSensor::noisy()
+        } else {
+            HopperSensor::default()
+        },
+        ..HopperSimConfig::default()
+    })
+    .map_err(|e| BridgeError::Config(e.to_string()))?;
+    let log = sim.log();
+    let terrain = sim.terrain().clone();
+    let params = *sim.params();
+    let last = course.stones.len() - 1;
+    let watch = Arc::clone(&log);
+    let course_c = course.clone();
+    let max_time = opts.max_time;
+    let done = async move {
+        let mut extra = None;
+        loop {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            let Ok(l) = watch.lock() else { return };
+            if l.fall.is_some() || l.time > max_time {
+                return;
+            }
+            // Stopped on the last stone: one more hop there, then end.
+            if stopped_on(&l, &course_c, last) {
+                let n = l.touchdowns.len();
+                if extra.is_some_and(|k| n > k) {
+                    return;
+                }
+                extra.get_or_insert(n);
+            }
+        }
+    };
+    let goal = HopGoal::Course {
+        height: course.height,
+        speed: course.speed,
+    };
+    let controller =
+        run_hopper(session, opts.node.clone(), sim, terrain, params, goal, done).await?;
+    // The sim was dropped with the loop: the log is complete.
+    let log = log.lock().map(|l| l.clone()).unwrap_or_default();
+    let g = params.gravity();
+    let mut footholds = Vec::with_capacity(log.touchdowns.len());
+    let mut want = 0usize;
+    for td in &log.touchdowns {
+        let s = &course.stones[td.stone];
+        let (_, apex) = {
+            let ta = td.post.yd / -g;
+            (ta, body_flight(g, &td.post, ta))
+        };
+        footholds.push(Foothold {
+            time: td.time,
+            stone: td.stone,
+            foot_x: td.foot_x,
+            from_centre: td.foot_x - 0.5 * (s.x_left + s.x_right),
+            edge_distance: td.edge_distance,
+            on_stone: td.stone == want,
+            apex_height: apex.y - s.top,
+            apex_speed: apex.xd,
+        });
+        if td.stone == want && want < last {
+            want += 1;
+        }
+    }
+    Ok(CourseReport {
+        course: course.name.clone(),
+        seed: opts.seed,
+        hops: footholds.len(),
+        finished: stopped_on(&log, course, last),
+        falls: log
+            .fall
+            .iter()
+            .map(|(t, w)| format!("{w} at {t:.2} s"))
+            .collect(),
+        footholds,
+        controller,
+        time: log.time,
+        log,
+    })
+}
