@@ -25,15 +25,27 @@
 //! - Which stone a touchdown was on is read from the estimate and the
 //!   commanded angle (where the foot must be), not told by the simulator:
 //!   a real robot knows no more.
-//! - With the planner gone on a course, the fallback hops in place (stops
-//!   over the stone it lands on) rather than guessing at the next stone:
-//!   when a plan comes again, the course resumes from wherever it stands.
+//! - With no plan on a course, the fallback stops: of the stop law's hop
+//!   ([`raibert_hop`] with no forward speed) and of hops that place the
+//!   foot (Raibert's foot placement taken literally, [`place_foot`]) at
+//!   points across the stone it stands on and the next, it flies the one
+//!   that lands the margin inside a stone and leaves the least forward
+//!   speed (a stop may take two hops). It does not go on along the course
+//!   alone: when a plan comes again, the course resumes from wherever it
+//!   stands.
 //! - From rest (the start, or after a stop) the next stone is out of the
 //!   leg's reach; the plan's first foothold is then the stone the hopper
-//!   stands on, one hop to get going.
+//!   stands on, one hop to get going. When the planner refuses a flight's
+//!   request (no feasible plan from this estimate to the next stones), the
+//!   controller asks again in the same flight: with the planner's own edge
+//!   margin (the plans put feet at the margin, so a state a little slower
+//!   than planned may reach the next stone only inside the wider one),
+//!   then for a first hop on the stone it stands on, so that a stop is
+//!   planned rather than flown on the fallback law.
 
 use flatland_core::hopper::{
-    BodyState, HopLimits, HopLimitsSpec, HopperParams, Stone, Terrain, body_flight, raibert_hop,
+    BodyState, HopLimits, HopLimitsSpec, HopperParams, RaibertHop, Stone, Terrain, body_flight,
+    hop_step, place_foot, raibert_hop,
 };
 use flatland_proto as pb;
 use serde::{Deserialize, Serialize};
@@ -172,6 +184,7 @@ pub struct HopController {
     flight: u64,
     contact_at: f64,
     asked: Option<u64>,
+    retried: Option<(u64, u32)>,
     set: Option<(u64, pb::HopSource)>,
     alpha: f64,
     e: f64,
@@ -215,6 +228,7 @@ impl HopController {
             flight: 0,
             contact_at: f64::NEG_INFINITY,
             asked: None,
+            retried: None,
             set: None,
             alpha: alpha0,
             e: 1.0,
@@ -330,6 +344,14 @@ impl HopController {
         })
     }
 
+    /// Requests this flight asked again.
+    fn retries_now(&self) -> u32 {
+        match self.retried {
+            Some((f, n)) if f == self.flight => n,
+            _ => 0,
+        }
+    }
+
     /// When this flight's commands must be set: the earliest touchdown (a
     /// vertical leg onto the highest stone within the leg's reach of the
     /// apex) less the swing time and the margin.
@@ -425,7 +447,11 @@ impl HopController {
             }
             HopGoal::Course { height, speed } => {
                 let last = stones.len() - 1;
-                let next = self.first_foothold(&z, self.next_stone.unwrap_or(last));
+                let next = self.next_stone.unwrap_or(last);
+                let next = match self.stone {
+                    Some(here) if self.retries_now() >= 2 => here,
+                    _ => self.first_foothold(&z, next),
+                };
                 let n = self.cfg.hops.clamp(1, 6).min(last + 1 - next);
                 let fh: Vec<usize> = (next..next + n).collect();
                 let end = fh[n - 1];
@@ -450,7 +476,7 @@ impl HopController {
             .push((self.flight, footholds.first().copied()));
         self.request_id += 1;
         let mut limits: HopLimitsSpec = self.limits.spec();
-        if matches!(self.goal, HopGoal::Course { .. }) {
+        if matches!(self.goal, HopGoal::Course { .. }) && self.retries_now() == 0 {
             limits.edge_margin = self.cfg.edge_margin;
         }
         Some(pb::PlanRequest {
@@ -469,6 +495,38 @@ impl HopController {
                 &footholds,
             )),
             ..Default::default()
+        })
+    }
+
+    /// The request for `flight` failed (refused as infeasible, timed out):
+    /// while there is time, ask again, first with the planner's own edge
+    /// margin (a plan that keeps the course's wider margin may not exist
+    /// from a state a little off the last plan), then for a first hop on
+    /// the stone it stands on (a stop, then on), from the latest estimate.
+    /// None: nothing more to ask; the fallback flies it.
+    pub fn on_refused(&mut self, flight: u64, now: f64) -> Option<HopAsk> {
+        let tried = match self.retried {
+            Some((f, n)) if f == flight => n,
+            _ => 0,
+        };
+        if flight != self.flight
+            || self.set.is_some_and(|(f, _)| f == flight)
+            || tried >= 2
+            || !matches!(self.goal, HopGoal::Course { .. })
+        {
+            return None;
+        }
+        self.retried = Some((flight, tried + 1));
+        let (est, due) = (self.last?, self.due?);
+        let deadline = due - now;
+        if !(deadline > 0.0) {
+            return None;
+        }
+        let request = self.request(&est, deadline)?;
+        Some(HopAsk {
+            flight,
+            request,
+            deadline,
         })
     }
 
@@ -522,6 +580,46 @@ impl HopController {
         hip_y - l > highest + self.cfg.clearance
     }
 
+    /// On a course with no plan: of the stop law's hop and of the foot
+    /// placed at points across the stone it stands on and the next (the
+    /// margin inside their edges), the hop that lands there and leaves the
+    /// slowest forward speed. None if none lands inside a stone's margin.
+    fn course_fallback(&self, z: &BodyState, height: f64, stop: RaibertHop) -> Option<RaibertHop> {
+        let stones = self.terrain.stones();
+        let here = self.stone.unwrap_or(0);
+        let m = self.cfg.edge_margin;
+        let mut best: Option<(f64, RaibertHop)> = None;
+        let mut consider = |h: RaibertHop| {
+            let Ok(hop) = hop_step(
+                &self.params,
+                &self.terrain,
+                z,
+                0.0,
+                h.alpha,
+                h.restitution,
+                1,
+            ) else {
+                return;
+            };
+            let speed = hop.post.xd.abs();
+            if hop.edge_distance >= m && best.is_none_or(|(b, _)| speed < b) {
+                best = Some((speed, h));
+            }
+        };
+        consider(stop);
+        for s in &stones[here..(here + 2).min(stones.len())] {
+            let (lo, hi) = (s.x_left + m, s.x_right - m);
+            for k in 0..=8 {
+                let x = lo + (hi - lo) * f64::from(k) / 8.0;
+                if let Some(h) = place_foot(&self.params, &self.limits, z, s.top, x, s.top + height)
+                {
+                    consider(h);
+                }
+            }
+        }
+        best.map(|(_, h)| h)
+    }
+
     fn fall_back(&mut self, z: &BodyState) {
         let (height, speed) = match self.goal {
             HopGoal::InPlace { height } | HopGoal::Course { height, .. } => (height, 0.0),
@@ -538,10 +636,17 @@ impl HopController {
         let l = self.params.leg_length();
         let fall = (2.0 * (apex_y - top - l * h.alpha.cos()).max(0.0) / g).sqrt();
         let apex_x = z.x + z.xd * (z.yd / g).max(0.0);
-        if let Some((_, s)) = self.terrain.under(apex_x + z.xd * fall + l * h.alpha.sin()) {
+        let lands = apex_x + z.xd * fall + l * h.alpha.sin();
+        if let Some((_, s)) = self.terrain.under(lands) {
             if s.top != top {
                 top = s.top;
                 h = raibert_hop(&self.params, &self.limits, z, top, here + height, speed);
+            }
+        }
+        // On a course the hop must land on a stone, the margin inside it.
+        if matches!(self.goal, HopGoal::Course { .. }) {
+            if let Some(p) = self.course_fallback(z, height, h) {
+                h = p;
             }
         }
         tracing::warn!(
@@ -554,5 +659,130 @@ impl HopController {
         self.e = h.restitution;
         self.set = Some((self.flight, pb::HopSource::Fallback));
         self.fallbacks += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn easy() -> Course {
+        Course::from_json(include_str!("../../examples/courses/easy.json")).unwrap()
+    }
+
+    fn controller(c: &Course) -> HopController {
+        HopController::new(
+            HopControllerConfig::default(),
+            HopperParams::default(),
+            Terrain::new(c.stones.clone()).unwrap(),
+            HopGoal::Course {
+                height: c.height,
+                speed: c.speed,
+            },
+            0.0,
+        )
+    }
+
+    fn est(stamp: f64, z: [f64; 6]) -> BodyEstimate {
+        BodyEstimate {
+            stamp,
+            state: BodyState::from_array(z),
+        }
+    }
+
+    fn footholds(a: &HopAsk) -> Vec<u32> {
+        a.request.hopper.as_ref().unwrap().footholds.clone()
+    }
+
+    #[test]
+    fn a_course_asks_for_the_next_stones_once_per_flight() {
+        let c = easy();
+        let mut k = controller(&c);
+        // From rest over stone 0: the first hop is on it.
+        let a = k.on_estimate(est(0.0, c.start), 0.005).unwrap();
+        assert_eq!((a.flight, footholds(&a)), (0, vec![0, 1, 2]));
+        assert!(a.deadline > 0.3, "{a:?}");
+        assert!(k.on_estimate(est(0.005, c.start), 0.01).is_none());
+        // Touchdown on stone 0, rising at 9 cm/s: on to stones 1, 2, 3. An
+        // estimate measured before the touchdown is not this flight's.
+        k.on_contact(0.65);
+        assert_eq!(k.stones(), (Some(0), Some(1)));
+        assert!(
+            k.on_estimate(est(0.645, [0.0, 10.0, 0.0, 0.0, -55.0, 0.0]), 0.651)
+                .is_none()
+        );
+        let a = k
+            .on_estimate(est(0.655, [0.05, 10.3, 0.0, 9.0, 55.0, 0.0]), 0.66)
+            .unwrap();
+        assert_eq!((a.flight, footholds(&a)), (1, vec![1, 2, 3]));
+        // Refused: again with the planner's margin, then a stop on stone
+        // 0 first; then nothing.
+        let margin = |a: &HopAsk| {
+            let h = a.request.hopper.as_ref().unwrap();
+            h.limits.as_ref().unwrap().edge_margin.unwrap()
+        };
+        assert_eq!(margin(&a), 1.0);
+        let r = k.on_refused(1, 0.67).unwrap();
+        assert_eq!((footholds(&r), margin(&r)), (vec![1, 2, 3], 0.5));
+        let r = k.on_refused(1, 0.68).unwrap();
+        assert_eq!((footholds(&r), margin(&r)), (vec![0, 1, 2], 0.5));
+        assert!(k.on_refused(1, 0.69).is_none());
+        // A plan for an older flight is not taken; this flight's is.
+        let plan = |alpha| pb::Plan {
+            hops: vec![pb::Hop {
+                alpha,
+                restitution: 1.1,
+                ..Default::default()
+            }],
+            ..Default::default()
+        };
+        assert!(!k.on_plan(0, &plan(0.2)));
+        assert!(k.on_plan(1, &plan(-0.1)));
+        assert!(!k.on_plan(1, &plan(0.3)));
+        assert_eq!(k.counts(), (1, 0));
+        assert_eq!(k.status(0.7, 1, false).source, pb::HopSource::Plan as i32);
+    }
+
+    #[test]
+    fn no_plan_by_the_deadline_flies_the_fallback_and_says_so() {
+        let c = easy();
+        let mut k = controller(&c);
+        let a = k.on_estimate(est(0.0, c.start), 0.005).unwrap();
+        // Before the deadline nothing is flown on the fallback.
+        k.tick(0.1, 0.0);
+        assert_eq!(k.counts(), (0, 0));
+        let due = 0.005 + a.deadline;
+        let cmd = k.tick(due + 1e-3, 0.0);
+        assert_eq!(k.counts(), (0, 1));
+        // Hopping in place from rest: a vertical leg, e for the height.
+        assert!(
+            cmd.alpha.abs() < 1e-9 && (cmd.restitution - 1.0).abs() < 0.05,
+            "{cmd:?}"
+        );
+        let s = k.status(due, 2, false);
+        assert_eq!(s.source, pb::HopSource::Fallback as i32);
+        assert!(s.faults[0].contains("fallback"));
+        // A plan after that is late.
+        assert!(!k.on_plan(0, &pb::Plan::default()));
+    }
+
+    #[test]
+    fn bad_courses_are_refused() {
+        let ok = include_str!("../../examples/courses/easy.json");
+        assert!(Course::from_json(ok).is_ok());
+        assert!(Course::from_json("{").is_err());
+        let mut c = easy();
+        c.start[0] = 30.0; // not over the first stone
+        assert!(c.check().is_err());
+        let mut c = easy();
+        c.stones.truncate(1);
+        assert!(c.check().is_err());
+        let mut c = easy();
+        c.height = f64::NAN;
+        assert!(c.check().is_err());
+        let mut c = easy();
+        c.stones[1].x_left = 0.0; // overlaps stone 0
+        assert!(c.check().is_err());
     }
 }

@@ -105,11 +105,14 @@ pub struct HopperNodeReport {
     pub plans: u64,
     /// Flights flown on the fallback.
     pub fallbacks: u64,
-    /// From the estimate a request was made from to the plan in hand,
+    /// From the estimate a request was made from (a retry: the flight's
+    /// first request's) to the plan in hand,
     /// hopper time, ms (plans taken only).
     pub estimate_to_plan_ms: Spread,
     /// Answers that came after their flight had its commands.
     pub late: u64,
+    /// Refused requests asked again with a stop first.
+    pub retries: u64,
     /// Requests that failed (timeouts, refusals): how many of each.
     pub errors: std::collections::BTreeMap<String, u64>,
     /// For each flight, the stone the course wanted (None: not a course).
@@ -270,7 +273,22 @@ fn hop_loop<R: HopperRobot>(
                         report.late += 1;
                     }
                 }
-                Err(e) => *report.errors.entry(e).or_default() += 1,
+                Err(e) => {
+                    *report.errors.entry(e).or_default() += 1;
+                    if let Some(ask) = ctrl.on_refused(flight, now) {
+                        if asks
+                            .try_send((ask.flight, stamp, ask.request, ask.deadline))
+                            .is_err()
+                        {
+                            *report
+                                .errors
+                                .entry("request queue full".into())
+                                .or_default() += 1;
+                        } else {
+                            report.retries += 1;
+                        }
+                    }
+                }
             }
         }
         let c = ctrl.tick(now, robot.leg_angle());

@@ -11,5 +11,6 @@
 #[macro_use]
 mod common;
 mod closed_loop;
+mod hopper;
 mod rig;
 mod service;

@@ -577,3 +577,52 @@ async fn the_real_rig_wire_juggles_through_fake_vision_and_driver_processes() {
     assert!(e[3..].iter().all(|d| *d < 1.5), "{e:?}");
     within_limits(&l);
 }
+
+/// One planner serves a batting rig's loop and a hopper controller's
+/// queries at once: the juggle settles with no hold for want of a plan,
+/// and the hopper crosses the easy course on plans, neither starved.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn one_planner_serves_a_batting_rig_and_a_hopper_at_once() {
+    use flatland_bridge::{Course, CourseOptions, fly_course};
+
+    let _turn = real_time_turn().await;
+    let (port, server, bridge) = planner_and_bridge(SimConfig {
+        seed: 11,
+        ..SimConfig::default()
+    })
+    .await;
+    bridge.goal(juggle_goal()).await;
+    let hopper = ztimeout!(zenoh::open(zconfig(&[], &[port]))).unwrap();
+    let text = include_str!("../../examples/courses/easy.json");
+    let course = Course::from_json(text).unwrap();
+    let opts = CourseOptions::default();
+    let h = hopper.clone();
+    let hop = tokio::spawn(async move { fly_course(h, &course, &opts).await });
+    let l = bridge.until(60.0, |l| l.apexes.len() >= 20).await;
+    let r = tokio::time::timeout(Duration::from_secs(60), hop)
+        .await
+        .expect("the course run hung")
+        .unwrap()
+        .unwrap();
+    let statuses = bridge.statuses.lock().unwrap().clone();
+    bridge.stop().await;
+    let _ = hopper.close().await;
+    server.stop().await;
+    let e = l.apex_errors(35.0, 35.0);
+    eprintln!(
+        "rig apex errors {e:.3?}; hopper {} hops, finished {}, falls {:?}, plans {}, fallbacks {}",
+        r.hops, r.finished, r.falls, r.controller.plans, r.controller.fallbacks
+    );
+    assert!(l.lost_at.is_none(), "{:?}", l.lost_why);
+    let settled = e[..20].windows(5).position(|w| w.iter().all(|d| *d < 1.5));
+    assert!(settled.is_some(), "{e:?}");
+    let starved = statuses
+        .iter()
+        .filter(|s| s.faults.iter().any(|f| f.contains("no plan")))
+        .count();
+    assert_eq!(starved, 0, "the bridge held for want of a plan");
+    assert!(r.falls.is_empty() && r.finished, "{r:?}");
+    assert!(r.footholds.iter().all(|f| f.on_stone));
+    assert_eq!(r.controller.fallbacks, 0, "the hopper went without plans");
+    within_limits(&l);
+}

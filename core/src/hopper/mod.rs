@@ -21,5 +21,5 @@ pub use model::{
     hop_forward, hop_step, simulate_hops, stance,
 };
 pub use params::{HopperParamError, HopperParams, HopperParamsSpec};
-pub use raibert::{RaibertHop, raibert_hop};
+pub use raibert::{RaibertHop, place_foot, raibert_hop};
 pub use terrain::{MAX_STONES, Stone, Terrain, TerrainError};

@@ -101,6 +101,74 @@ pub fn raibert_hop(
     }
 }
 
+/// Raibert's foot placement taken literally: the leg angle that puts the
+/// foot down at `target_x` on a stone with top `top` (by bisection: the
+/// landing point grows with alpha over the leg's range), and the e that
+/// gives an apex at `want_y` after it. None when no angle in the limits
+/// reaches `target_x` or the body is too low for the leg. A controller
+/// that has lost its plans uses it to keep the foot on a stone.
+pub fn place_foot(
+    params: &HopperParams,
+    limits: &HopLimits,
+    z: &BodyState,
+    top: f64,
+    target_x: f64,
+    want_y: f64,
+) -> Option<RaibertHop> {
+    let g = -params.gravity();
+    let l = params.leg_length();
+    let d = params.hip_offset();
+    let s = limits.spec();
+    let max_alpha = s.max_abs_alpha.min(params.friction().atan());
+    if !(z.to_array().iter().all(|v| v.is_finite()) && top.is_finite() && target_x.is_finite()) {
+        return None;
+    }
+    let set = if z.yd > 0.0 {
+        body_flight(params.gravity(), z, z.yd / g)
+    } else {
+        *z
+    };
+    // Touchdown for a leg at alpha: (foot x, vertical speed before).
+    let land = |alpha: f64| {
+        let drop = set.y + d * set.phi.cos() - l * alpha.cos() - top;
+        if !(drop > 0.0) {
+            return None;
+        }
+        let yd = -(set.yd * set.yd + 2.0 * g * drop).sqrt();
+        let t = (yd - set.yd) / -g;
+        Some((set.x + set.xd * t - d * set.phi.sin() + l * alpha.sin(), yd))
+    };
+    let (lo, hi) = (land(-max_alpha)?, land(max_alpha)?);
+    if !(lo.0 <= target_x && target_x <= hi.0) {
+        return None;
+    }
+    let (mut a, mut b) = (-max_alpha, max_alpha);
+    for _ in 0..60 {
+        let m = 0.5 * (a + b);
+        if land(m)?.0 < target_x {
+            a = m;
+        } else {
+            b = m;
+        }
+    }
+    let alpha = 0.5 * (a + b);
+    let (_, yd_minus) = land(alpha)?;
+    let (sa, ca) = alpha.sin_cos();
+    let y_td = top + l * ca - d * set.phi.cos();
+    let yd_plus = (2.0 * g * (want_y - y_td).max(0.0)).sqrt();
+    let c_n = -set.xd * sa + yd_minus * ca;
+    if !(c_n < 0.0) {
+        return None;
+    }
+    let wanted_e = ((yd_plus - yd_minus) / ca) / -c_n - 1.0;
+    let e = wanted_e.clamp(s.min_restitution, s.max_restitution);
+    Some(RaibertHop {
+        alpha,
+        restitution: e,
+        clamped: e != wanted_e,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -153,6 +221,34 @@ mod tests {
         // A body too low for the leg: the vertical leg, flagged.
         let low = BodyState::from_array([0.0, 5.0, 0.0, 0.0, 0.0, 0.0]);
         assert!(raibert_hop(&p, &lim, &low, 0.0, 30.0, 0.0).clamped);
+    }
+
+    #[test]
+    fn the_foot_goes_where_it_is_placed() {
+        let p = HopperParams::default();
+        let lim = HopLimits::default();
+        let terrain = crate::hopper::Terrain::new(vec![crate::hopper::Stone {
+            x_left: -20.0,
+            x_right: 40.0,
+            top: 2.0,
+        }])
+        .unwrap();
+        let z = BodyState::from_array([0.0, 25.0, 0.0, 9.0, 10.0, 0.0]);
+        for target in [5.0, 6.0, 9.0, 12.0] {
+            let h = place_foot(&p, &lim, &z, 2.0, target, 30.0).unwrap();
+            let hop = hop_step(&p, &terrain, &z, 0.0, h.alpha, h.restitution, 1).unwrap();
+            assert!((hop.foot_x - target).abs() < 1e-9, "{target}: {hop:?}");
+            let apex = apex_after(p.gravity(), &hop.post, hop.time).0;
+            // Far ahead (or behind) the leg brakes (pushes) hard and wants
+            // more than e = 1.3.
+            assert_eq!(h.clamped, target >= 12.0, "{target}: {h:?}");
+            if !h.clamped {
+                assert!((apex.y - 30.0).abs() < 1e-6, "{apex:?}");
+            }
+        }
+        // Out of the leg's reach.
+        assert!(place_foot(&p, &lim, &z, 2.0, 40.0, 30.0).is_none());
+        assert!(place_foot(&p, &lim, &z, 2.0, -20.0, 30.0).is_none());
     }
 
     #[test]
