@@ -181,3 +181,37 @@ fn bench_load_reports_throughput_latency_errors_and_memory() {
         Some(2)
     );
 }
+
+/// `flatland hop`: bad input is refused before anything starts (exit 2);
+/// the easy course is crossed and the last line is the JSON report.
+#[test]
+fn hop_crosses_the_easy_course_and_refuses_bad_input() {
+    let dir = std::env::temp_dir().join(format!("flatland-hop-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.json");
+    std::fs::write(
+        &bad,
+        r#"{"stones": [], "start": [0,30,0,0,0,0], "height": 28, "speed": 9}"#,
+    )
+    .unwrap();
+    for args in [
+        vec!["hop", "--course", "/nonexistent/course.json"],
+        vec!["hop", "--course", bad.to_str().unwrap()],
+        vec!["hop", "--hops", "9"],
+    ] {
+        let out = flatland(&args, None);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+    }
+    let out = flatland(&["hop", "--seed", "2", "--json"], None);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    let last: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert_eq!(last["finished"], true, "{last}");
+    assert_eq!(last["falls"].as_array().unwrap().len(), 0);
+    let feet = last["footholds"].as_array().unwrap();
+    assert_eq!(last["hops"].as_u64().unwrap() as usize, feet.len());
+    assert!(feet.iter().all(|f| f["on_stone"] == true), "{last}");
+    assert_eq!(feet.last().unwrap()["stone"], 4);
+    assert!(text.contains("stopped on the last stone"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -32,7 +32,7 @@ use zenoh::qos::CongestionControl;
 
 use crate::hopper::{Course, HopController, HopControllerConfig, HopGoal};
 use crate::hopper_sim::{BodyEstimate, HopperLog, HopperSensor, HopperSim, HopperSimConfig};
-use crate::node::{BridgeError, Spread};
+use crate::node::{BridgeError, Out, Spread, spawn_publishing};
 
 /// What a hopper gives its controller.
 pub trait HopperRobot: Send + 'static {
@@ -121,11 +121,6 @@ pub struct HopperNodeReport {
     pub finished: bool,
 }
 
-enum Out {
-    Estimate(Vec<u8>),
-    Status(Vec<u8>),
-}
-
 type Answer = (u64, f64, Result<pb::Plan, String>);
 
 /// Run the controller on `robot` until `shutdown` completes.
@@ -162,18 +157,7 @@ pub async fn run_hopper<R: HopperRobot>(
             ..ClientConfig::default()
         },
     ));
-    let (out_tx, mut out_rx) = tokio::sync::mpsc::channel::<Out>(256);
-    let sender = tokio::spawn(async move {
-        while let Some(m) = out_rx.recv().await {
-            let r = match m {
-                Out::Estimate(b) => estimate_pub.put(b).await,
-                Out::Status(b) => status_pub.put(b).await,
-            };
-            if let Err(e) = r {
-                tracing::warn!("publish failed: {e}");
-            }
-        }
-    });
+    let (out_tx, sender) = spawn_publishing(estimate_pub, status_pub);
     let (ask_tx, mut ask_rx) = tokio::sync::mpsc::channel::<(u64, f64, pb::PlanRequest, f64)>(16);
     let (answer_tx, answer_rx) = mpsc::channel::<Answer>();
     let asker = tokio::spawn(async move {

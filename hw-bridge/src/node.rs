@@ -86,9 +86,32 @@ pub struct LoopReport {
     pub dropped_outgoing: u64,
 }
 
-enum Out {
+/// What a 1 kHz loop hands to its publishing task (encoded messages).
+pub(crate) enum Out {
     Estimate(Vec<u8>),
     Status(Vec<u8>),
+}
+
+/// A task that publishes what the loop hands it on `estimate` and
+/// `status`, so the loop never waits on zenoh; it ends when the sender is
+/// dropped.
+pub(crate) fn spawn_publishing(
+    estimate: zenoh::pubsub::Publisher<'static>,
+    status: zenoh::pubsub::Publisher<'static>,
+) -> (tokio::sync::mpsc::Sender<Out>, tokio::task::JoinHandle<()>) {
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<Out>(256);
+    let task = tokio::spawn(async move {
+        while let Some(m) = rx.recv().await {
+            let r = match m {
+                Out::Estimate(b) => estimate.put(b).await,
+                Out::Status(b) => status.put(b).await,
+            };
+            if let Err(e) = r {
+                tracing::warn!("publish failed: {e}");
+            }
+        }
+    });
+    (tx, task)
 }
 
 /// Run the bridge for `rig` on `session` until `shutdown` completes; then
@@ -145,18 +168,7 @@ pub async fn run<R: Rig + 'static>(
         .congestion_control(CongestionControl::Drop)
         .await
         .map_err(zerr)?;
-    let (out_tx, mut out_rx) = tokio::sync::mpsc::channel::<Out>(256);
-    let sender = tokio::spawn(async move {
-        while let Some(m) = out_rx.recv().await {
-            let r = match m {
-                Out::Estimate(b) => estimate_pub.put(b).await,
-                Out::Status(b) => status_pub.put(b).await,
-            };
-            if let Err(e) = r {
-                tracing::warn!("publish failed: {e}");
-            }
-        }
-    });
+    let (out_tx, sender) = spawn_publishing(estimate_pub, status_pub);
     let stop = Arc::new(AtomicBool::new(false));
     let stop_loop = Arc::clone(&stop);
     let now = rig.now();

@@ -155,6 +155,9 @@ async fn without_a_planner_it_hops_in_place_and_resumes_when_one_returns() {
     // Two stones crossed on plans, then the planner goes.
     let before = wait_for("two touchdowns", Box::new(|s| s.touchdowns >= 2)).await;
     first.stop().await;
+    // Where it stood when the first flight went on the fallback (a plan
+    // asked for just before the planner went may still have come).
+    let one = wait_for("a flight on the fallback", Box::new(|s| s.fallbacks >= 1)).await;
     let three = wait_for(
         "three flights on the fallback",
         Box::new(|s| s.fallbacks >= 3),
@@ -173,7 +176,8 @@ async fn without_a_planner_it_hops_in_place_and_resumes_when_one_returns() {
         .any(|s| s.source == pb::HopSource::Fallback as i32 && !s.faults.is_empty());
     assert!(said, "the status never said it was on the fallback");
     // At most a stone gained while it stopped, then hopping in place.
-    assert!(three.stone <= before.stone + 1, "{before:?} {three:?}");
+    assert!(one.stone >= before.stone, "{before:?} {one:?}");
+    assert!(three.stone <= one.stone + 1, "{one:?} {three:?}");
     assert_eq!(four.stone, three.stone, "{three:?} {four:?}");
     let plans = four.plans;
     let second = Server::start(free_port(), &[hub], ServerConfig::default()).await;
