@@ -328,8 +328,10 @@ impl HopController {
             return None;
         }
         let z = est.state;
-        let due = self.due_at(est);
-        self.due.get_or_insert(due);
+        let due = match self.due {
+            Some(d) => d,
+            None => *self.due.insert(self.due_at(est)),
+        };
         if self.asked == Some(self.flight) {
             return None;
         }
@@ -472,8 +474,10 @@ impl HopController {
                 (n, fh, goal, vec![4.0, 4.0, 0.0, 1.0, 0.0, 0.0])
             }
         };
-        self.planned_footholds
-            .push((self.flight, footholds.first().copied()));
+        if self.retries_now() == 0 {
+            self.planned_footholds
+                .push((self.flight, footholds.first().copied()));
+        }
         self.request_id += 1;
         let mut limits: HopLimitsSpec = self.limits.spec();
         if matches!(self.goal, HopGoal::Course { .. }) && self.retries_now() == 0 {

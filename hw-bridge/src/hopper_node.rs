@@ -23,7 +23,7 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use flatland_client::{ClientConfig, Planner};
-use flatland_core::hopper::{Terrain, body_flight};
+use flatland_core::hopper::{Terrain, apex_after};
 use flatland_proto as pb;
 use prost::Message;
 use serde::Serialize;
@@ -101,7 +101,7 @@ impl Default for HopperNodeConfig {
 pub struct HopperNodeReport {
     /// Touchdowns seen by the foot switch.
     pub touchdowns: u64,
-    /// Flights flown on a plan, and on the fallback law.
+    /// Flights flown on a plan.
     pub plans: u64,
     /// Flights flown on the fallback.
     pub fallbacks: u64,
@@ -442,10 +442,7 @@ pub async fn fly_course(
     let mut want = 0usize;
     for td in &log.touchdowns {
         let s = &course.stones[td.stone];
-        let (_, apex) = {
-            let ta = td.post.yd / -g;
-            (ta, body_flight(g, &td.post, ta))
-        };
+        let (apex, _) = apex_after(g, &td.post, td.time);
         footholds.push(Foothold {
             time: td.time,
             stone: td.stone,

@@ -493,49 +493,31 @@ async fn one_planner_serves_the_disk_and_the_hopper_at_once() {
     assert_eq!(next.warm, pb::WarmOutcome::Hit as i32);
     assert!(next.exact && next.feasible);
     // Bad hopper input: typed errors, and the planner goes on.
-    let mut bad = hopper_request("", 0.0, 0.0);
-    bad.hopper.as_mut().unwrap().terrain = vec![pb::Stone {
-        x_left: Some(3.0),
-        x_right: Some(1.0),
-        top: 0.0,
-    }];
-    let e = ztimeout!(planner.plan(&bad, timeout)).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            ClientError::Rejected {
-                code: Code::BadRequest,
-                ..
-            }
-        ),
-        "{e:?}"
-    );
-    let mut bad = hopper_request("", 0.0, 0.0);
-    bad.hopper.as_mut().unwrap().footholds = vec![0, 5, 0];
-    let e = ztimeout!(planner.plan(&bad, timeout)).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            ClientError::Rejected {
-                code: Code::BadRequest,
-                ..
-            }
-        ),
-        "{e:?}"
-    );
-    let mut bad = hopper_request("", 0.0, 0.0);
-    bad.state = state([0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]);
-    let e = ztimeout!(planner.plan(&bad, timeout)).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            ClientError::Rejected {
-                code: Code::InvalidState,
-                ..
-            }
-        ),
-        "{e:?}"
-    );
+    let inverted = |r: &mut pb::PlanRequest| {
+        r.hopper.as_mut().unwrap().terrain = vec![pb::Stone {
+            x_left: Some(3.0),
+            x_right: Some(1.0),
+            top: 0.0,
+        }];
+    };
+    let bad_foothold =
+        |r: &mut pb::PlanRequest| r.hopper.as_mut().unwrap().footholds = vec![0, 5, 0];
+    let nan = |r: &mut pb::PlanRequest| r.state = state([0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]);
+    type Spoil = fn(&mut pb::PlanRequest);
+    let cases: [(Spoil, Code); 3] = [
+        (inverted, Code::BadRequest),
+        (bad_foothold, Code::BadRequest),
+        (nan, Code::InvalidState),
+    ];
+    for (spoil, want) in cases {
+        let mut bad = hopper_request("", 0.0, 0.0);
+        spoil(&mut bad);
+        let e = ztimeout!(planner.plan(&bad, timeout)).unwrap_err();
+        assert!(
+            matches!(e, ClientError::Rejected { code, .. } if code == want),
+            "{e:?}"
+        );
+    }
     let ok = ztimeout!(planner.plan(&disk, timeout)).unwrap();
     assert!(ok.feasible);
     drop(planner);
