@@ -7,7 +7,9 @@ use flatland_figures::data;
 
 use crate::Failure;
 
-/// Write Figures 5 to 11 into a directory.
+/// Write Figures 5 to 11 into a directory, and the hopper figure (a run
+/// of the hard course, flown by the controller on plans from an in-process
+/// planner over zenoh on loopback: about 15 s).
 #[derive(Debug, Args)]
 pub struct FiguresArgs {
     /// Output directory (made if missing).
@@ -68,6 +70,37 @@ pub fn run(a: &FiguresArgs) -> Result<(), Failure> {
         &fast,
         &paper,
         &three,
+    )
+    .map_err(|e| Failure::Other(e.into()))?;
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    let course = flatland_bridge::Course::from_json(crate::hop::HARD_COURSE)
+        .map_err(|m| Failure::Other(anyhow::anyhow!(m)))?;
+    let opts = flatland_bridge::CourseOptions::default();
+    let r = crate::hop::fly(&course, &opts)?;
+    let worst = r
+        .footholds
+        .iter()
+        .map(|f| f.edge_distance)
+        .fold(f64::INFINITY, f64::min);
+    println!(
+        "hopper figure: the {:?} course, seed {}: {} hops, {} on the fallback, {}, nearest foot {:.2} cm inside its stone's edge",
+        course.name,
+        opts.seed,
+        r.hops,
+        r.controller.fallbacks,
+        if r.finished {
+            "finished"
+        } else {
+            "did not finish"
+        },
+        worst
+    );
+    let files = flatland_figures::hopper::write(
+        std::path::Path::new(&a.out),
+        "hopper",
+        &crate::hop::figure_of(&course, &r, opts.noisy),
     )
     .map_err(|e| Failure::Other(e.into()))?;
     for f in files {

@@ -48,6 +48,10 @@ pub struct HopperArgs {
     /// Hopper: foot at least this inside its stone's edges, cm [0.5].
     #[arg(long)]
     pub edge_margin: Option<f64>,
+    /// Hopper: the leg's sweep between hops at least this above the
+    /// stones, cm [1].
+    #[arg(long)]
+    pub swing_clearance: Option<f64>,
     /// Hopper: number of hops, 1..=6 (plan).
     #[arg(long, default_value_t = 1)]
     pub hops: usize,
@@ -109,6 +113,7 @@ impl HopperArgs {
             max_restitution: self.max_restitution.unwrap_or(d.max_restitution),
             min_flight: l.min_flight.unwrap_or(d.min_flight),
             edge_margin: self.edge_margin.unwrap_or(d.edge_margin),
+            swing_clearance: self.swing_clearance.unwrap_or(d.swing_clearance),
         })
     }
 
@@ -431,7 +436,7 @@ impl HopReport {
         .map_err(|e| format!("the planner's controls do not simulate: {e}"))?;
         let violations = limits.violations(
             &traj.hops,
-            params.friction(),
+            &params,
             (!footholds.is_empty()).then_some(footholds.as_slice()),
         );
         let core = HopPlan {
@@ -540,7 +545,7 @@ pub fn simulate(
         } => Failure::Input(format!("control {i} is not a finite number")),
         e => Failure::input(e),
     })?;
-    let violations = limits.violations(&traj.hops, params.friction(), footholds.as_deref());
+    let violations = limits.violations(&traj.hops, &params, footholds.as_deref());
     let report = HopSimulateReport {
         system: "hopper",
         hops: traj.hops.iter().map(HopOut::from).collect(),
@@ -652,10 +657,97 @@ pub struct HopCourseArgs {
     /// Last line: the report as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Also draw the run (course, body path, leg at each touchdown,
+    /// planned and flown footholds) into this directory, as
+    /// hop-<course>-seed<N>.png and .svg.
+    #[arg(long)]
+    pub figure: Option<std::path::PathBuf>,
 }
 
 /// The easy course, compiled in so `flatland hop` needs no file.
 pub const EASY_COURSE: &str = include_str!("../../examples/courses/easy.json");
+/// The hard course (`flatland figures` draws a run of it).
+pub const HARD_COURSE: &str = include_str!("../../examples/courses/hard.json");
+
+/// Fly `course` with an in-process planner over zenoh on loopback.
+pub fn fly(
+    course: &flatland_bridge::Course,
+    opts: &flatland_bridge::CourseOptions,
+) -> Result<flatland_bridge::CourseReport, Failure> {
+    crate::runtime()?
+        .block_on(async {
+            let local = crate::rig::LocalPlanner::start().await?;
+            // Let the sessions meet before the first request.
+            tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+            let r = flatland_bridge::fly_course(local.robot_session.clone(), course, opts).await;
+            local.stop().await?;
+            Ok::<_, anyhow::Error>(r?)
+        })
+        .map_err(Failure::Other)
+}
+
+/// The figure's data for a flown course.
+pub fn figure_of(
+    course: &flatland_bridge::Course,
+    r: &flatland_bridge::CourseReport,
+    noisy: bool,
+) -> flatland_figures::hopper::HopperRun {
+    use flatland_figures::hopper::{HopperRun, RunAim, RunTouchdown};
+    let outcome = if r.finished {
+        "stopped on the last stone".to_string()
+    } else if r.falls.is_empty() {
+        "did not finish".to_string()
+    } else {
+        "fell".to_string()
+    };
+    let fallbacks = r.controller.fallbacks;
+    HopperRun {
+        title: format!(
+            "Hopper on the {:?} course, seed {}{}: {} hops ({} on the fallback), {}",
+            course.name,
+            r.seed,
+            if noisy { ", noisy estimate" } else { "" },
+            r.hops,
+            fallbacks,
+            outcome
+        ),
+        stones: course.stones.clone(),
+        leg_length: r.params.leg_length(),
+        hip_offset: r.params.hip_offset(),
+        body_radius: r.body_radius,
+        path: r.log.samples.iter().map(|s| (s.body.x, s.body.y)).collect(),
+        touchdowns: r
+            .log
+            .touchdowns
+            .iter()
+            .zip(&r.footholds)
+            .map(|(t, f)| RunTouchdown {
+                body: t.pre,
+                alpha: t.alpha,
+                stone: t.stone,
+                foot_x: t.foot_x,
+                on_stone: f.on_stone,
+            })
+            .collect(),
+        aims: r
+            .controller
+            .aims
+            .iter()
+            .map(|a| RunAim {
+                hop: usize::try_from(a.flight).unwrap_or(usize::MAX),
+                stone: a.stone,
+                foot_x: a.foot_x,
+                from_plan: a.source == "plan",
+            })
+            .collect(),
+        fall: r.log.fall.as_ref().and_then(|(_, why)| {
+            r.log
+                .samples
+                .last()
+                .map(|s| ((s.body.x, s.body.y), why.clone()))
+        }),
+    }
+}
 
 /// Run `flatland hop`.
 pub fn run_course(a: &HopCourseArgs) -> Result<(), Failure> {
@@ -684,16 +776,7 @@ pub fn run_course(a: &HopCourseArgs) -> Result<(), Failure> {
             ..HopperNodeConfig::default()
         },
     };
-    let report = crate::runtime()?
-        .block_on(async {
-            let local = crate::rig::LocalPlanner::start().await?;
-            // Let the sessions meet before the first request.
-            tokio::time::sleep(std::time::Duration::from_millis(300)).await;
-            let r = flatland_bridge::fly_course(local.robot_session.clone(), &course, &opts).await;
-            local.stop().await?;
-            Ok::<_, anyhow::Error>(r?)
-        })
-        .map_err(Failure::Other)?;
+    let report = fly(&course, &opts)?;
     println!(
         "course {:?}: {} stones, seed {}{}",
         course.name,
@@ -739,8 +822,26 @@ pub fn run_course(a: &HopCourseArgs) -> Result<(), Failure> {
         let e: Vec<String> = c.errors.iter().map(|(m, n)| format!("{n} x {m}")).collect();
         println!("request errors: {}", e.join("; "));
     }
+    if let Some(dir) = &a.figure {
+        let name = format!("hop-{}-seed{}", slug(&course.name), a.seed);
+        let files =
+            flatland_figures::hopper::write(dir, &name, &figure_of(&course, &report, a.noisy))
+                .map_err(|e| Failure::Other(e.into()))?;
+        for f in files {
+            println!("wrote {}", f.display());
+        }
+    }
     if a.json {
         crate::print_json(&report)?;
     }
     Ok(())
+}
+
+/// A course name as a file name: letters, digits and '-' only.
+fn slug(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .collect();
+    if s.is_empty() { "course".into() } else { s }
 }

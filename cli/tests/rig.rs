@@ -202,9 +202,28 @@ fn hop_crosses_the_easy_course_and_refuses_bad_input() {
         let out = flatland(&args, None);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
     }
-    let out = flatland(&["hop", "--seed", "2", "--json"], None);
+    let fig = dir.join("fig");
+    let out = flatland(
+        &[
+            "hop",
+            "--seed",
+            "2",
+            "--json",
+            "--figure",
+            fig.to_str().unwrap(),
+        ],
+        None,
+    );
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
+    for ext in ["png", "svg"] {
+        let f = fig.join(format!("hop-easy-seed2.{ext}"));
+        assert!(
+            std::fs::metadata(&f).is_ok_and(|m| m.len() > 1000),
+            "{}",
+            f.display()
+        );
+    }
     let last: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
     assert_eq!(last["finished"], true, "{last}");
     assert_eq!(last["falls"].as_array().unwrap().len(), 0);

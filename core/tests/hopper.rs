@@ -168,7 +168,7 @@ fn a_foot_exactly_on_a_stone_edge_lands_and_breaks_the_margin() {
     assert_eq!(h.stone, 1);
     assert_eq!(h.foot_x, 0.0);
     assert_eq!(h.edge_distance, 0.0);
-    let v = HopLimits::default().violations(&t.hops, 0.8, None);
+    let v = HopLimits::default().violations(&t.hops, &HopperParams::default(), None);
     assert!(
         matches!(
             v.as_slice(),
@@ -265,11 +265,13 @@ fn one_hop_is_exact_on_height_and_speed() {
 
 #[test]
 fn bench_sets_plan_exact_and_feasible() {
-    // The stepping stones miss the 99 % (measured 98 % on the
-    // bench's 100 cases: the seeds' beam dies when no kept partial sequence
-    // can reach the next stone); the floor here is what is measured.
+    // The stepping stones miss the 99 % (measured 95 % on the
+    // bench's 100 cases, 98 % before the swing limit: the seeds' beam dies
+    // when no kept partial sequence can reach the next stone), and the
+    // swing limit costs the flat set one case in 40 here (98 % of 100);
+    // the floors here are what is measured.
     for (name, cases, floor) in [
-        ("3 hops flat", hop_flat(40, 3, 5), 40),
+        ("3 hops flat", hop_flat(40, 3, 5), 39),
         ("4 hops stones", hop_stones(40, 4, 5), 38),
     ] {
         let mut exact = 0;
@@ -344,4 +346,61 @@ fn an_upright_body_with_a_hip_offset_lands() {
             );
         }
     }
+}
+
+/// The swing limit: between two hops the leg sweeps from the angle it
+/// landed at to the next; at a low apex a sweep through the vertical digs
+/// the foot into the stone below, one that keeps to one side does not.
+#[test]
+fn a_leg_that_cannot_swing_clear_between_hops_is_a_violation() {
+    use flatland_core::hopper::{HopLimitsSpec, HopViolation, swing_gap};
+    // The sweep's lowest point: the vertical across signs, else the
+    // smaller |angle|.
+    assert!((swing_gap(10.0, -0.3, 0.2, 12.0) - 2.0).abs() < 1e-12);
+    assert!((swing_gap(10.0, 0.3, 0.5, 12.0) - (12.0 - 10.0 * 0.3f64.cos())).abs() < 1e-12);
+    let p = HopperParams::default();
+    let terrain = Terrain::flat();
+    let z0 = BodyState::from_array([0.0, 13.0, 0.0, 0.0, 0.0, 0.0]);
+    // A low hop (the hip 10.9 cm above the ground at the apex after the
+    // first): through the vertical the foot passes 0.9 cm above it, inside
+    // the 1 cm clearance.
+    let low = simulate_hops(&p, &terrain, &z0, &[-0.2, 0.65, 0.2, 0.65]).unwrap();
+    let room = low.hops[1].swing_room;
+    assert!(room > 10.0 && room < 11.0, "{room}");
+    let limits = HopLimitsSpec::default().validate().unwrap();
+    let v = limits.violations(&low.hops, &p, None);
+    assert!(
+        v.iter()
+            .any(|x| matches!(x, HopViolation::Swing { hop: 2, value, .. } if *value < 1.0)),
+        "{v:?}"
+    );
+    // The same first hop, the leg kept behind for the second: the sweep
+    // goes no lower than the first hop's angle, 1.1 cm above the ground.
+    let side = simulate_hops(&p, &terrain, &z0, &[-0.2, 0.65, -0.3, 0.65]).unwrap();
+    let v = limits.violations(&side.hops, &p, None);
+    assert!(
+        !v.iter().any(|x| matches!(x, HopViolation::Swing { .. })),
+        "{v:?}"
+    );
+    // A clearance of zero takes the low hop: its sweep stays above.
+    let zero = HopLimitsSpec {
+        swing_clearance: 0.0,
+        ..HopLimitsSpec::default()
+    }
+    .validate()
+    .unwrap();
+    assert!(
+        !zero
+            .violations(&low.hops, &p, None)
+            .iter()
+            .any(|x| matches!(x, HopViolation::Swing { .. }))
+    );
+    assert!(
+        HopLimitsSpec {
+            swing_clearance: -1.0,
+            ..HopLimitsSpec::default()
+        }
+        .validate()
+        .is_err()
+    );
 }

@@ -181,3 +181,114 @@ fn records_parse_plot_and_refuse_bad_lines() {
     assert!(record::parse("not json").is_err());
     assert!(record::parse("{\"kind\":\"teleport\",\"t\":1}").is_err());
 }
+
+/// The hopper figure's leg is the model's: drawn from each hop's pre-touchdown
+/// body at its angle, it ends at the model's foot on the stone's top (a hip
+/// offset and a spinning body, so every term counts). Its foot errors pair
+/// each aim with its own touchdown and leave out an aim at another stone.
+#[test]
+fn hopper_figure_draws_the_models_leg_and_pairs_aims_with_touchdowns() {
+    use flatland_core::hopper::{BodyState, HopperParamsSpec, Stone, Terrain, simulate_hops};
+    use flatland_figures::hopper::{self, HopperRun, RunAim, RunTouchdown};
+    let params = HopperParamsSpec {
+        hip_offset: 2.0,
+        ..HopperParamsSpec::default()
+    }
+    .validate()
+    .unwrap();
+    let stones = vec![
+        Stone {
+            x_left: -10.0,
+            x_right: 6.0,
+            top: 0.0,
+        },
+        Stone {
+            x_left: 9.0,
+            x_right: 30.0,
+            top: 2.5,
+        },
+    ];
+    let terrain = Terrain::new(stones.clone()).unwrap();
+    let z0 = BodyState::from_array([0.0, 25.0, 0.05, 6.0, 0.0, 0.3]);
+    let traj = simulate_hops(&params, &terrain, &z0, &[-0.02, 0.9, -0.02, 0.9, 0.0, 0.9]).unwrap();
+    let touchdowns: Vec<RunTouchdown> = traj
+        .hops
+        .iter()
+        .map(|h| RunTouchdown {
+            body: h.pre,
+            alpha: h.alpha,
+            stone: h.stone,
+            foot_x: h.foot_x,
+            on_stone: true,
+        })
+        .collect();
+    let run = HopperRun {
+        title: "test".into(),
+        stones: stones.clone(),
+        leg_length: params.leg_length(),
+        hip_offset: params.hip_offset(),
+        body_radius: 3.0,
+        path: vec![(0.0, 25.0), (20.0, 20.0)],
+        touchdowns: touchdowns.clone(),
+        aims: vec![
+            RunAim {
+                hop: 0,
+                stone: traj.hops[0].stone,
+                foot_x: traj.hops[0].foot_x - 0.25,
+                from_plan: true,
+            },
+            RunAim {
+                hop: 1,
+                stone: 99,
+                foot_x: 0.0,
+                from_plan: true,
+            },
+            RunAim {
+                hop: 2,
+                stone: traj.hops[2].stone,
+                foot_x: traj.hops[2].foot_x + 0.5,
+                from_plan: false,
+            },
+            RunAim {
+                hop: 7,
+                stone: 0,
+                foot_x: 0.0,
+                from_plan: false,
+            },
+        ],
+        fall: None,
+    };
+    assert!(
+        traj.hops.iter().any(|h| h.stone == 1),
+        "a hop lands on the raised stone"
+    );
+    for (t, h) in touchdowns.iter().zip(&traj.hops) {
+        let (hip, foot) = run.leg(&t.body, t.alpha);
+        assert!((foot.0 - h.foot_x).abs() < 1e-9, "{foot:?} vs {}", h.foot_x);
+        assert!((foot.1 - stones[h.stone].top).abs() < 1e-6, "{foot:?}");
+        let l = ((foot.0 - hip.0).powi(2) + (foot.1 - hip.1).powi(2)).sqrt();
+        assert!((l - 10.0).abs() < 1e-9);
+    }
+    let errs = run.foot_errors();
+    assert_eq!(errs.len(), 2, "{errs:?}");
+    assert!((errs[0].1 - 0.25).abs() < 1e-12 && errs[0].0 == 0 && errs[0].2);
+    assert!((errs[1].1 + 0.5).abs() < 1e-12 && errs[1].0 == 2 && !errs[1].2);
+    // The extent holds every stone and leg; one scale on both axes.
+    let (x, y) = run.extent();
+    assert!(
+        x.start < -10.0 && x.end > 30.0 && y.start < 0.0 && y.end > 25.0,
+        "{x:?} {y:?}"
+    );
+    let (w, h) = hopper::size(&run, 1500);
+    assert!(w <= 1500 && h > 240);
+    let dir = std::env::temp_dir().join(format!("flatland-hopper-fig-{}", std::process::id()));
+    let files = hopper::write(&dir, "hopper", &run).unwrap();
+    assert_eq!(files.len(), 2);
+    let svg = std::fs::read_to_string(&files[1]).unwrap();
+    assert!(svg.contains("flown foothold") && svg.contains("planned foothold"));
+    assert!(
+        svg.contains("fallback"),
+        "the fallback's aim is in the legend"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -44,8 +44,8 @@
 //!   planned rather than flown on the fallback law.
 
 use flatland_core::hopper::{
-    BodyState, HopLimits, HopLimitsSpec, HopperParams, RaibertHop, Stone, Terrain, body_flight,
-    hop_step, place_foot, raibert_hop,
+    BodyState, Hop, HopLimits, HopLimitsSpec, HopperParams, RaibertHop, Stone, Terrain, apex_after,
+    body_flight, hop_step, place_foot, raibert_hop, swing_gap,
 };
 use flatland_proto as pb;
 use serde::{Deserialize, Serialize};
@@ -196,7 +196,23 @@ pub struct HopController {
     fallbacks: u64,
     last: Option<BodyEstimate>,
     request_id: u64,
-    planned_footholds: Vec<(u64, Option<usize>)>,
+    wanted_stones: Vec<(u64, Option<usize>)>,
+    aims: Vec<Aim>,
+}
+
+/// Where a flight was flown to put the foot: the plan's first hop, or the
+/// fallback's own prediction (the model, from the estimate it fell back
+/// on). The figure draws these against the flown footholds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Aim {
+    /// The flight (the touchdowns before it).
+    pub flight: u64,
+    /// `"plan"` or `"fallback"`.
+    pub source: &'static str,
+    /// The stone the foot was to land on.
+    pub stone: usize,
+    /// Where on it, cm.
+    pub foot_x: f64,
 }
 
 /// What to command the leg now.
@@ -240,7 +256,8 @@ impl HopController {
             fallbacks: 0,
             last: None,
             request_id: 0,
-            planned_footholds: Vec::new(),
+            wanted_stones: Vec::new(),
+            aims: Vec::new(),
         }
     }
 
@@ -265,8 +282,13 @@ impl HopController {
     }
 
     /// For each flight, the stone the course wanted it to land on.
-    pub fn planned_footholds(&self) -> &[(u64, Option<usize>)] {
-        &self.planned_footholds
+    pub fn wanted_stones(&self) -> &[(u64, Option<usize>)] {
+        &self.wanted_stones
+    }
+
+    /// Where each flight was to put the foot.
+    pub fn aims(&self) -> &[Aim] {
+        &self.aims
     }
 
     /// The status message.
@@ -475,7 +497,7 @@ impl HopController {
             }
         };
         if self.retries_now() == 0 {
-            self.planned_footholds
+            self.wanted_stones
                 .push((self.flight, footholds.first().copied()));
         }
         self.request_id += 1;
@@ -549,6 +571,14 @@ impl HopController {
         self.alpha = h.alpha;
         self.e = h.restitution;
         self.set = Some((flight, pb::HopSource::Plan));
+        if let Ok(stone) = usize::try_from(h.stone) {
+            self.aims.push(Aim {
+                flight,
+                source: "plan",
+                stone,
+                foot_x: h.foot_x,
+            });
+        }
         self.plans += 1;
         true
     }
@@ -562,37 +592,80 @@ impl HopController {
                 self.fall_back(&est.state);
             }
         }
-        // Swing only with the foot clear of every stone near it, or from
-        // the apex on (the body then only falls toward the touchdown).
-        let swing = due || self.last.is_some_and(|e| self.clear(&e.state));
+        // Swing only when the sweep from the leg's angle now to the
+        // command keeps the foot clear of every stone within a leg of the
+        // hip (at the estimated hip: the body rises toward the apex, so
+        // a sweep clear now stays clear until then).
+        let swing = self
+            .last
+            .is_some_and(|e| self.sweep_clear(&e.state, leg_now, self.alpha));
         LegCommand {
             alpha: if swing { self.alpha } else { leg_now },
             restitution: self.e,
         }
     }
 
-    fn clear(&self, z: &BodyState) -> bool {
+    fn sweep_clear(&self, z: &BodyState, from: f64, to: f64) -> bool {
         let l = self.params.leg_length();
+        let hip_x = z.x - self.params.hip_offset() * z.phi.sin();
         let hip_y = z.y + self.params.hip_offset() * z.phi.cos();
-        let highest = self
+        let floor = self
             .terrain
             .stones()
             .iter()
-            .filter(|s| s.x_right >= z.x - l && s.x_left <= z.x + l)
+            .filter(|s| s.x_right >= hip_x - l && s.x_left <= hip_x + l)
             .map(|s| s.top)
             .fold(f64::NEG_INFINITY, f64::max);
-        hip_y - l > highest + self.cfg.clearance
+        (from - to).abs() < 1e-9 || swing_gap(l, from, to, hip_y - floor) > self.cfg.clearance
     }
 
     /// On a course with no plan: of the stop law's hop and of the foot
     /// placed at points across the stone it stands on and the next (the
-    /// margin inside their edges), the hop that lands there and leaves the
-    /// slowest forward speed. None if none lands inside a stone's margin.
+    /// margin inside their edges), the hop that lands there, the leg able
+    /// to swing to it, with the slowest forward speed after it and after
+    /// the slowest such hop that can follow it (one hop of lookahead: a
+    /// stop on a narrow stone that drifts toward its edge leaves only a
+    /// fast hop off it). Hops with no such follower, then hops the leg
+    /// cannot swing to, rank after the others.
+    /// None if none lands inside a stone's margin.
     fn course_fallback(&self, z: &BodyState, height: f64, stop: RaibertHop) -> Option<RaibertHop> {
-        let stones = self.terrain.stones();
         let here = self.stone.unwrap_or(0);
-        let m = self.cfg.edge_margin;
         let mut best: Option<(f64, RaibertHop)> = None;
+        self.fallback_candidates(z, here, self.alpha, height, Some(stop), |h, hop, swings| {
+            // The slowest safe hop after this one.
+            let mut onward = f64::INFINITY;
+            if swings {
+                let (apex, _) = apex_after(self.params.gravity(), &hop.post, 0.0);
+                self.fallback_candidates(&apex, hop.stone, h.alpha, height, None, |_, next, s| {
+                    if s {
+                        onward = onward.min(next.post.xd.abs());
+                    }
+                });
+            }
+            let rank = hop.post.xd.abs() + onward.min(1e3) + if swings { 0.0 } else { 1e6 };
+            if best.is_none_or(|(b, _)| rank < b) {
+                best = Some((rank, h));
+            }
+        });
+        best.map(|(_, h)| h)
+    }
+
+    /// Call `f(hop's controls, the hop, the leg can swing to it)` for each
+    /// fallback candidate from `z` standing on stone `here` with the leg at
+    /// `leg`: `extra`, then Raibert foot placements across this stone and
+    /// the next, each landing inside the edge margin.
+    fn fallback_candidates(
+        &self,
+        z: &BodyState,
+        here: usize,
+        leg: f64,
+        height: f64,
+        extra: Option<RaibertHop>,
+        mut f: impl FnMut(RaibertHop, &Hop, bool),
+    ) {
+        let stones = self.terrain.stones();
+        let m = self.cfg.edge_margin;
+        let l = self.params.leg_length();
         let mut consider = |h: RaibertHop| {
             let Ok(hop) = hop_step(
                 &self.params,
@@ -605,13 +678,17 @@ impl HopController {
             ) else {
                 return;
             };
-            let speed = hop.post.xd.abs();
-            if hop.edge_distance >= m && best.is_none_or(|(b, _)| speed < b) {
-                best = Some((speed, h));
+            if hop.edge_distance < m {
+                return;
             }
+            let swings = (leg - h.alpha).abs() < 1e-9
+                || swing_gap(l, leg, h.alpha, hop.swing_room) > self.cfg.clearance;
+            f(h, &hop, swings);
         };
-        consider(stop);
-        for s in &stones[here..(here + 2).min(stones.len())] {
+        if let Some(h) = extra {
+            consider(h);
+        }
+        for s in &stones[here.min(stones.len())..(here + 2).min(stones.len())] {
             let (lo, hi) = (s.x_left + m, s.x_right - m);
             for k in 0..=8 {
                 let x = lo + (hi - lo) * f64::from(k) / 8.0;
@@ -621,7 +698,6 @@ impl HopController {
                 }
             }
         }
-        best.map(|(_, h)| h)
     }
 
     fn fall_back(&mut self, z: &BodyState) {
@@ -659,6 +735,22 @@ impl HopController {
             e = h.restitution,
             "no plan in time: one hop on the fallback law"
         );
+        if let Ok(hop) = hop_step(
+            &self.params,
+            &self.terrain,
+            z,
+            0.0,
+            h.alpha,
+            h.restitution,
+            1,
+        ) {
+            self.aims.push(Aim {
+                flight: self.flight,
+                source: "fallback",
+                stone: hop.stone,
+                foot_x: hop.foot_x,
+            });
+        }
         self.alpha = h.alpha;
         self.e = h.restitution;
         self.set = Some((self.flight, pb::HopSource::Fallback));

@@ -23,14 +23,14 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use flatland_client::{ClientConfig, Planner};
-use flatland_core::hopper::{Terrain, apex_after};
+use flatland_core::hopper::{HopperParams, Terrain, apex_after};
 use flatland_proto as pb;
 use prost::Message;
 use serde::Serialize;
 use zenoh::Session;
 use zenoh::qos::CongestionControl;
 
-use crate::hopper::{Course, HopController, HopControllerConfig, HopGoal};
+use crate::hopper::{Aim, Course, HopController, HopControllerConfig, HopGoal};
 use crate::hopper_sim::{BodyEstimate, HopperLog, HopperSensor, HopperSim, HopperSimConfig};
 use crate::node::{BridgeError, Out, Spread, spawn_publishing};
 
@@ -116,7 +116,9 @@ pub struct HopperNodeReport {
     /// Requests that failed (timeouts, refusals): how many of each.
     pub errors: std::collections::BTreeMap<String, u64>,
     /// For each flight, the stone the course wanted (None: not a course).
-    pub planned_footholds: Vec<(u64, Option<usize>)>,
+    pub wanted_stones: Vec<(u64, Option<usize>)>,
+    /// Where each flight was to put the foot, from its plan or fallback.
+    pub aims: Vec<Aim>,
     /// Whether the controller believed the course finished.
     pub finished: bool,
 }
@@ -294,7 +296,8 @@ fn hop_loop<R: HopperRobot>(
     report.plans = plans;
     report.fallbacks = fallbacks;
     report.estimate_to_plan_ms = Spread::of(latency);
-    report.planned_footholds = ctrl.planned_footholds().to_vec();
+    report.wanted_stones = ctrl.wanted_stones().to_vec();
+    report.aims = ctrl.aims().to_vec();
     report.finished = ctrl.finished();
     report
 }
@@ -368,6 +371,12 @@ pub struct CourseReport {
     /// The true path (for figures).
     #[serde(skip)]
     pub log: HopperLog,
+    /// The simulated hopper's model (for figures).
+    #[serde(skip)]
+    pub params: HopperParams,
+    /// Its body's radius, cm.
+    #[serde(skip)]
+    pub body_radius: f64,
 }
 
 /// Whether the log shows the hopper stopped on stone `last`.
@@ -405,6 +414,7 @@ pub async fn fly_course(
     })
     .map_err(|e| BridgeError::Config(e.to_string()))?;
     let log = sim.log();
+    let body_radius = sim.config().body_radius;
     let terrain = sim.terrain().clone();
     let params = *sim.params();
     let last = course.stones.len() - 1;
@@ -471,5 +481,7 @@ pub async fn fly_course(
         controller,
         time: log.time,
         log,
+        params,
+        body_radius,
     })
 }

@@ -302,6 +302,11 @@ impl HopperSim {
         &self.params
     }
 
+    /// The simulation's settings.
+    pub fn config(&self) -> &HopperSimConfig {
+        &self.cfg
+    }
+
     /// Whether it has fallen.
     pub fn fallen(&self) -> bool {
         self.own.fall.is_some()

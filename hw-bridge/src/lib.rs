@@ -39,7 +39,7 @@ pub mod udp;
 pub use bridge::{BridgeConfig, BridgeCore, TickOutput};
 pub use control::{Controller, ControllerConfig, Phase, Refusal};
 pub use estimator::{Estimator, EstimatorConfig};
-pub use hopper::{Course, HopAsk, HopController, HopControllerConfig, HopGoal, LegCommand};
+pub use hopper::{Aim, Course, HopAsk, HopController, HopControllerConfig, HopGoal, LegCommand};
 pub use hopper_node::{
     CourseOptions, CourseReport, Foothold, HopperNodeConfig, HopperNodeReport, HopperRobot,
     fly_course, run_hopper,

@@ -226,6 +226,7 @@ pub fn hopper_limits_spec(l: Option<&HopperLimits>) -> HopLimitsSpec {
         max_restitution: l.max_restitution.unwrap_or(d.max_restitution),
         min_flight: l.min_flight.unwrap_or(d.min_flight),
         edge_margin: l.edge_margin.unwrap_or(d.edge_margin),
+        swing_clearance: l.swing_clearance.unwrap_or(d.swing_clearance),
     }
 }
 
@@ -264,6 +265,7 @@ pub fn hopper_problem_to_wire(
             max_restitution: Some(l.max_restitution),
             min_flight: Some(l.min_flight),
             edge_margin: Some(l.edge_margin),
+            swing_clearance: Some(l.swing_clearance),
         }),
         terrain: stones_to_wire(stones),
         footholds: footholds
@@ -579,6 +581,7 @@ pub fn hop_plan_to_wire(p: &HopPlan, req: &HopRequest, ctx: &PlanContext) -> Pla
                 max_restitution: Some(ls.max_restitution),
                 min_flight: Some(ls.min_flight),
                 edge_margin: Some(ls.edge_margin),
+                swing_clearance: Some(ls.swing_clearance),
             }),
             terrain: stones_to_wire(req.terrain.stones()),
             footholds: req

@@ -149,13 +149,15 @@ fn hopper() -> impl Strategy<Value = Option<pb::HopperProblem>> {
                     opt(number(-1.0, 2.0)),
                     opt(number(-0.5, 0.5)),
                     opt(number(-1.0, 3.0)),
+                    opt(number(-1.0, 3.0)),
                 )
-                    .prop_map(|(a, e0, e1, f, m)| pb::HopperLimits {
+                    .prop_map(|(a, e0, e1, f, m, w)| pb::HopperLimits {
                         max_abs_alpha: a,
                         min_restitution: e0,
                         max_restitution: e1,
                         min_flight: f,
                         edge_margin: m,
+                        swing_clearance: w,
                     }),
             ),
             prop::collection::vec(stone, 0..6),

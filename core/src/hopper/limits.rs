@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::model::Hop;
+use super::params::HopperParams;
 
 /// Hopper limits refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -37,6 +38,11 @@ pub struct HopLimitsSpec {
     pub min_flight: f64,
     /// The foot at least this far inside its stone's edges, cm.
     pub edge_margin: f64,
+    /// Between two hops the leg swings from the angle it landed at to the
+    /// next one; at the apex where the model sets it, the lowest point of
+    /// that sweep must be at least this far above the stones within a
+    /// leg's length of the hip, cm (see [`HopViolation::Swing`]).
+    pub swing_clearance: f64,
 }
 
 impl Default for HopLimitsSpec {
@@ -47,6 +53,7 @@ impl Default for HopLimitsSpec {
             max_restitution: 1.3,
             min_flight: 0.1,
             edge_margin: 0.5,
+            swing_clearance: 1.0,
         }
     }
 }
@@ -88,6 +95,12 @@ impl HopLimitsSpec {
         )?;
         check("min_flight", s.min_flight, s.min_flight > 0.0, "> 0")?;
         check("edge_margin", s.edge_margin, s.edge_margin >= 0.0, ">= 0")?;
+        check(
+            "swing_clearance",
+            s.swing_clearance,
+            s.swing_clearance >= 0.0,
+            ">= 0",
+        )?;
         Ok(HopLimits(s))
     }
 }
@@ -145,6 +158,21 @@ pub enum HopViolation {
         /// mu.
         bound: f64,
     },
+    /// The leg cannot swing from the angle of the hop before to this
+    /// hop's without its foot passing within the clearance of a stone:
+    /// the model sets the leg at the apex in no time, a real leg sweeps
+    /// there (through the vertical, its lowest, when the two angles have
+    /// opposite signs). Checked from the second hop of a plan: the first
+    /// one's sweep starts from the leg as it is, which the request does
+    /// not carry; a controller checks that one itself.
+    Swing {
+        /// Which hop (its apex before).
+        hop: usize,
+        /// The sweep's lowest foot above those stones, cm.
+        value: f64,
+        /// The clearance.
+        bound: f64,
+    },
     /// The foot landed on another stone than the foothold named.
     Foothold {
         /// Which hop.
@@ -162,18 +190,30 @@ impl HopLimits {
         self.0
     }
 
-    /// Call `f` for each broken limit of a run's hops. `friction` is mu;
-    /// `footholds`, when given, names the stone of each hop.
+    /// Call `f` for each broken limit of a run's hops (`params`: mu and
+    /// the leg's length); `footholds`, when given, names the stone of
+    /// each hop.
     pub fn for_each_violation(
         &self,
         hops: &[Hop],
-        friction: f64,
+        params: &HopperParams,
         footholds: Option<&[usize]>,
         mut f: impl FnMut(HopViolation),
     ) {
         let s = self.0;
+        let friction = params.friction();
         for (k, h) in hops.iter().enumerate() {
             let hop = k + 1;
+            if let Some(before) = k.checked_sub(1).and_then(|j| hops.get(j)) {
+                let gap = swing_gap(params.leg_length(), before.alpha, h.alpha, h.swing_room);
+                if gap < s.swing_clearance {
+                    f(HopViolation::Swing {
+                        hop,
+                        value: gap,
+                        bound: s.swing_clearance,
+                    });
+                }
+            }
             if !(h.alpha.abs() <= s.max_abs_alpha) {
                 f(HopViolation::Alpha {
                     hop,
@@ -232,18 +272,36 @@ impl HopLimits {
     pub fn violations(
         &self,
         hops: &[Hop],
-        friction: f64,
+        params: &HopperParams,
         footholds: Option<&[usize]>,
     ) -> Vec<HopViolation> {
         let mut v = Vec::new();
-        self.for_each_violation(hops, friction, footholds, |x| v.push(x));
+        self.for_each_violation(hops, params, footholds, |x| v.push(x));
         v
     }
 
     /// True when no limit is broken.
-    pub fn is_feasible(&self, hops: &[Hop], friction: f64, footholds: Option<&[usize]>) -> bool {
+    pub fn is_feasible(
+        &self,
+        hops: &[Hop],
+        params: &HopperParams,
+        footholds: Option<&[usize]>,
+    ) -> bool {
         let mut ok = true;
-        self.for_each_violation(hops, friction, footholds, |_| ok = false);
+        self.for_each_violation(hops, params, footholds, |_| ok = false);
         ok
     }
+}
+
+/// The lowest point of a leg of length `l` swept from world angle `from`
+/// to `to` with the hip `room` cm above the stones: through the vertical
+/// when the angles have opposite signs, else at the smaller |angle|.
+#[inline]
+pub fn swing_gap(l: f64, from: f64, to: f64, room: f64) -> f64 {
+    let lowest = if from * to <= 0.0 {
+        1.0
+    } else {
+        from.cos().max(to.cos())
+    };
+    room - l * lowest
 }

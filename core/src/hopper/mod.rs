@@ -15,7 +15,7 @@ pub mod params;
 pub mod raibert;
 pub mod terrain;
 
-pub use limits::{HopLimits, HopLimitsError, HopLimitsSpec, HopViolation};
+pub use limits::{HopLimits, HopLimitsError, HopLimitsSpec, HopViolation, swing_gap};
 pub use model::{
     BodyState, Hop, HopError, HopForward, HopTrajectory, MAX_HOPS, Stance, apex_after, body_flight,
     hop_forward, hop_step, simulate_hops, stance,

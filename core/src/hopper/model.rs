@@ -129,6 +129,11 @@ pub struct Hop<T = f64> {
     pub edge_distance: f64,
     /// Height of the foot when the leg was set, cm.
     pub foot_set_y: f64,
+    /// The hip's height when the leg was set above the highest stone top
+    /// within a leg's length of it either side, cm (infinite over none):
+    /// the room the leg has to swing in (see
+    /// [`super::HopViolation::Swing`]).
+    pub swing_room: f64,
     /// Hip velocity along the leg at touchdown, cm/s (< 0).
     pub compression: T,
     /// The stance impulse lambda (unit mass: cm/s).
@@ -152,6 +157,7 @@ impl<T: Real> Hop<T> {
             stone: self.stone,
             edge_distance: self.edge_distance,
             foot_set_y: self.foot_set_y,
+            swing_room: self.swing_room,
             compression: self.compression.re(),
             impulse: self.impulse.re(),
             pre: self.pre.re(),
@@ -366,6 +372,13 @@ pub fn hop_step<T: Real>(
     let (bx, by) = hip_offset(d, zs.phi);
     let foot_set_x = (zs.x + bx + sin_a * l).re();
     let foot_set_y = (zs.y + by - cos_a * l).re();
+    let (hip_x, hip_y) = ((zs.x + bx).re(), (zs.y + by).re());
+    let floor = terrain
+        .stones()
+        .iter()
+        .filter(|s| s.x_right >= hip_x - l && s.x_left <= hip_x + l)
+        .fold(f64::NEG_INFINITY, |m, s| m.max(s.top));
+    let swing_room = hip_y - floor;
     if let Some((stone, s)) = terrain.under(foot_set_x) {
         if !(foot_set_y > s.top) {
             return Err(HopError::LegBlocked {
@@ -428,6 +441,7 @@ pub fn hop_step<T: Real>(
         stone,
         edge_distance,
         foot_set_y,
+        swing_room,
         compression: c_n,
         impulse: lambda,
         pre,

@@ -147,7 +147,7 @@ pub fn hop_flat(n: usize, hops: usize, seed: u64) -> Vec<HopCase> {
         let Ok(t) = simulate_hops(&params, &terrain, &z0, &u) else {
             continue;
         };
-        if !limits.is_feasible(&t.hops, params.friction(), None) || t.apex.y > 80.0 {
+        if !limits.is_feasible(&t.hops, &params, None) || t.apex.y > 80.0 {
             continue;
         }
         let request = super::hop::HopRequest::new(z0, t.apex, hops);
@@ -225,7 +225,7 @@ pub fn hop_stones(n: usize, hops: usize, seed: u64) -> Vec<HopCase> {
         let Ok(tr) = simulate_hops(&params, &terrain, &z0, &u) else {
             continue;
         };
-        if !limits.is_feasible(&tr.hops, params.friction(), Some(&footholds)) {
+        if !limits.is_feasible(&tr.hops, &params, Some(&footholds)) {
             continue;
         }
         let mut request = super::hop::HopRequest::new(z0, tr.apex, hops);

@@ -35,13 +35,13 @@ use super::{Infeasibility, PlanError, PlannerOptions, Termination, WarmOutcome, 
 use crate::dual::Dual;
 use crate::hopper::{
     BodyState, Hop, HopError, HopForward, HopLimits, HopViolation, HopperParams, MAX_HOPS, Terrain,
-    apex_after, hop_forward, hop_step, simulate_hops,
+    apex_after, hop_forward, hop_step, simulate_hops, swing_gap,
 };
 use crate::objective::{EXACT, Weights, objective, residuals};
 use crate::real::Real;
 
 /// Residual rows of the hopper problem.
-pub(super) const HOP_ROWS: usize = 6 + 5 * MAX_HOPS + 2 * MAX_HOPS;
+pub(super) const HOP_ROWS: usize = 6 + 5 * MAX_HOPS + 2 * MAX_HOPS + MAX_HOPS;
 
 /// Margin residuals: zero inside the band, growing to MARGIN_WEIGHT across.
 const MARGIN_WEIGHT: f64 = 2.0;
@@ -57,6 +57,8 @@ const COMPRESS_BAND: f64 = 5.0;
 const RISE_BAND: f64 = 5.0;
 /// Band inside alpha's and e's box.
 const BOX_BAND: f64 = 0.02;
+/// Band of the leg's sweep above the swing clearance, cm.
+const SWING_BAND: f64 = 0.3;
 /// Largest change of alpha and of e in one iteration.
 const MAX_DALPHA: f64 = 0.1;
 const MAX_DE: f64 = 0.15;
@@ -165,21 +167,24 @@ pub struct HopPlan {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct HopInfeasibility {
     /// The foot landed on no stone.
-    pub no_stone: u64,
+    pub no_stone: u32,
     /// The leg could not be set (foot at or below a stone's top).
-    pub leg_blocked: u64,
+    pub leg_blocked: u32,
     /// The leg was not compressing at touchdown.
-    pub not_compressing: u64,
+    pub not_compressing: u32,
     /// The body did not rise after a hop.
-    pub no_apex: u64,
+    pub no_apex: u32,
     /// A flight shorter than the minimum.
-    pub min_flight: u64,
+    pub min_flight: u32,
     /// The foot too near its stone's edge.
-    pub edge: u64,
+    pub edge: u32,
     /// The foot slipped.
-    pub slip: u64,
+    pub slip: u32,
     /// The foot on another stone than its foothold.
-    pub foothold: u64,
+    pub foothold: u32,
+    /// The leg could not swing between two hops clear of the stones.
+    #[serde(default)]
+    pub swing: u32,
 }
 
 impl HopInfeasibility {
@@ -198,6 +203,7 @@ impl HopInfeasibility {
             HopViolation::Edge { .. } => self.edge += 1,
             HopViolation::Slip { .. } => self.slip += 1,
             HopViolation::Foothold { .. } => self.foothold += 1,
+            HopViolation::Swing { .. } => self.swing += 1,
             HopViolation::Alpha { .. } | HopViolation::Restitution { .. } => {}
         }
     }
@@ -221,6 +227,10 @@ impl HopInfeasibility {
             (self.no_apex, "the body does not rise after a hop"),
             (self.min_flight, "a flight shorter than the minimum"),
             (self.slip, "the foot slips"),
+            (
+                self.swing,
+                "the leg cannot swing between hops clear of the stones",
+            ),
         ]
         .iter()
         .max_by_key(|(n, _)| *n)
@@ -297,8 +307,7 @@ impl<'a, const N: usize, const M: usize> HopProblem<'a, N, M> {
     }
 
     fn feasible(&self, hops: &[Hop]) -> bool {
-        self.limits
-            .is_feasible(hops, self.params.friction(), self.footholds)
+        self.limits.is_feasible(hops, self.params, self.footholds)
     }
 
     fn rows<T: Real>(&self, u: &[T; M], fwd: &HopForward<T, N>) -> [T; HOP_ROWS] {
@@ -346,6 +355,36 @@ impl<'a, const N: usize, const M: usize> HopProblem<'a, N, M> {
             out[row + 3] = band(h.compression, -COMPRESS_BAND, COMPRESS_BAND, false);
             out[row + 4] = band(h.post.yd, RISE_BAND, RISE_BAND, true);
         }
+        // The leg's sweep at the apex before hops 2.. (HopViolation::Swing):
+        // the apex in T from the liftoff before, the stones below it fixed
+        // (floor = hip height - swing_room, exact in f64).
+        let (g, l, d) = (
+            self.params.gravity(),
+            self.params.leg_length(),
+            self.params.hip_offset(),
+        );
+        for k in 1..N {
+            let (before, h) = (&fwd.hops[k - 1], &fwd.hops[k]);
+            if !h.swing_room.is_finite() {
+                continue;
+            }
+            let (apex, _) = apex_after(g, &before.post, before.time);
+            let hip_y = apex.y + apex.phi.sin_cos().1 * d;
+            let floor = hip_y.re() - h.swing_room;
+            let lowest = if before.alpha.re() * h.alpha.re() <= 0.0 {
+                T::cst(l)
+            } else if before.alpha.re().abs() < h.alpha.re().abs() {
+                before.alpha.sin_cos().1 * l
+            } else {
+                h.alpha.sin_cos().1 * l
+            };
+            out[6 + 7 * MAX_HOPS + k] = band(
+                hip_y - lowest - floor,
+                s.swing_clearance + SWING_BAND,
+                SWING_BAND,
+                true,
+            );
+        }
         for (i, &ui) in u.iter().enumerate() {
             let row = 6 + 5 * MAX_HOPS + i;
             let (lo, hi) = (self.lower[i] + BOX_BAND, self.upper[i] - BOX_BAND);
@@ -368,10 +407,10 @@ impl<const N: usize, const M: usize> Task<M, HOP_ROWS> for HopProblem<'_, N, M> 
         match self.eval(u) {
             Ok(fwd) => {
                 if !self.feasible(&fwd.hops) {
-                    let (friction, footholds) = (self.params.friction(), self.footholds);
+                    let (params, footholds) = (self.params, self.footholds);
                     let refused = &mut self.refused;
                     self.limits
-                        .for_each_violation(&fwd.hops, friction, footholds, |v| {
+                        .for_each_violation(&fwd.hops, params, footholds, |v| {
                             refused.count_violation(&v)
                         });
                     return None;
@@ -605,7 +644,8 @@ fn hop_seeds<const N: usize, const M: usize>(
                         continue;
                     }
                 };
-                if !hop_ok(prob, &h, k) {
+                let before = k.checked_sub(1).map(|j| p.u[2 * j]);
+                if !hop_ok(prob, &h, k, before) {
                     continue;
                 }
                 let mut u = p.u;
@@ -764,18 +804,27 @@ fn aimed_restitution<const N: usize, const M: usize>(
     None
 }
 
-/// This hop's own limits (flight, edge, slip, foothold k).
+/// This hop's own limits (flight, edge, slip, foothold k), and the swing
+/// from the leg angle `before` (the hop before's, if any).
 fn hop_ok<const N: usize, const M: usize>(
     prob: &mut HopProblem<'_, N, M>,
     h: &Hop,
     k: usize,
+    before: Option<f64>,
 ) -> bool {
+    if let Some(a) = before {
+        let l = prob.params.leg_length();
+        if swing_gap(l, a, h.alpha, h.swing_room) < prob.limits.spec().swing_clearance {
+            prob.refused.swing += 1;
+            return false;
+        }
+    }
     let want = prob.footholds.and_then(|f| f.get(k)).copied();
     let mut ok = true;
     let refused = &mut prob.refused;
     prob.limits.for_each_violation(
         core::slice::from_ref(h),
-        prob.params.friction(),
+        prob.params,
         want.as_ref().map(core::slice::from_ref),
         |v| {
             refused.count_violation(&v);
@@ -848,9 +897,7 @@ fn finish<const N: usize, const M: usize>(
             Ok(t) => (t.hops, t.apex, t.apex_time),
             Err(_) => (Vec::new(), req.state, 0.0),
         };
-    let violations = req
-        .limits
-        .violations(&hops, req.params.friction(), req.footholds());
+    let violations = req.limits.violations(&hops, &req.params, req.footholds());
     let objective = objective(&prob.weights, req.params.gyration_sq(), &apex, &req.goal);
     let exact = objective <= EXACT;
     HopPlan {

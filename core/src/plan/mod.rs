@@ -288,7 +288,7 @@ impl core::fmt::Display for Infeasibility {
         if *h != hop::HopInfeasibility::default() {
             return write!(
                 f,
-                "{} (hopper candidates refused: foothold {}, no stone {}, edge {}, leg blocked {}, not compressing {}, no apex {}, min flight {}, slip {})",
+                "{} (hopper candidates refused: foothold {}, no stone {}, edge {}, leg blocked {}, not compressing {}, no apex {}, min flight {}, slip {}, swing {})",
                 h.dominant(),
                 h.foothold,
                 h.no_stone,
@@ -297,7 +297,8 @@ impl core::fmt::Display for Infeasibility {
                 h.not_compressing,
                 h.no_apex,
                 h.min_flight,
-                h.slip
+                h.slip,
+                h.swing
             );
         }
         write!(
