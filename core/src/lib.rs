@@ -31,6 +31,7 @@ pub mod params;
 pub mod plan;
 pub mod real;
 pub mod state;
+pub mod table;
 
 pub use dual::Dual;
 pub use impact::{ContactGeometry, ContactMode, ImpactError, ImpactOutcome};

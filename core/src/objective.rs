@@ -40,6 +40,12 @@ impl From<Weights> for [f64; 6] {
 impl Weights {
     /// One-bat juggling to an apex (section 5.2): angles ignored.
     pub const ONE_BAT: Weights = Weights([4.0, 4.0, 0.0, 0.5, 0.5, 0.0]);
+    /// A pass to another batter (DESIGN.md, two batters): the next apex at
+    /// a place (position, and yd = 0 so that the place is the apex, not a
+    /// point the flight passes through). Its horizontal speed is not held
+    /// to zero as a juggle's is: a pass that travels needs it, and the
+    /// receiver plans its own bat from the flight it gets.
+    pub const PASS: Weights = Weights([4.0, 4.0, 0.0, 0.0, 0.5, 0.0]);
     /// Three-bat to a full state (section 5.3).
     pub const THREE_BAT: Weights = Weights([4.0, 4.0, 400.0, 0.5, 0.5, 0.5]);
     /// The hopper, N hops: apex x, height and forward speed (DESIGN.md).

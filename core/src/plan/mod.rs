@@ -30,6 +30,7 @@ pub mod hop;
 mod juggle;
 mod lm;
 mod problem;
+mod rally;
 mod search;
 mod seeds;
 pub mod system;
@@ -43,6 +44,7 @@ use crate::params::Params;
 use crate::state::DiskState;
 
 pub use juggle::{ApexRecord, DoaPoint, JuggleOptions, JuggleReport, JuggleStop, doa, juggle};
+pub use rally::{PassRecord, RallyOptions, RallyReport, RallyStop, rally};
 pub use system::{SystemPlan, SystemRequest};
 
 /// The most bats one plan may have.
