@@ -385,13 +385,7 @@ impl HopController {
         let l = self.params.leg_length();
         let rise = (z.yd / g).max(0.0);
         let apex = body_flight(self.params.gravity(), &z, rise);
-        let top = self
-            .terrain
-            .stones()
-            .iter()
-            .filter(|s| s.x_right >= apex.x - l && s.x_left <= apex.x + l)
-            .map(|s| s.top)
-            .fold(f64::NEG_INFINITY, f64::max);
+        let top = self.terrain.highest_within(apex.x, l);
         let drop = (apex.y + self.params.hip_offset() - l - top).max(0.0);
         let fall = if top.is_finite() {
             (2.0 * drop / g).sqrt()
@@ -609,14 +603,14 @@ impl HopController {
         let l = self.params.leg_length();
         let hip_x = z.x - self.params.hip_offset() * z.phi.sin();
         let hip_y = z.y + self.params.hip_offset() * z.phi.cos();
-        let floor = self
-            .terrain
-            .stones()
-            .iter()
-            .filter(|s| s.x_right >= hip_x - l && s.x_left <= hip_x + l)
-            .map(|s| s.top)
-            .fold(f64::NEG_INFINITY, f64::max);
-        (from - to).abs() < 1e-9 || swing_gap(l, from, to, hip_y - floor) > self.cfg.clearance
+        self.swings(from, to, hip_y - self.terrain.highest_within(hip_x, l))
+    }
+
+    /// The leg can swing from `from` to `to` with the hip `room` cm above
+    /// the stones it could touch (no swing at all always can).
+    fn swings(&self, from: f64, to: f64, room: f64) -> bool {
+        let l = self.params.leg_length();
+        (from - to).abs() < 1e-9 || swing_gap(l, from, to, room) > self.cfg.clearance
     }
 
     /// On a course with no plan: of the stop law's hop and of the foot
@@ -665,7 +659,6 @@ impl HopController {
     ) {
         let stones = self.terrain.stones();
         let m = self.cfg.edge_margin;
-        let l = self.params.leg_length();
         let mut consider = |h: RaibertHop| {
             let Ok(hop) = hop_step(
                 &self.params,
@@ -681,9 +674,7 @@ impl HopController {
             if hop.edge_distance < m {
                 return;
             }
-            let swings = (leg - h.alpha).abs() < 1e-9
-                || swing_gap(l, leg, h.alpha, hop.swing_room) > self.cfg.clearance;
-            f(h, &hop, swings);
+            f(h, &hop, self.swings(leg, h.alpha, hop.swing_room));
         };
         if let Some(h) = extra {
             consider(h);

@@ -373,12 +373,7 @@ pub fn hop_step<T: Real>(
     let foot_set_x = (zs.x + bx + sin_a * l).re();
     let foot_set_y = (zs.y + by - cos_a * l).re();
     let (hip_x, hip_y) = ((zs.x + bx).re(), (zs.y + by).re());
-    let floor = terrain
-        .stones()
-        .iter()
-        .filter(|s| s.x_right >= hip_x - l && s.x_left <= hip_x + l)
-        .fold(f64::NEG_INFINITY, |m, s| m.max(s.top));
-    let swing_room = hip_y - floor;
+    let swing_room = hip_y - terrain.highest_within(hip_x, l);
     if let Some((stone, s)) = terrain.under(foot_set_x) {
         if !(foot_set_y > s.top) {
             return Err(HopError::LegBlocked {

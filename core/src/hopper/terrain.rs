@@ -164,6 +164,17 @@ impl Terrain {
             .max_by(|a, b| a.1.top.total_cmp(&b.1.top))
     }
 
+    /// The highest top of the stones reaching within `half` of `x` either
+    /// side (edges included), or -inf over none: what a leg of length
+    /// `half` about a hip at `x` can touch.
+    #[inline]
+    pub fn highest_within(&self, x: f64, half: f64) -> f64 {
+        self.stones
+            .iter()
+            .filter(|s| s.x_right >= x - half && s.x_left <= x + half)
+            .fold(f64::NEG_INFINITY, |m, s| m.max(s.top))
+    }
+
     /// True for one unbounded stone (flat ground at some height).
     pub fn is_flat(&self) -> bool {
         self.stones.len() == 1

@@ -139,6 +139,14 @@ pub struct RallyReport {
     pub stop: RallyStop,
 }
 
+fn no_pass(passes: Vec<PassRecord>, bats: usize, from: usize, reason: String) -> RallyReport {
+    RallyReport {
+        passes,
+        bats,
+        stop: RallyStop::NoPass { from, reason },
+    }
+}
+
 /// Rally from `z0`, a table state (an apex or a falling disk) that the
 /// first owner can bat.
 ///
@@ -171,14 +179,12 @@ pub fn rally(z0: &DiskState, o: &RallyOptions) -> RallyReport {
         };
         bats += 1;
         if bats > o.max_bats() {
-            return RallyReport {
+            return no_pass(
                 passes,
                 bats,
-                stop: RallyStop::NoPass {
-                    from,
-                    reason: "never settled at its reception point".into(),
-                },
-            };
+                from,
+                "never settled at its reception point".into(),
+            );
         }
         let target = pose.point_to_batter(o.reception_on_table(to));
         let goal = DiskState {
@@ -194,24 +200,15 @@ pub fn rally(z0: &DiskState, o: &RallyOptions) -> RallyReport {
         let p = match plan(&req) {
             Ok(p) if p.feasible => p,
             Ok(p) => {
-                return RallyReport {
+                return no_pass(
                     passes,
                     bats,
-                    stop: RallyStop::NoPass {
-                        from,
-                        reason: format!("infeasible: {:?}", p.violations),
-                    },
-                };
+                    from,
+                    format!("infeasible: {:?}", p.violations),
+                );
             }
             Err(e) => {
-                return RallyReport {
-                    passes,
-                    bats,
-                    stop: RallyStop::NoPass {
-                        from,
-                        reason: e.to_string(),
-                    },
-                };
+                return no_pass(passes, bats, from, e.to_string());
             }
         };
         let (t1, w1) = (p.controls[0], p.controls[1]);
@@ -220,14 +217,12 @@ pub fn rally(z0: &DiskState, o: &RallyOptions) -> RallyReport {
             final_flight: 1.0,
         };
         let Ok(out) = forward(&o.params, &req.state, &u) else {
-            return RallyReport {
+            return no_pass(
                 passes,
                 bats,
-                stop: RallyStop::NoPass {
-                    from,
-                    reason: "the planned bat cannot be executed".into(),
-                },
-            };
+                from,
+                "the planned bat cannot be executed".into(),
+            );
         };
         let post = pose.to_table(&out.impacts[0].post);
         if !(post.yd > 0.0) || owner(&o.params, &post, &o.poses[0], &o.poses[1]) != to {
