@@ -265,14 +265,12 @@ fn one_hop_is_exact_on_height_and_speed() {
 
 #[test]
 fn bench_sets_plan_exact_and_feasible() {
-    // The stepping stones miss the 99 % (measured 95 % on the
-    // bench's 100 cases, 98 % before the swing limit: the seeds' beam dies
-    // when no kept partial sequence can reach the next stone), and the
-    // swing limit costs the flat set one case in 40 here (98 % of 100);
-    // the floors here are what is measured.
+    // Measured on these 40 cases: 40 flat, 39 stones (on 200-case sets of
+    // seeds 7 to 10: flat 99.5 to 100 %, stones 99 to 100 %). The floors
+    // are what is measured.
     for (name, cases, floor) in [
-        ("3 hops flat", hop_flat(40, 3, 5), 39),
-        ("4 hops stones", hop_stones(40, 4, 5), 38),
+        ("3 hops flat", hop_flat(40, 3, 5), 40),
+        ("4 hops stones", hop_stones(40, 4, 5), 39),
     ] {
         let mut exact = 0;
         for c in &cases {

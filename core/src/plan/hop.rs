@@ -464,6 +464,9 @@ impl<const N: usize, const M: usize> Task<M, HOP_ROWS> for HopProblem<'_, N, M> 
 /// (where many partial sequences cannot reach the next stone).
 const BEAM_OPEN: usize = 6;
 const BEAM: usize = 12;
+/// A partial sequence's score below this still reaches its next stone
+/// (the reach penalty's outside term under a tenth of a leg).
+const REACHES: f64 = 100.0;
 /// Leg angles tried per hop.
 const ALPHAS: usize = 7;
 /// Values of e tried per hop.
@@ -599,6 +602,10 @@ fn hop_seeds<const N: usize, const M: usize>(
                 (p.z, 0.0)
             };
             let hop_time = 2.0 * (2.0 * (goal.y - prob.params.leg_length()).max(1.0) / -g).sqrt();
+            // The height: the energy still to shed or gain, spread evenly
+            // over the hops left (a target of the goal's height at once
+            // leaves a low goal's later hops no room to swing the leg).
+            let want_y = apex_now.y + (goal.y - apex_now.y) / remaining;
             let want_xd = if w[0] > 0.0 && k + 1 < N {
                 let spread = (goal.x - apex_now.x) / (remaining * hop_time);
                 0.5 * (spread + goal.xd)
@@ -622,7 +629,7 @@ fn hop_seeds<const N: usize, const M: usize>(
                     ALPHAS
                 }
             };
-            let inverse = inverse_hop(prob, &p.z, goal.y, want_xd, k + 1);
+            let inverse = inverse_hop(prob, &p.z, want_y, want_xd, k + 1);
             let mut aimed = [None; ALPHAS];
             if let Some(&next) = prob.footholds.and_then(|f| f.get(k + 1)) {
                 for (a, &alpha) in aimed.iter_mut().zip(&alphas[..n_alpha]) {
@@ -657,14 +664,18 @@ fn hop_seeds<const N: usize, const M: usize>(
                 } else {
                     // Distance to the target apex, and the next foothold's
                     // demand on the leg.
-                    let mut s = w[1].max(1.0) * (apex.y - goal.y).powi(2)
+                    let mut s = w[1].max(1.0) * (apex.y - want_y).powi(2)
                         + w[3].max(0.5) * (apex.xd - want_xd).powi(2);
                     if let Some(&stone) = prob.footholds.and_then(|f| f.get(k + 1)) {
                         // With footholds, reaching the next stone comes
                         // first: the span of foot positions the leg's range
                         // gives from this apex (d = 0 geometry) must hold
                         // the stone's centre.
-                        s = 1e-3 * s + 100.0 * reach_penalty(prob, &apex, stone);
+                        // The leg must also swing to it clear of the
+                        // stones.
+                        let reach = swing_range(prob, &apex, alpha)
+                            .map_or(1e4, |r| reach_penalty(prob, &apex, stone, r));
+                        s = 1e-3 * s + 100.0 * reach;
                     }
                     s
                 };
@@ -700,6 +711,20 @@ fn hop_seeds<const N: usize, const M: usize>(
             BEAM_OPEN
         };
         beam_len = n_next.min(cap);
+        if n_next > cap {
+            // Half the beam by score, half by energy among the rest (with
+            // footholds, those that still reach the next stone first): a
+            // long jump or a fast goal later needs energy that the hops
+            // before must build up, which a one-hop lookahead does not
+            // see.
+            let energy = |z: &BodyState| -g * z.y + 0.5 * (z.xd * z.xd + z.yd * z.yd);
+            let rest = &mut slice[cap / 2..];
+            rest.sort_unstable_by(|a, b| {
+                let (ra, rb) = (a.0 < REACHES, b.0 < REACHES);
+                rb.cmp(&ra)
+                    .then_with(|| energy(&b.1.z).total_cmp(&energy(&a.1.z)))
+            });
+        }
         for (b, (_, p)) in beam.iter_mut().zip(slice.iter()).take(beam_len) {
             *b = *p;
         }
@@ -707,16 +732,45 @@ fn hop_seeds<const N: usize, const M: usize>(
     seeds
 }
 
+/// The leg angles the next hop may use after a hop at `alpha` with its
+/// apex at `apex`: all of the box when the leg can swing through the
+/// vertical clear of the stones below the apex; otherwise only angles of
+/// the same sign at least as far from the vertical as the lowest sweep
+/// allows (see `swing_gap`); `None` when none can. The d = 0 geometry.
+fn swing_range<const N: usize, const M: usize>(
+    prob: &HopProblem<'_, N, M>,
+    apex: &BodyState,
+    alpha: f64,
+) -> Option<(f64, f64)> {
+    let l = prob.params.leg_length();
+    let amax = prob.upper[0];
+    let room = apex.y - prob.terrain.highest_within(apex.x, l);
+    let clear = (room - prob.limits.spec().swing_clearance) / l;
+    if clear >= 1.0 {
+        return Some((-amax, amax));
+    }
+    let amin = clear.clamp(-1.0, 1.0).acos();
+    if alpha.abs() < amin || amin > amax {
+        return None;
+    }
+    Some(if alpha > 0.0 {
+        (amin, amax)
+    } else {
+        (-amax, -amin)
+    })
+}
+
 /// How far the centre of `stone` is outside the foot positions the leg's
-/// range reaches from `apex` (0 inside), in leg lengths, squared, plus a
-/// small term for how far from the leg's middle it is: the d = 0 geometry,
-/// a heuristic for ranking seeds.
+/// angles in `range` reach from `apex` (0 inside), in leg lengths,
+/// squared, plus a small term for how far from the range's middle it is:
+/// the d = 0 geometry, a heuristic for ranking seeds.
 fn reach_penalty<const N: usize, const M: usize>(
     prob: &HopProblem<'_, N, M>,
     apex: &BodyState,
     stone: usize,
+    range: (f64, f64),
 ) -> f64 {
-    let Some((lo, mid, hi, target)) = foot_reach(prob, apex, stone) else {
+    let Some((lo, mid, hi, target)) = foot_reach(prob, apex, stone, range) else {
         return 1e3;
     };
     let l = prob.params.leg_length();
@@ -725,13 +779,15 @@ fn reach_penalty<const N: usize, const M: usize>(
 }
 
 /// From `apex`, where the foot lands on `stone`'s height with the leg at
-/// -max, 0 and +max (lowest and highest first, then the middle), and the
-/// point of the stone to aim at (its centre): (lo, mid, hi, target). The
-/// d = 0 geometry; `None` when the stone's top is above the foot.
+/// either end of `range` and at its middle (lowest and highest first, then
+/// the middle), and the point of the stone to aim at (its centre): (lo,
+/// mid, hi, target). The d = 0 geometry; `None` when the stone's top is
+/// above the foot.
 fn foot_reach<const N: usize, const M: usize>(
     prob: &HopProblem<'_, N, M>,
     apex: &BodyState,
     stone: usize,
+    range: (f64, f64),
 ) -> Option<(f64, f64, f64, f64)> {
     let st = prob.terrain.stones()[stone];
     let g = prob.params.gravity();
@@ -741,8 +797,11 @@ fn foot_reach<const N: usize, const M: usize>(
         let drop = apex.y - l * c - st.top;
         (drop > 0.0).then(|| apex.x + apex.xd * (2.0 * drop / -g).sqrt() + l * s)
     };
-    let amax = prob.upper[0];
-    let (lo, mid, hi) = (foot(-amax)?, foot(0.0)?, foot(amax)?);
+    let (lo, mid, hi) = (
+        foot(range.0)?,
+        foot(0.5 * (range.0 + range.1))?,
+        foot(range.1)?,
+    );
     let target = if st.x_left.is_finite() && st.x_right.is_finite() {
         0.5 * (st.x_left + st.x_right)
     } else if st.x_left.is_finite() {
@@ -755,8 +814,10 @@ fn foot_reach<const N: usize, const M: usize>(
     Some((lo.min(hi), mid, lo.max(hi), target))
 }
 
-/// With footholds: the e for this hop (at leg angle `alpha`) after which a
-/// vertical leg would put the foot on the centre of the next stone, found
+/// With footholds: the e for this hop (at leg angle `alpha`) after which
+/// the middle of the leg angles the next hop may swing to (`swing_range`;
+/// the vertical when the apex is high) puts the foot on the centre of the
+/// next stone, found
 /// by a scan over e's range and bisection. Long jumps between stones leave
 /// a narrow band of e, which a grid of e misses.
 fn aimed_restitution<const N: usize, const M: usize>(
@@ -773,7 +834,8 @@ fn aimed_restitution<const N: usize, const M: usize>(
         prob.evaluations += 1;
         let h = hop_step(prob.params, prob.terrain, z, 0.0, alpha, e, hop).ok()?;
         let (apex, _) = apex_after(g, &h.post, 0.0);
-        let (_, mid, _, target) = foot_reach(prob, &apex, next_stone)?;
+        let range = swing_range(prob, &apex, alpha)?;
+        let (_, mid, _, target) = foot_reach(prob, &apex, next_stone, range)?;
         Some(mid - target)
     };
     let mut prev: Option<(f64, f64)> = None;
