@@ -193,6 +193,7 @@ pub fn goal_message(
         mode: mode as i32,
         goal: (need > 0).then(|| pb::state_to_wire(&DiskState::from_array(a))),
         weights,
+        ..RigGoal::default()
     };
     flatland_proto::rig::validate_goal(&m).map_err(|e| Failure::Input(e.message))?;
     Ok(m)
@@ -310,6 +311,20 @@ pub struct DemoArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Two rigs on one table pass the disk to each other instead (each
+    /// bridge on its own zenoh session, every plan from the planner).
+    #[arg(long)]
+    pub rally: bool,
+    /// Rally: stop after this many passes.
+    #[arg(long, default_value_t = 20)]
+    pub passes: usize,
+    /// Rally: the second pivot's distance from the first along x, cm (it
+    /// faces the first).
+    #[arg(long, default_value_t = 150.0)]
+    pub spacing: f64,
+    /// Rally: each rig's reception point in its own frame, "X,Y" cm.
+    #[arg(long, default_value = "55,35")]
+    pub reception: String,
 }
 
 /// `flatland bench loop`: the demo's juggle for `seconds`, quietly, and the
@@ -322,6 +337,10 @@ pub fn bench_loop(seconds: f64, json: bool) -> Result<(), Failure> {
         seconds,
         json,
         record: None,
+        rally: false,
+        passes: 0,
+        spacing: 150.0,
+        reception: String::new(),
     };
     let rt = crate::runtime()?;
     let s = rt.block_on(demo(&a, false)).map_err(Failure::Other)?;
@@ -368,6 +387,9 @@ pub const REACH_TOLERANCE: [f64; 4] = [1.0, 2.0, 0.1, 0.5];
 
 /// Run `flatland demo`.
 pub fn run_demo(a: &DemoArgs) -> Result<(), Failure> {
+    if a.rally {
+        return run_rally(a);
+    }
     let rt = crate::runtime()?;
     let s = rt.block_on(demo(a, !a.json)).map_err(Failure::Other)?;
     if a.json {
@@ -395,6 +417,147 @@ pub fn run_demo(a: &DemoArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+/// The rally scenario a `demo --rally` command line asks for.
+pub fn rally_scenario(a: &DemoArgs) -> Result<flatland_bridge::RallyScenario, Failure> {
+    let r = crate::args::numbers(&a.reception, "--reception").map_err(Failure::input)?;
+    let [x, y] = r[..] else {
+        return Err(Failure::Input("--reception takes X,Y".into()));
+    };
+    if !(a.spacing.is_finite() && a.spacing > 0.0) {
+        return Err(Failure::Input("--spacing must be > 0 cm".into()));
+    }
+    if a.passes == 0 {
+        return Err(Failure::Input("--passes must be >= 1".into()));
+    }
+    let mut sc = flatland_bridge::RallyScenario {
+        passes: a.passes,
+        seed: a.seed,
+        reception: [[x, y]; 2],
+        max_time: a.seconds,
+        ..flatland_bridge::RallyScenario::default()
+    };
+    sc.poses[1].x = a.spacing;
+    Ok(sc)
+}
+
+/// What `demo --rally --json` prints last.
+#[derive(Debug, Serialize)]
+pub struct RallySummary {
+    /// Passes completed.
+    pub passes: usize,
+    /// Disks lost.
+    pub drops: usize,
+    /// Each pass's apex error at the receiver, cm.
+    pub apex_errors_cm: Vec<f64>,
+    /// Bats by the batter that did not own the disk.
+    pub wrong_batter_hits: usize,
+    /// Bats per rig.
+    pub bats: [usize; 2],
+    /// Why the disk was lost.
+    pub lost: Option<String>,
+    /// Pivot distance, cm.
+    pub spacing: f64,
+    /// Each rig's reception point in its own frame, cm.
+    pub reception: [f64; 2],
+    /// Largest torque and speed of either motor against their limits.
+    pub max_torque_nm: f64,
+    /// N m.
+    pub torque_limit_nm: f64,
+    /// rad/s.
+    pub max_speed: f64,
+    /// rad/s.
+    pub speed_limit: f64,
+    /// Table time, s.
+    pub time: f64,
+}
+
+/// Run `flatland demo --rally`: a line per pass, then a summary.
+fn run_rally(a: &DemoArgs) -> Result<(), Failure> {
+    let sc = rally_scenario(a)?;
+    let rt = crate::runtime()?;
+    let run = rt.block_on(rally_demo(&sc, true)).map_err(Failure::Other)?;
+    let errs = &run.apex_errors_cm;
+    let summary = RallySummary {
+        passes: run.passes.len(),
+        drops: run.drops,
+        apex_errors_cm: errs.clone(),
+        wrong_batter_hits: run.wrong_batter_hits,
+        bats: run.bats,
+        lost: run.lost.clone(),
+        spacing: a.spacing,
+        reception: sc.reception[0],
+        max_torque_nm: run.max_torque_nm,
+        torque_limit_nm: run.torque_limit_nm,
+        max_speed: run.max_speed,
+        speed_limit: run.speed_limit,
+        time: run.time,
+    };
+    if a.json {
+        crate::print_json(&summary)?;
+    } else {
+        let mut sorted: Vec<f64> = errs.iter().copied().filter(|e| e.is_finite()).collect();
+        sorted.sort_by(f64::total_cmp);
+        let p50 = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
+        println!(
+            "summary: {} passes, {} drops{}, {} wrong-batter hits, bats {:?}, apex error at the receiver p50 {:.2} cm max {:.2} cm; max torque {:.2}/{:.1} N m, max speed {:.2}/{:.1} rad/s",
+            summary.passes,
+            summary.drops,
+            run.lost
+                .as_ref()
+                .map_or(String::new(), |w| format!(" ({w})")),
+            summary.wrong_batter_hits,
+            run.bats,
+            p50,
+            sorted.last().copied().unwrap_or(f64::NAN),
+            run.max_torque_nm,
+            run.torque_limit_nm,
+            run.max_speed,
+            run.speed_limit,
+        );
+    }
+    Ok(())
+}
+
+/// The rally on an in-process planner, both bridges on sessions of their
+/// own; a line per pass when `talk`.
+pub async fn rally_demo(
+    sc: &flatland_bridge::RallyScenario,
+    talk: bool,
+) -> anyhow::Result<flatland_bridge::RallyRun> {
+    let local = LocalPlanner::start().await?;
+    let second = local.connect().await?;
+    let sessions = [local.robot_session.clone(), second.clone()];
+    if talk {
+        let (x, y) = sc.reception_on_table(1);
+        println!(
+            "rally: {} at ({}, {}) facing {:+}, {} at ({}, {}) facing {:+}; reception points ({:.0}, {:.0}) and ({x:.0}, {y:.0}) cm on the table",
+            sc.rigs[0],
+            sc.poses[0].x,
+            sc.poses[0].y,
+            sc.poses[0].facing,
+            sc.rigs[1],
+            sc.poses[1].x,
+            sc.poses[1].y,
+            sc.poses[1].facing,
+            sc.reception_on_table(0).0,
+            sc.reception_on_table(0).1,
+        );
+    }
+    let rigs = sc.rigs.clone();
+    let run = flatland_bridge::rally(sessions.clone(), sessions, sc, |p| {
+        if talk {
+            println!(
+                "pass {:2}  t {:6.2} s  {} -> {}  apex ({:6.2}, {:6.2}) cm  {:5.2} cm from the reception point",
+                p.pass, p.time, rigs[p.from], rigs[p.to], p.apex[0], p.apex[1], p.error_cm
+            );
+        }
+    })
+    .await;
+    let _ = second.close().await;
+    local.stop().await?;
+    Ok(run?)
+}
+
 /// The demo itself; prints progress when `talk`.
 /// A planner in this process on a free loopback port, and a second session
 /// connected to it: what `demo` and `hop` run their robot on.
@@ -403,6 +566,7 @@ pub struct LocalPlanner {
     pub planner_session: zenoh::Session,
     /// The robot's session.
     pub robot_session: zenoh::Session,
+    port: u16,
     stop: tokio::sync::oneshot::Sender<()>,
     task: tokio::task::JoinHandle<Result<(), flatland_server::ServerError>>,
 }
@@ -433,9 +597,17 @@ impl LocalPlanner {
         Ok(Self {
             planner_session,
             robot_session,
+            port,
             stop,
             task,
         })
+    }
+
+    /// Another session connected to the planner (the caller closes it).
+    pub async fn connect(&self) -> anyhow::Result<zenoh::Session> {
+        zenoh::open(loopback(None, Some(self.port))?)
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))
     }
 
     /// Stop the planner and close both sessions.

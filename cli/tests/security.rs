@@ -719,7 +719,7 @@ async fn a_rig_juggles_through_the_secure_router() {
             y: 35.0,
             ..Default::default()
         }),
-        weights: vec![],
+        ..Default::default()
     };
     tokio::time::sleep(Duration::from_millis(200)).await;
     operator

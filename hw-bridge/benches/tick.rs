@@ -21,6 +21,7 @@ fn core() -> BridgeCore {
             ..Default::default()
         }),
         weights: vec![],
+        ..RigGoal::default()
     };
     c.set_goal(validate_goal(&goal).unwrap(), 0.0);
     for k in 0..10 {
@@ -46,6 +47,7 @@ fn core() -> BridgeCore {
         reach_bats_left: 0,
         planner_id: "bench".into(),
         bridge_epoch: c.epoch(),
+        pass: false,
     };
     let _ = c.offer_plan(&plan, 0.2);
     c

@@ -1,8 +1,18 @@
 //! One bridge tick, with no I/O: read the rig, run the estimator and the
 //! controller, and say what to publish. The zenoh glue ([`crate::node`])
 //! and the benches drive this.
+//!
+//! On a table shared with a second batter, the camera's frames are in the
+//! table's frame: the bridge maps each into its batter's frame by its pose
+//! (`pose`), so the estimator, the estimates and every plan are in the
+//! batter's own frame with the unchanged model. In RALLY the bridge decides
+//! at each estimate it publishes, from that estimate alone and by the same
+//! rule as the planner (`flatland_core::table::owner`), whether its batter
+//! owns the disk; while it does not, it wants no plans and parks its batter
+//! at `park_theta`, out of the way of a disk the partner is batting.
 
-use flatland_core::{Params, ParamsSpec, flight};
+use flatland_core::table::{TablePose, owner};
+use flatland_core::{DiskState, Params, ParamsSpec, flight};
 use flatland_proto::rig::{ValidGoal, ValidRigPlan, validate_goal};
 use flatland_proto::{self as proto, BatterState, Estimate, RigGoal, RigMode, RigStatus};
 use serde::{Deserialize, Serialize};
@@ -36,6 +46,12 @@ pub struct BridgeConfig {
     pub estimator: EstimatorConfig,
     /// Controller gains, limits, watchdog.
     pub controller: ControllerConfig,
+    /// The batter's pose on the table; the camera's frames are in the
+    /// table's frame (the origin facing +x: the frames are the batter's).
+    pub pose: TablePose,
+    /// RALLY: where the batter waits while the partner owns the disk, rad
+    /// (below the horizontal: clear of a disk in flight above it).
+    pub park_theta: f64,
 }
 
 impl Default for BridgeConfig {
@@ -50,6 +66,8 @@ impl Default for BridgeConfig {
             params: ParamsSpec::default(),
             estimator: EstimatorConfig::default(),
             controller: ControllerConfig::default(),
+            pose: TablePose::ORIGIN,
+            park_theta: -0.5,
         }
     }
 }
@@ -84,6 +102,13 @@ impl BridgeConfig {
             return Err("tick_hz, estimate_hz, status_hz and lost_after must be > 0".into());
         }
         self.controller.validate()?;
+        self.pose.validate().map_err(|e| e.to_string())?;
+        if !(self.park_theta.abs() < self.controller.theta_max) {
+            return Err(format!(
+                "park_theta {} must be inside the controller's theta_max {}",
+                self.park_theta, self.controller.theta_max
+            ));
+        }
         self.params.validate().map_err(|e| e.to_string())
     }
 
@@ -127,13 +152,16 @@ pub struct BridgeCore {
     /// (sequence, stamp) of recent estimates, to time plans against the
     /// estimate they answer.
     sent: [(u64, f64); SENT_KEPT],
-    /// Phase, faults and disk-lost of the last status, to send a status
+    /// Phase, faults, disk-lost and parked of the last status, to send a status
     /// as soon as any changes.
-    last_shown: Option<(Phase, crate::control::Faults, bool)>,
+    last_shown: Option<(Phase, crate::control::Faults, bool, bool)>,
     /// Random per run, echoed by plans.
     epoch: u64,
     /// Plans refused before the controller saw them (another epoch).
     refused_other: u64,
+    /// RALLY: the partner owns the disk (by the last estimate published);
+    /// the batter is parked.
+    parked: bool,
 }
 
 /// Estimates remembered for timing plans (two seconds at 60 Hz).
@@ -166,6 +194,7 @@ impl BridgeCore {
             last_shown: None,
             epoch: fresh_epoch(),
             refused_other: 0,
+            parked: false,
         })
     }
 
@@ -199,11 +228,34 @@ impl BridgeCore {
     pub fn set_goal(&mut self, goal: ValidGoal, now: f64) {
         tracing::info!(rig = %self.cfg.rig, mode = ?goal.mode, sequence = goal.sequence, "goal");
         self.goal = goal;
+        // A rally starts parked until an estimate gives this batter the disk.
+        self.parked = self.goal.mode == RigMode::Rally;
         self.controller.set_wants_plans(self.wants_plans(), now);
+        if self.parked {
+            self.controller.park(now, self.cfg.park_theta);
+        }
     }
 
     fn wants_plans(&self) -> bool {
-        matches!(self.goal.mode, RigMode::Juggle | RigMode::Reach) && !self.disk_lost
+        let batting = match self.goal.mode {
+            RigMode::Juggle | RigMode::Reach => true,
+            RigMode::Rally => !self.parked,
+            RigMode::Unspecified | RigMode::Stop => false,
+        };
+        batting && !self.disk_lost
+    }
+
+    /// RALLY: whether the partner owns the disk, so the batter is parked.
+    pub fn parked(&self) -> bool {
+        self.parked
+    }
+
+    /// RALLY: who owns the disk at `z` (this batter's frame), by the rule
+    /// the planner uses; `None` outside a rally.
+    fn owns(&self, z: &DiskState) -> Option<bool> {
+        let r = self.goal.rally.as_ref()?;
+        let zt = self.cfg.pose.to_table(z);
+        Some(owner(&self.params, &zt, &self.cfg.pose, &r.partner_pose) == 0)
     }
 
     /// Plans applied and refused.
@@ -270,8 +322,9 @@ impl BridgeCore {
             batted = self.estimator.predict(now, j).is_some();
         }
         let mut fresh = false;
+        let pose = self.cfg.pose;
         for f in frames {
-            fresh |= self.estimator.measure(&f);
+            fresh |= self.estimator.measure(&frame_to_batter(&pose, &f));
         }
         // The disk is lost when the camera has not seen it for too long.
         let age = self
@@ -306,6 +359,16 @@ impl BridgeCore {
             || batted;
         if due && !lost {
             if let Some(z) = self.estimator.state() {
+                if let Some(own) = self.owns(&z) {
+                    if own == self.parked {
+                        self.parked = !own;
+                        tracing::debug!(rig = %self.cfg.rig, own, "rally: ownership");
+                        self.controller.set_wants_plans(self.wants_plans(), now);
+                        if self.parked {
+                            self.controller.park(now, self.cfg.park_theta);
+                        }
+                    }
+                }
                 self.estimate_sequence += 1;
                 self.last_estimate = now;
                 self.sent[(self.estimate_sequence as usize) % SENT_KEPT] =
@@ -318,6 +381,7 @@ impl BridgeCore {
                     bats: self.estimator.bats(),
                     goal: Some(self.goal.wire.clone()),
                     bridge_epoch: self.epoch,
+                    pose: Some(proto::rig::pose_to_wire(&self.cfg.pose)),
                 });
             }
         }
@@ -327,6 +391,7 @@ impl BridgeCore {
             self.controller.phase(),
             self.controller.faults(),
             self.disk_lost,
+            self.parked,
         );
         let changed = self.last_shown != Some(shown);
         if batted || changed || now - self.last_status >= 1.0 / self.cfg.status_hz {
@@ -352,7 +417,12 @@ impl BridgeCore {
         if f.encoder {
             faults.push("encoder silent: no torque".into());
         }
-        if self.disk_lost && matches!(self.goal.mode, RigMode::Juggle | RigMode::Reach) {
+        if self.disk_lost
+            && matches!(
+                self.goal.mode,
+                RigMode::Juggle | RigMode::Reach | RigMode::Rally
+            )
+        {
             faults.push(format!(
                 "disk lost: no camera frame for over {:.1} s",
                 self.cfg.lost_after
@@ -386,7 +456,25 @@ impl BridgeCore {
             goal_sequence: self.goal.sequence,
             last_impact_error: self.controller.last_impact_error().unwrap_or(0.0),
             bridge_epoch: self.epoch,
+            pose: Some(proto::rig::pose_to_wire(&self.cfg.pose)),
+            parked: self.parked,
         }
+    }
+}
+
+/// A camera frame in the table's frame, in the batter's at `pose`.
+fn frame_to_batter(pose: &TablePose, f: &Frame) -> Frame {
+    let z = pose.to_batter(&DiskState {
+        x: f.x,
+        y: f.y,
+        phi: f.phi,
+        ..DiskState::default()
+    });
+    Frame {
+        stamp: f.stamp,
+        x: z.x,
+        y: z.y,
+        phi: z.phi,
     }
 }
 

@@ -274,6 +274,31 @@ impl Controller {
         }
     }
 
+    /// Park the batter at rest at `theta`, out of the way of a disk another
+    /// batter owns: a cubic from the reference now to `theta` at rest, as
+    /// quick as the usable torque and speed allow (0.2 s, doubled until it
+    /// fits), then held there. With plans not wanted (call
+    /// [`Controller::set_wants_plans`] first) it stays parked until plans
+    /// are wanted and one is accepted. An angle past the limit is clamped
+    /// inside it.
+    pub fn park(&mut self, now: f64, theta: f64) {
+        let theta = theta.clamp(-0.95 * self.cfg.theta_max, 0.95 * self.cfg.theta_max);
+        let start = self.segment.at(now);
+        let mut span = 0.2;
+        for _ in 0..6 {
+            if let Some(c) = Cubic::new(now, start, now + span, theta, 0.0) {
+                if self.motor_ok(&c).is_ok() {
+                    self.segment = Segment::Cubic(c);
+                    self.ahead.clear();
+                    self.phase = Phase::Hold;
+                    return;
+                }
+            }
+            span *= 2.0;
+        }
+        self.hold(now);
+    }
+
     fn hold(&mut self, now: f64) {
         self.segment = Segment::Brake(Brake::new(now, self.last_reference, self.cfg.brake_decel));
         self.ahead.clear();
@@ -531,6 +556,7 @@ mod tests {
             reach_bats_left: 0,
             planner_id: "t".into(),
             bridge_epoch: 0,
+            pass: false,
         }
     }
 

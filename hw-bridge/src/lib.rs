@@ -9,6 +9,10 @@
 //!   feedforward, the motor's limits, and the watchdog hold.
 //! - [`BridgeCore`]: one tick of all of it, without I/O; [`run`] puts it on
 //!   zenoh with its 1 kHz loop on a thread of its own.
+//! - [`SimTable`]: a table shared by two batters, a [`Rig`] per batter for
+//!   a bridge each; [`rally`] is the two-rig scenario (`flatland demo
+//!   --rally`): both bridges on their own sessions, RALLY goals, passes
+//!   read from the table's truth.
 //! - [`HopperSim`]: a simulated bow-leg hopper (rate-limited leg servo,
 //!   quantised cocking, touchdowns and falls from the geometry, a late and
 //!   noisy state estimate), which the hopper controller drives.
@@ -31,6 +35,7 @@ pub mod hopper;
 pub mod hopper_node;
 pub mod hopper_sim;
 pub mod node;
+pub mod rally;
 pub mod rig;
 pub mod sim;
 pub mod traj;
@@ -46,6 +51,7 @@ pub use hopper_node::{
 };
 pub use hopper_sim::{BodyEstimate, HopperLog, HopperSensor, HopperSim, HopperSimConfig};
 pub use node::{BridgeError, LoopReport, Spread, run};
+pub use rally::{Pass, RallyRun, RallyScenario, Restart, RestartReport, passes_of, rally};
 pub use rig::{Frame, Joint, Rig, RigFault};
-pub use sim::{SimConfig, SimLog, SimRig};
+pub use sim::{PartnerBatter, SimConfig, SimLog, SimRig, SimTable, TableRig};
 pub use udp::{UdpRig, UdpRigConfig};

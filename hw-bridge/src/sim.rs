@@ -13,6 +13,18 @@
 //! an angular impulse on the motor (the planning model takes the batter's
 //! velocity as unchanged by the impact; the controller absorbs the kick).
 //!
+//! Two batters can share the table (DESIGN.md, "Two batters on one
+//! table"): each at its pose, each with its own motor, the disk meeting
+//! either (the first contact in a step wins; a disk batted by the batter
+//! that did not want it is recorded as it happened). The camera sees the
+//! table: its frames are in the table's frame, the same frames for both
+//! batters, each delivered to both (a bridge maps them into its batter's
+//! frame by its pose; for one batter at the origin the frames coincide).
+//! [`SimRig`] is a table with one batter, owned by one bridge;
+//! [`SimTable`] hands out a [`Rig`] per batter, for bridges on threads of
+//! their own (real time only: the table runs on the wall clock and each
+//! bridge's commands hold until its next).
+//!
 //! Left out, on purpose: the batter's own weight on the tilted table (the
 //! arm is taken as balanced about its pivot) and air-table drag on the disk.
 
@@ -21,6 +33,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use flatland_core::plan::benchset::Rng;
+use flatland_core::table::TablePose;
 use flatland_core::{ContactMode, DiskState, Params, ParamsSpec, bat, flight};
 use serde::{Deserialize, Serialize};
 
@@ -105,6 +118,10 @@ pub struct SimConfig {
     pub initial: [f64; 6],
     /// The batter's angle at t = 0, rad.
     pub theta0: f64,
+    /// The batter's pose on the table (the camera's frame is the table's).
+    pub pose: TablePose,
+    /// A second batter on the table, if any (its motor is the first's).
+    pub partner: Option<PartnerBatter>,
     /// The physics (the same model the planner uses, or a different one to
     /// test robustness to model error).
     pub params: ParamsSpec,
@@ -131,6 +148,8 @@ impl Default for SimConfig {
             seed: 1,
             initial: [15.0, 60.0, 0.0, 0.0, 0.0, 0.0],
             theta0: 0.0,
+            pose: TablePose::ORIGIN,
+            partner: None,
             params: ParamsSpec::default(),
             disk_mass: 0.05,
             motor: MotorModel::default(),
@@ -143,20 +162,37 @@ impl Default for SimConfig {
     }
 }
 
+/// The second batter of a shared table.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PartnerBatter {
+    /// Its pose on the table.
+    pub pose: TablePose,
+    /// Its angle at t = 0, rad (in its own frame).
+    #[serde(default)]
+    pub theta0: f64,
+}
+
+/// Most batters on one table.
+pub const MAX_BATTERS: usize = 2;
+
 /// One impact as it really happened in the simulator.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SimImpact {
     /// Rig time, s.
     pub time: f64,
-    /// Batter angle, rad.
+    /// Which batter (0: the config's own, 1: its partner).
+    pub batter: usize,
+    /// Batter angle, rad (in its own frame, as are the angle's rate and
+    /// `along`; the disk's states are in the table's frame).
     pub theta: f64,
     /// Batter velocity, rad/s.
     pub theta_dot: f64,
     /// Contact distance from the pivot, cm.
     pub along: f64,
-    /// Disk before.
+    /// Disk before (table frame).
     pub pre: DiskState,
-    /// Disk after.
+    /// Disk after (table frame).
     pub post: DiskState,
     /// Slip mode.
     pub mode: &'static str,
@@ -173,6 +209,9 @@ pub struct SimSample {
     pub theta: f64,
     /// Batter velocity, rad/s.
     pub theta_dot: f64,
+    /// The partner batter's (angle, velocity), on a shared table.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub partner: Option<[f64; 2]>,
 }
 
 /// What happened, for tests, the demo and plots.
@@ -243,34 +282,43 @@ impl SimLog {
     }
 }
 
-/// The simulated rig. Its log is shared, so a test or the demo can watch
-/// the truth while the bridge runs it.
+/// One batter of the table: its pose, its motor's state and its camera
+/// queue.
+#[derive(Debug, Clone)]
+struct Batter {
+    pose: TablePose,
+    theta: f64,
+    omega: f64,
+    torque: f64,
+    /// Frames captured, not yet delivered to this batter's bridge.
+    in_flight: VecDeque<(f64, Frame)>,
+}
+
+/// The table's physics, camera and log, for one or two batters. Its log
+/// is shared, so a test or the demo can watch the truth while bridges run
+/// it.
 ///
-/// The rig runs inside the bridge's 1 kHz loop, so it never waits for a
+/// The table runs inside the bridges' 1 kHz loops, so it never waits for a
 /// reader of the log (a reader copying a long log under the lock, and
 /// preempted while it holds it, would hold the loop up as long): it writes
-/// its own copy and, after each [`Rig::wait_until`] and [`Rig::command`],
-/// appends what is new to the shared one if the lock is free at once
-/// (`try_lock`), or on a later call if a reader holds it. Nothing is
-/// dropped: what was not shown yet is shown at the next free call, and all
-/// of it when the rig is dropped. Used from one thread, the shared log is
-/// always current after each call.
-pub struct SimRig {
+/// its own copy and, after each advance and command, appends what is new
+/// to the shared one if the lock is free at once (`try_lock`), or on a
+/// later call if a reader holds it. Nothing is dropped: what was not shown
+/// yet is shown at the next free call, and all of it when the table is
+/// dropped. Used from one thread, the shared log is always current after
+/// each call.
+struct World {
     cfg: SimConfig,
     params: Params,
     rng: Rng,
     t: f64,
     disk: Option<DiskState>,
-    theta: f64,
-    omega: f64,
-    torque: f64,
+    batters: Vec<Batter>,
     captures: u64,
-    in_flight: VecDeque<(f64, Frame)>,
     frame_sequence: u64,
     next_record: f64,
-    falling_seen: bool,
     wall_start: Instant,
-    /// The rig's own log, complete.
+    /// The table's own log, complete.
     own: SimLog,
     /// The shared log and how many impacts, apexes and samples it holds.
     log: Arc<Mutex<SimLog>>,
@@ -282,9 +330,8 @@ pub struct SimRig {
 #[error("invalid simulation: {0}")]
 pub struct SimError(pub String);
 
-impl SimRig {
-    /// A rig from its config, checked.
-    pub fn new(cfg: SimConfig) -> Result<Self, SimError> {
+impl World {
+    fn new(cfg: SimConfig) -> Result<Self, SimError> {
         let params = cfg.params.validate().map_err(|e| SimError(e.to_string()))?;
         let m = &cfg.motor;
         let positive = [
@@ -313,13 +360,26 @@ impl SimRig {
             ));
         }
         let disk = DiskState::from_array(cfg.initial);
-        if !disk.is_finite() || relative(&params, cfg.theta0, &disk).gap <= 0.0 {
-            return Err(SimError(
-                "the initial disk state must be finite and clear of the batter".into(),
-            ));
-        }
-        if cfg.theta0.abs() >= m.theta_max {
-            return Err(SimError("theta0 is beyond the hard stops".into()));
+        let mut batters = Vec::with_capacity(MAX_BATTERS);
+        for (pose, theta0) in
+            std::iter::once((cfg.pose, cfg.theta0)).chain(cfg.partner.map(|p| (p.pose, p.theta0)))
+        {
+            let pose = pose.validate().map_err(|e| SimError(e.to_string()))?;
+            if !disk.is_finite() || relative(&params, theta0, &pose.to_batter(&disk)).gap <= 0.0 {
+                return Err(SimError(
+                    "the initial disk state must be finite and clear of every batter".into(),
+                ));
+            }
+            if theta0.abs() >= m.theta_max {
+                return Err(SimError("theta0 is beyond the hard stops".into()));
+            }
+            batters.push(Batter {
+                pose,
+                theta: theta0,
+                omega: 0.0,
+                torque: 0.0,
+                in_flight: VecDeque::new(),
+            });
         }
         let log = SimLog {
             disk: Some(disk),
@@ -330,14 +390,10 @@ impl SimRig {
             params,
             t: 0.0,
             disk: Some(disk),
-            theta: cfg.theta0,
-            omega: 0.0,
-            torque: 0.0,
+            batters,
             captures: 0,
-            in_flight: VecDeque::new(),
             frame_sequence: 0,
             next_record: 0.0,
-            falling_seen: false,
             wall_start: Instant::now(),
             own: log.clone(),
             log: Arc::new(Mutex::new(log)),
@@ -346,18 +402,8 @@ impl SimRig {
         })
     }
 
-    /// The shared log.
-    pub fn log(&self) -> Arc<Mutex<SimLog>> {
-        Arc::clone(&self.log)
-    }
-
-    /// The model parameters of the physics.
-    pub fn params(&self) -> &Params {
-        &self.params
-    }
-
     /// Append what the shared log lacks; with `wait` false, only if its
-    /// lock is free now (see [`SimRig`]).
+    /// lock is free now (see [`World`]).
     fn share(&mut self, wait: bool) {
         let mut shared = if wait {
             self.log
@@ -389,60 +435,112 @@ impl SimRig {
         shared.time = o.time;
     }
 
-    /// Advance the physics by `dt` (<= one step) under the held torque.
-    fn step(&mut self, dt: f64) {
+    /// The first contact within the next `dt` (<= one step) under the held
+    /// torques: (batter, time into the step) or why the disk is lost.
+    fn contact(&self, z0: &DiskState, dt: f64) -> Result<Option<(usize, f64)>, String> {
         let m = &self.cfg.motor;
-        let accel = (self.torque - m.damping * self.omega) / m.inertia;
-        let (th0, w0) = (self.theta, self.omega);
-        let batter_at = |s: f64| (th0 + w0 * s + 0.5 * accel * s * s, w0 + accel * s);
-        let mut impact = None;
-        let mut lost = None;
-        if let Some(z0) = self.disk {
-            let before = relative(&self.params, th0, &z0);
-            let (th1, _) = batter_at(dt);
-            let z1 = flight(&self.params, &z0, dt);
-            let after = relative(&self.params, th1, &z1);
+        let mut first: Option<(usize, f64)> = None;
+        for (i, b) in self.batters.iter().enumerate() {
+            let accel = (b.torque - m.damping * b.omega) / m.inertia;
+            let theta_at = |s: f64| b.theta + b.omega * s + 0.5 * accel * s * s;
+            let gap_at = |s: f64| {
+                relative(
+                    &self.params,
+                    theta_at(s),
+                    &b.pose.to_batter(&flight(&self.params, z0, s)),
+                )
+            };
+            let before = gap_at(0.0);
+            let after = gap_at(dt);
             if before.gap > 0.0 && after.gap <= 0.0 && on_batter(after.along, m.length) {
                 // Bisect for the moment the gap closes.
                 let (mut lo, mut hi) = (0.0, dt);
                 for _ in 0..60 {
                     let mid = 0.5 * (lo + hi);
-                    let (th, _) = batter_at(mid);
-                    if relative(&self.params, th, &flight(&self.params, &z0, mid)).gap > 0.0 {
+                    if gap_at(mid).gap > 0.0 {
                         lo = mid;
                     } else {
                         hi = mid;
                     }
                 }
-                let tc = hi;
-                let (th, w) = batter_at(tc);
-                let pre = flight(&self.params, &z0, tc);
-                match bat(&self.params, &pre, w, 1) {
-                    Ok(out) => impact = Some((tc, th, w, pre, out.post, out.mode)),
-                    Err(e) => lost = Some(format!("contact without an impact: {e}")),
+                if first.is_none_or(|(_, t)| hi < t) {
+                    first = Some((i, hi));
                 }
             } else if before.gap <= 0.0 && on_batter(before.along, m.length) {
-                lost = Some("the disk is through the batter".into());
+                return Err(format!("the disk is through batter {i}"));
             }
         }
-        // Motor over the step, with the impact's kick where it fell.
-        let mut w_end = w0 + accel * dt;
-        let mut th_end = th0 + w0 * dt + 0.5 * accel * dt * dt;
-        if let Some((tc, th, w, pre, post, mode)) = impact {
-            // Angular impulse on the batter: minus the disk's change of
-            // angular momentum about the pivot (kg cm^2/s -> kg m^2/s).
-            let dl = self.cfg.disk_mass
-                * ((pre.x * post.yd - pre.y * post.xd) - (pre.x * pre.yd - pre.y * pre.xd))
-                * 1e-4;
-            let w_after = w - dl / m.inertia;
-            let rest = dt - tc;
-            w_end = w_after + accel * rest;
-            th_end = th + w_after * rest + 0.5 * accel * rest * rest;
-            self.disk = Some(flight(&self.params, &post, rest));
-            self.falling_seen = false;
-            let rel = relative(&self.params, th, &pre);
+        Ok(first)
+    }
+
+    /// Advance the physics by `dt` (<= one step) under the held torques.
+    fn step(&mut self, dt: f64) {
+        let m = self.cfg.motor.clone();
+        let mut lost = None;
+        // (batter, time into the step, its angle and velocity then).
+        let mut impact = None;
+        if let Some(z0) = self.disk {
+            match self.contact(&z0, dt) {
+                Ok(Some((i, tc))) => {
+                    let b = &self.batters[i];
+                    let accel = (b.torque - m.damping * b.omega) / m.inertia;
+                    let (th, w) = (
+                        b.theta + b.omega * tc + 0.5 * accel * tc * tc,
+                        b.omega + accel * tc,
+                    );
+                    let pre = flight(&self.params, &z0, tc);
+                    match bat(&self.params, &b.pose.to_batter(&pre), w, 1) {
+                        Ok(out) => impact = Some((i, tc, th, w, pre, out.post, out.mode)),
+                        Err(e) => lost = Some(format!("contact without an impact: {e}")),
+                    }
+                }
+                Ok(None) => {}
+                Err(why) => lost = Some(why),
+            }
+        }
+        // Motors over the step, with the impact's kick where it fell.
+        let mut hit = false;
+        for (i, b) in self.batters.iter_mut().enumerate() {
+            let accel = (b.torque - m.damping * b.omega) / m.inertia;
+            let (th0, w0) = (b.theta, b.omega);
+            let mut w_end = w0 + accel * dt;
+            let mut th_end = th0 + w0 * dt + 0.5 * accel * dt * dt;
+            if let Some((j, tc, th, w, pre, post_b, _)) = impact {
+                if j == i {
+                    // Angular impulse on the batter: minus the disk's change
+                    // of angular momentum about the pivot, in the batter's
+                    // frame (kg cm^2/s -> kg m^2/s).
+                    let pre_b = b.pose.to_batter(&pre);
+                    let dl = self.cfg.disk_mass
+                        * ((pre_b.x * post_b.yd - pre_b.y * post_b.xd)
+                            - (pre_b.x * pre_b.yd - pre_b.y * pre_b.xd))
+                        * 1e-4;
+                    let w_after = w - dl / m.inertia;
+                    let rest = dt - tc;
+                    w_end = w_after + accel * rest;
+                    th_end = th + w_after * rest + 0.5 * accel * rest * rest;
+                }
+            }
+            if w_end.abs() > m.speed_max {
+                w_end = w_end.signum() * m.speed_max;
+                hit = true;
+            }
+            if th_end.abs() > m.theta_max {
+                th_end = th_end.signum() * m.theta_max;
+                w_end = 0.0;
+                hit = true;
+            }
+            b.theta = th_end;
+            b.omega = w_end;
+        }
+        if let Some((i, tc, th, w, pre, post_b, mode)) = impact {
+            let pose = self.batters[i].pose;
+            let post = pose.to_table(&post_b);
+            self.disk = Some(flight(&self.params, &post, dt - tc));
+            let rel = relative(&self.params, th, &pose.to_batter(&pre));
             let rec = SimImpact {
                 time: self.t + tc,
+                batter: i,
                 theta: th,
                 theta_dot: w,
                 along: rel.along,
@@ -450,7 +548,13 @@ impl SimRig {
                 post,
                 mode: mode_name(mode),
             };
-            tracing::debug!(t = rec.time, theta = th, theta_dot = w, "sim impact");
+            tracing::debug!(
+                t = rec.time,
+                batter = i,
+                theta = th,
+                theta_dot = w,
+                "sim impact"
+            );
             self.own.impacts.push(rec);
         } else if let Some(z0) = self.disk {
             let z1 = flight(&self.params, &z0, dt);
@@ -463,18 +567,6 @@ impl SimRig {
             }
             self.disk = Some(z1);
         }
-        let mut hit = false;
-        if w_end.abs() > m.speed_max {
-            w_end = w_end.signum() * m.speed_max;
-            hit = true;
-        }
-        if th_end.abs() > m.theta_max {
-            th_end = th_end.signum() * m.theta_max;
-            w_end = 0.0;
-            hit = true;
-        }
-        self.theta = th_end;
-        self.omega = w_end;
         self.t += dt;
         if let Some(z) = self.disk {
             let [x0, x1, y0, y1] = self.cfg.table;
@@ -482,23 +574,24 @@ impl SimRig {
                 lost = Some(format!("left the table at ({:.1}, {:.1}) cm", z.x, z.y));
             }
         }
-        let (t, speed, theta) = (self.t, self.omega.abs(), self.theta.abs());
+        let t = self.t;
+        let (speed, theta) = self.batters.iter().fold((0.0f64, 0.0f64), |(s, a), b| {
+            (s.max(b.omega.abs()), a.max(b.theta.abs()))
+        });
         let disk = if lost.is_some() { None } else { self.disk };
         self.disk = disk;
-        {
-            let l = &mut self.own;
-            l.max_speed = l.max_speed.max(speed);
-            l.max_theta = l.max_theta.max(theta);
-            l.limit_hits += u64::from(hit);
-            if let Some(why) = lost {
-                if l.lost_at.is_none() {
-                    l.lost_at = Some(t);
-                    l.lost_why = Some(why);
-                }
+        let l = &mut self.own;
+        l.max_speed = l.max_speed.max(speed);
+        l.max_theta = l.max_theta.max(theta);
+        l.limit_hits += u64::from(hit);
+        if let Some(why) = lost {
+            if l.lost_at.is_none() {
+                l.lost_at = Some(t);
+                l.lost_why = Some(why);
             }
-            l.disk = disk;
-            l.time = t;
         }
+        l.disk = disk;
+        l.time = t;
     }
 
     fn capture(&mut self) {
@@ -529,15 +622,15 @@ impl SimRig {
             // The pose at exposure; the step is small, so back-date the
             // disk by the fraction of a step since the capture time.
             let zc = flight(&self.params, &z, t - self.t);
-            self.in_flight.push_back((
-                t + cam.latency,
-                Frame {
-                    stamp: t,
-                    x: zc.x + nx,
-                    y: zc.y + ny,
-                    phi: zc.phi + np,
-                },
-            ));
+            let frame = Frame {
+                stamp: t,
+                x: zc.x + nx,
+                y: zc.y + ny,
+                phi: zc.phi + np,
+            };
+            for b in &mut self.batters {
+                b.in_flight.push_back((t + cam.latency, frame));
+            }
         }
     }
 
@@ -546,26 +639,19 @@ impl SimRig {
             return;
         }
         self.next_record += self.cfg.record_every;
+        let (b0, partner) = (&self.batters[0], self.batters.get(1));
         let s = SimSample {
             time: self.t,
             disk: self.disk,
-            theta: self.theta,
-            theta_dot: self.omega,
+            theta: b0.theta,
+            theta_dot: b0.omega,
+            partner: partner.map(|b| [b.theta, b.omega]),
         };
         self.own.samples.push(s);
     }
-}
 
-fn mode_name(m: ContactMode) -> &'static str {
-    m.as_str()
-}
-
-impl Rig for SimRig {
-    fn now(&self) -> f64 {
-        self.t
-    }
-
-    fn wait_until(&mut self, t: f64) {
+    /// Run the physics to `t` (no sleeping).
+    fn advance_to(&mut self, t: f64) {
         while self.t + 1e-12 < t {
             let dt = (t - self.t).min(self.cfg.step);
             self.step(dt);
@@ -573,51 +659,212 @@ impl Rig for SimRig {
             self.record();
         }
         self.share(false);
-        if self.cfg.speed > 0.0 {
-            let wall = Duration::from_secs_f64((t / self.cfg.speed).max(0.0));
-            let elapsed = self.wall_start.elapsed();
-            if wall > elapsed {
-                std::thread::sleep(wall - elapsed);
-            }
+    }
+
+    /// How long to sleep so that rig time `t` falls at its wall time.
+    fn pace(&self, t: f64) -> Option<Duration> {
+        if self.cfg.speed <= 0.0 {
+            return None;
+        }
+        let wall = Duration::from_secs_f64((t / self.cfg.speed).max(0.0));
+        wall.checked_sub(self.wall_start.elapsed())
+            .filter(|d| !d.is_zero())
+    }
+
+    fn joint(&mut self, i: usize) -> Joint {
+        let m = &self.cfg.motor;
+        let count = std::f64::consts::TAU / f64::from(m.encoder_counts);
+        let b = &self.batters[i];
+        let (theta, omega) = (b.theta, b.omega);
+        Joint {
+            theta: (theta / count).round() * count,
+            theta_dot: omega + gaussian(&mut self.rng) * m.velocity_noise,
         }
     }
 
-    fn joint(&mut self) -> Result<Joint, RigFault> {
-        let m = &self.cfg.motor;
-        let count = std::f64::consts::TAU / f64::from(m.encoder_counts);
-        Ok(Joint {
-            theta: (self.theta / count).round() * count,
-            theta_dot: self.omega + gaussian(&mut self.rng) * m.velocity_noise,
-        })
-    }
-
-    fn next_frame(&mut self) -> Option<Frame> {
-        match self.in_flight.front() {
-            Some((arrives, _)) if *arrives <= self.t + 1e-12 => {
-                self.in_flight.pop_front().map(|(_, f)| f)
-            }
+    fn next_frame(&mut self, i: usize) -> Option<Frame> {
+        let q = &mut self.batters[i].in_flight;
+        match q.front() {
+            Some((arrives, _)) if *arrives <= self.t + 1e-12 => q.pop_front().map(|(_, f)| f),
             _ => None,
         }
     }
 
-    fn command(&mut self, torque: f64) {
+    fn command(&mut self, i: usize, torque: f64) {
         let m = &self.cfg.motor;
         let asked = if torque.is_finite() { torque } else { 0.0 };
-        self.torque = asked.clamp(-m.torque_max, m.torque_max);
-        let (a, c) = (asked.abs(), self.torque.abs());
-        {
-            let l = &mut self.own;
-            l.max_torque_asked = l.max_torque_asked.max(a);
-            l.max_torque = l.max_torque.max(c);
-        }
+        let held = asked.clamp(-m.torque_max, m.torque_max);
+        self.batters[i].torque = held;
+        let l = &mut self.own;
+        l.max_torque_asked = l.max_torque_asked.max(asked.abs());
+        l.max_torque = l.max_torque.max(held.abs());
         self.share(false);
     }
 }
 
-impl Drop for SimRig {
+impl Drop for World {
     fn drop(&mut self) {
         self.share(true);
     }
+}
+
+/// The simulated rig: a table with one batter (the config's, at its pose),
+/// driven by one bridge. Seeded and, with `speed` 0, as fast as the bridge
+/// calls: the same seed and commands give the same run, bit for bit.
+pub struct SimRig {
+    world: World,
+}
+
+impl SimRig {
+    /// A rig from its config, checked; a partner batter is refused (use
+    /// [`SimTable`]).
+    pub fn new(cfg: SimConfig) -> Result<Self, SimError> {
+        if cfg.partner.is_some() {
+            return Err(SimError(
+                "a rig with a partner batter is a SimTable: one bridge per batter".into(),
+            ));
+        }
+        Ok(Self {
+            world: World::new(cfg)?,
+        })
+    }
+
+    /// The shared log.
+    pub fn log(&self) -> Arc<Mutex<SimLog>> {
+        Arc::clone(&self.world.log)
+    }
+
+    /// The model parameters of the physics.
+    pub fn params(&self) -> &Params {
+        &self.world.params
+    }
+}
+
+impl Rig for SimRig {
+    fn now(&self) -> f64 {
+        self.world.t
+    }
+
+    fn wait_until(&mut self, t: f64) {
+        self.world.advance_to(t);
+        if let Some(d) = self.world.pace(t) {
+            std::thread::sleep(d);
+        }
+    }
+
+    fn joint(&mut self) -> Result<Joint, RigFault> {
+        Ok(self.world.joint(0))
+    }
+
+    fn next_frame(&mut self) -> Option<Frame> {
+        self.world.next_frame(0)
+    }
+
+    fn command(&mut self, torque: f64) {
+        self.world.command(0, torque);
+    }
+}
+
+/// A table shared by two batters, each driven by its own bridge on its own
+/// thread through [`SimTable::rig`]. It runs on the wall clock (`speed`
+/// must be > 0): the physics advances to the latest time any bridge asks
+/// for, under each batter's last command (a motor amplifier holds its
+/// torque until the next), and every frame goes to both bridges.
+#[derive(Clone)]
+pub struct SimTable {
+    world: Arc<Mutex<World>>,
+    log: Arc<Mutex<SimLog>>,
+    params: Params,
+    batters: usize,
+}
+
+impl SimTable {
+    /// A table from its config (a partner batter makes two), checked.
+    pub fn new(cfg: SimConfig) -> Result<Self, SimError> {
+        if cfg.speed <= 0.0 {
+            return Err(SimError(
+                "a shared table runs in real time (speed > 0): its bridges pace it".into(),
+            ));
+        }
+        let world = World::new(cfg)?;
+        Ok(Self {
+            log: Arc::clone(&world.log),
+            params: world.params,
+            batters: world.batters.len(),
+            world: Arc::new(Mutex::new(world)),
+        })
+    }
+
+    /// The rig of batter `i` (0: the config's own, 1: its partner), for
+    /// one bridge; `None` when the table has no such batter. A rig dropped
+    /// and taken again (a bridge restarted) finds the table as it is now.
+    pub fn rig(&self, i: usize) -> Option<TableRig> {
+        (i < self.batters).then(|| TableRig {
+            world: Arc::clone(&self.world),
+            batter: i,
+        })
+    }
+
+    /// The shared log.
+    pub fn log(&self) -> Arc<Mutex<SimLog>> {
+        Arc::clone(&self.log)
+    }
+
+    /// The model parameters of the physics.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+}
+
+/// One batter's view of a [`SimTable`].
+pub struct TableRig {
+    world: Arc<Mutex<World>>,
+    batter: usize,
+}
+
+impl TableRig {
+    fn with<T>(&self, f: impl FnOnce(&mut World) -> T) -> T {
+        let mut w = self
+            .world
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        f(&mut w)
+    }
+}
+
+impl Rig for TableRig {
+    fn now(&self) -> f64 {
+        self.with(|w| w.t)
+    }
+
+    fn wait_until(&mut self, t: f64) {
+        let sleep = self.with(|w| {
+            w.advance_to(t);
+            w.pace(t)
+        });
+        if let Some(d) = sleep {
+            std::thread::sleep(d);
+        }
+    }
+
+    fn joint(&mut self) -> Result<Joint, RigFault> {
+        let i = self.batter;
+        Ok(self.with(|w| w.joint(i)))
+    }
+
+    fn next_frame(&mut self) -> Option<Frame> {
+        let i = self.batter;
+        self.with(|w| w.next_frame(i))
+    }
+
+    fn command(&mut self, torque: f64) {
+        let i = self.batter;
+        self.with(|w| w.command(i, torque));
+    }
+}
+
+fn mode_name(m: ContactMode) -> &'static str {
+    m.as_str()
 }
 
 #[cfg(test)]

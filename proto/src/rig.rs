@@ -2,12 +2,44 @@
 //! accept from the wire. Each `decode_*` refuses oversized payloads unread,
 //! then checks every number it hands on.
 
+use flatland_core::table::TablePose as CorePose;
 use flatland_core::{DiskState as CoreState, Weights};
 
 use crate::{
-    CameraFrame, Estimate, JointReading, RigGoal, RigMode, RigPlan, WireError, decode,
+    CameraFrame, Estimate, JointReading, RigGoal, RigMode, RigPlan, TablePose, WireError, decode,
     plan_error::Code, state_in, weights_in,
 };
+
+/// A pose from the wire: unset is the origin facing +x, facing 0 reads as
+/// +1; a pivot that is not finite or a facing other than +-1 is refused.
+pub fn pose_from_wire(p: Option<&TablePose>) -> Result<CorePose, WireError> {
+    let Some(p) = p else {
+        return Ok(CorePose::ORIGIN);
+    };
+    let facing = if p.facing == 0 { 1 } else { p.facing };
+    CorePose::new(p.x, p.y, f64::from(facing))
+        .map_err(|e| WireError::new(Code::BadRequest, e.to_string()))
+}
+
+/// A pose for the wire.
+pub fn pose_to_wire(p: &CorePose) -> TablePose {
+    TablePose {
+        x: p.x,
+        y: p.y,
+        facing: if p.facing < 0.0 { -1 } else { 1 },
+    }
+}
+
+/// What a RALLY goal adds: the partner and where to pass.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RallyGoal {
+    /// The partner rig's name.
+    pub partner: String,
+    /// Its batter on the table.
+    pub partner_pose: CorePose,
+    /// The pass's apex, table frame, cm: the partner's reception point.
+    pub pass_to: (f64, f64),
+}
 
 /// A goal that passed validation.
 #[derive(Debug, Clone, PartialEq)]
@@ -20,6 +52,8 @@ pub struct ValidGoal {
     pub goal: CoreState,
     /// Explicit weights, or `None` for the mode's default.
     pub weights: Option<Weights>,
+    /// RALLY: the partner and the pass.
+    pub rally: Option<RallyGoal>,
     /// The message as received, to echo in estimates.
     pub wire: RigGoal,
 }
@@ -35,14 +69,46 @@ pub fn validate_goal(g: &RigGoal) -> Result<ValidGoal, WireError> {
             .map(crate::state_from_wire)
             .filter(CoreState::is_finite)
             .unwrap_or_default(),
-        RigMode::Juggle | RigMode::Reach => state_in(g.goal.as_ref(), Code::InvalidGoal, "goal")?,
+        RigMode::Juggle | RigMode::Reach | RigMode::Rally => {
+            state_in(g.goal.as_ref(), Code::InvalidGoal, "goal")?
+        }
     };
     let weights = weights_in(&g.weights)?;
+    let rally = if mode == RigMode::Rally {
+        if g.partner.is_empty()
+            || g.partner.len() > 64
+            || g.partner.contains(['/', '*', '$', '?', '#'])
+        {
+            return Err(WireError::new(
+                Code::InvalidGoal,
+                format!(
+                    "rally partner {:?} must be a rig name (one plain key chunk)",
+                    g.partner
+                ),
+            ));
+        }
+        let pass_to = g
+            .pass_to
+            .as_ref()
+            .map(|p| (p.x, p.y))
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .ok_or_else(|| {
+                WireError::new(Code::InvalidGoal, "rally needs a finite pass_to place")
+            })?;
+        Some(RallyGoal {
+            partner: g.partner.clone(),
+            partner_pose: pose_from_wire(g.partner_pose.as_ref())?,
+            pass_to,
+        })
+    } else {
+        None
+    };
     Ok(ValidGoal {
         sequence: g.sequence,
         mode,
         goal,
         weights,
+        rally,
         wire: g.clone(),
     })
 }
@@ -69,6 +135,8 @@ pub struct ValidEstimate {
     pub bridge_epoch: u64,
     /// The rig's goal (mode UNSPECIFIED when the estimate carries none).
     pub goal: ValidGoal,
+    /// The rig's batter on the table; `state` is in its frame.
+    pub pose: CorePose,
 }
 
 /// Decode and check an Estimate.
@@ -93,6 +161,7 @@ pub fn decode_estimate(bytes: &[u8]) -> Result<ValidEstimate, WireError> {
         bats: e.bats,
         bridge_epoch: e.bridge_epoch,
         goal,
+        pose: pose_from_wire(e.pose.as_ref())?,
     })
 }
 
@@ -126,6 +195,8 @@ pub struct ValidRigPlan {
     pub planner_id: String,
     /// The bridge run whose estimate it answers.
     pub bridge_epoch: u64,
+    /// RALLY: a pass (else a receive).
+    pub pass: bool,
 }
 
 /// Most bats one rig plan may carry.
@@ -186,6 +257,7 @@ pub fn decode_rig_plan(bytes: &[u8]) -> Result<ValidRigPlan, WireError> {
         reach_bats_left: r.reach_bats_left,
         planner_id: p.planner_id.clone(),
         bridge_epoch: r.bridge_epoch,
+        pass: r.pass,
     })
 }
 

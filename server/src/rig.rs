@@ -32,6 +32,22 @@
 //!   re-sends the committed plan, answering the new estimate, instead of
 //!   replanning. It replans once the estimate shows the bat, or
 //!   `miss_window` after the bat's time if it never came.
+//! - RALLY (two batters on one table; the paper names the goal, not the
+//!   method): the rig owns the disk while the apex of the disk's current
+//!   flight is nearer its pivot than the partner's
+//!   (`flatland_core::table::owner`, from the estimate alone, so the two
+//!   rigs and their bridges agree without talking). Owning it, the loop
+//!   receives: one-bats to the rig's reception point (goal.x, goal.y, its
+//!   own frame) until the disk's current flight peaks there (within
+//!   `rally_settle_cm` and `rally_settle_speed`); then, if the partner is
+//!   ready (its estimates arrive, less than `partner_timeout` old, with a
+//!   RALLY goal), it passes: a one-bat whose next apex is the goal's
+//!   pass_to, mapped into the rig's frame, with the horizontal speed there
+//!   free (`Weights::PASS`). A pass straight from a fast arrival needs
+//!   batter angles past the limits (measured in `plan::rally`), hence the
+//!   two touches. Without a ready partner the rig keeps juggling at its
+//!   reception point, and passes once the partner is back. Not owning the
+//!   disk, the loop plans nothing (its bridge parks the batter).
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -39,7 +55,8 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use flatland_core::plan::{Method, Plan as CorePlan, PlanRequest, WarmStart, plan_until};
-use flatland_core::{DiskState, Limits, Params, Weights};
+use flatland_core::table::owner;
+use flatland_core::{DiskState, Limits, Params, Weights, flight};
 use flatland_proto::rig::{ValidEstimate, decode_estimate};
 use flatland_proto::{self as proto, PlanContext, RigMode, RigPlan};
 use prost::Message;
@@ -67,6 +84,14 @@ pub struct RigLoopConfig {
     pub commit_margin: f64,
     /// A committed bat not seen this long after its time counts as missed, s.
     pub miss_window: f64,
+    /// RALLY: pass once the disk's flight peaks this near the reception
+    /// point, cm...
+    pub rally_settle_cm: f64,
+    /// ...and this slow there, cm/s.
+    pub rally_settle_speed: f64,
+    /// RALLY: the partner is ready while its last estimate is younger than
+    /// this, s.
+    pub partner_timeout: f64,
 }
 
 impl Default for RigLoopConfig {
@@ -80,6 +105,9 @@ impl Default for RigLoopConfig {
             reach_settle: 0.3,
             commit_margin: 0.03,
             miss_window: 0.1,
+            rally_settle_cm: 2.0,
+            rally_settle_speed: 5.0,
+            partner_timeout: 0.25,
         }
     }
 }
@@ -141,6 +169,10 @@ pub struct RigPlanner {
     /// The bridge run the state belongs to.
     epoch: Option<u64>,
     sequence: u64,
+    /// RALLY: the partner is ready to receive (set by the loop).
+    partner_ready: bool,
+    /// RALLY: the bat count of the flight a pass was decided on.
+    passing: Option<u64>,
 }
 
 fn bits(z: &DiskState) -> [u64; 6] {
@@ -164,7 +196,15 @@ impl RigPlanner {
             last_bat: None,
             epoch: None,
             sequence: 0,
+            partner_ready: false,
+            passing: None,
         }
+    }
+
+    /// RALLY: whether the partner is ready to receive (its estimates
+    /// arrive, with a RALLY goal).
+    pub fn set_partner_ready(&mut self, ready: bool) {
+        self.partner_ready = ready;
     }
 
     fn reset(&mut self) {
@@ -172,12 +212,13 @@ impl RigPlanner {
         self.warm = None;
         self.reach = None;
         self.reach_done = false;
+        self.passing = None;
     }
 
     /// Plan for one estimate.
     pub fn step(&mut self, est: &ValidEstimate) -> Step {
         let g = &est.goal;
-        if !matches!(g.mode, RigMode::Juggle | RigMode::Reach) {
+        if !matches!(g.mode, RigMode::Juggle | RigMode::Reach | RigMode::Rally) {
             self.reset();
             self.goal_key = None;
             return Step::Idle;
@@ -209,6 +250,9 @@ impl RigPlanner {
             }
         }
         let mode = g.mode;
+        if mode == RigMode::Rally {
+            return self.rally(est);
+        }
         let weights_for = |default: Weights| g.weights.unwrap_or(default);
         if mode == RigMode::Reach && !self.reach_done {
             if self.reach.is_none() {
@@ -243,6 +287,52 @@ impl RigPlanner {
             ..DiskState::default()
         };
         match self.one_bat(est, apex, weights_for(Weights::ONE_BAT), 0) {
+            Ok((step, _)) => step,
+            Err(e) => Step::Failed(e),
+        }
+    }
+
+    /// RALLY (see the module's docs): nothing while the partner owns the
+    /// disk; else a receive or a pass.
+    fn rally(&mut self, est: &ValidEstimate) -> Step {
+        let g = &est.goal;
+        let Some(r) = &g.rally else {
+            return Step::Failed("rally goal without a partner".into());
+        };
+        let on_table = est.pose.to_table(&est.state);
+        if owner(&self.params, &on_table, &est.pose, &r.partner_pose) != 0 {
+            self.committed = None;
+            self.warm = None;
+            self.passing = None;
+            return Step::Idle;
+        }
+        // The apex of the flight the disk is on (the coming one when it
+        // rises, the one it passed when it falls).
+        let z = &est.state;
+        let apex = flight(&self.params, z, z.yd / -self.params.gravity());
+        let settled = (apex.x - g.goal.x).hypot(apex.y - g.goal.y) <= self.cfg.rally_settle_cm
+            && apex.xd.abs() <= self.cfg.rally_settle_speed;
+        if self.passing.is_some_and(|b| b != est.bats) {
+            self.passing = None;
+        }
+        if settled && self.partner_ready && self.passing.is_none() {
+            self.passing = Some(est.bats);
+        }
+        if !self.partner_ready {
+            self.passing = None;
+        }
+        let (x, y, weights) = if self.passing.is_some() {
+            let (x, y) = est.pose.point_to_batter(r.pass_to);
+            (x, y, Weights::PASS)
+        } else {
+            (g.goal.x, g.goal.y, g.weights.unwrap_or(Weights::ONE_BAT))
+        };
+        let apex_goal = DiskState {
+            x,
+            y,
+            ..DiskState::default()
+        };
+        match self.one_bat(est, apex_goal, weights, 0) {
             Ok((step, _)) => step,
             Err(e) => Step::Failed(e),
         }
@@ -410,6 +500,8 @@ impl RigPlanner {
         self.sequence += 1;
         let mode = if est.goal.mode == RigMode::Reach && !self.reach_done && reach_left > 0 {
             RigMode::Reach
+        } else if est.goal.mode == RigMode::Rally {
+            RigMode::Rally
         } else {
             RigMode::Juggle
         };
@@ -425,6 +517,7 @@ impl RigPlanner {
                 0
             },
             bridge_epoch: est.bridge_epoch,
+            pass: mode == RigMode::Rally && self.passing.is_some(),
         }
     }
 }
@@ -451,6 +544,10 @@ struct Slot {
     ready: Condvar,
 }
 
+/// When each rig's last estimate arrived, and the mode of its goal: what
+/// a RALLY loop knows of its partner.
+type Seen = Arc<Mutex<HashMap<String, (Instant, RigMode)>>>;
+
 /// The running per-rig loops.
 pub(crate) struct RigLoops {
     subscriber: zenoh::pubsub::Subscriber<()>,
@@ -469,6 +566,7 @@ impl RigLoops {
         let stop = Arc::new(AtomicBool::new(false));
         let threads = Arc::new(Mutex::new(Vec::new()));
         let slots: Arc<Mutex<HashMap<String, Arc<Slot>>>> = Arc::default();
+        let seen: Seen = Arc::default();
         let (s2, stop2, t2, p2, id2) = (
             session.clone(),
             Arc::clone(&stop),
@@ -493,20 +591,25 @@ impl RigLoops {
                         return;
                     }
                 };
+                if let Ok(mut m) = seen.lock() {
+                    m.insert(rig.to_string(), (Instant::now(), est.goal.mode));
+                }
                 let Ok(mut map) = slots.lock() else { return };
                 let slot = map.entry(rig.to_string()).or_insert_with(|| {
                     let slot = Arc::new(Slot::default());
-                    let (s, st, sl, cfg) = (
+                    let (s, st, sl, cfg, sn) = (
                         s2.clone(),
                         Arc::clone(&stop2),
                         Arc::clone(&slot),
                         cfg.clone(),
+                        Arc::clone(&seen),
                     );
                     let (rig, prefix, id) = (rig.to_string(), p2.clone(), id2.clone());
                     match std::thread::Builder::new()
                         .name(format!("flatland-rig-{rig}"))
-                        .spawn(move || rig_thread(&s, &prefix, &rig, &id, cfg, &sl, &st))
-                    {
+                        .spawn(move || {
+                            rig_thread(&s, &prefix, &rig, &id, cfg, (&sl, &sn), &st);
+                        }) {
                         Ok(h) => {
                             if let Ok(mut t) = t2.lock() {
                                 t.push(h);
@@ -554,10 +657,11 @@ fn rig_thread(
     rig: &str,
     planner_id: &str,
     cfg: RigLoopConfig,
-    slot: &Slot,
+    (slot, seen): (&Slot, &Seen),
     stop: &AtomicBool,
 ) {
     let key = format!("{prefix}/rig/{rig}/plan");
+    let partner_timeout = Duration::from_secs_f64(cfg.partner_timeout.max(0.0));
     let publisher = match session
         .declare_publisher(key.clone())
         .congestion_control(CongestionControl::Drop)
@@ -587,6 +691,14 @@ fn rig_thread(
             l.take()
         };
         let Some(est) = est else { continue };
+        if let Some(r) = &est.goal.rally {
+            let ready = seen.lock().is_ok_and(|m| {
+                m.get(&r.partner).is_some_and(|(at, mode)| {
+                    at.elapsed() < partner_timeout && *mode == RigMode::Rally
+                })
+            });
+            planner.set_partner_ready(ready);
+        }
         match planner.step(&est) {
             Step::Planned(p) | Step::Committed(p) => {
                 if let Err(e) = publisher.put(p.encode_to_vec()).wait() {
@@ -623,7 +735,7 @@ mod tests {
             goal: Some(proto::state_to_wire(&DiskState::from_array([
                 35.0, 35.0, 0.0, 0.0, 0.0, 0.0,
             ]))),
-            weights: vec![],
+            ..RigGoal::default()
         };
         ValidEstimate {
             sequence,
@@ -633,6 +745,7 @@ mod tests {
             bats,
             bridge_epoch: 9,
             goal: validate_goal(&goal).unwrap(),
+            pose: flatland_core::table::TablePose::ORIGIN,
         }
     }
 

@@ -25,6 +25,7 @@ pub fn goal(mode: RigMode, z: [f64; 6]) -> RigGoal {
             phid: z[5],
         }),
         weights: vec![],
+        ..RigGoal::default()
     }
 }
 

@@ -399,6 +399,7 @@ fn rig_plan(
         mode: RigMode::Juggle as i32,
         reach_bats_left: 0,
         bridge_epoch: epoch,
+        pass: false,
         plan: Some(pb::Plan {
             feasible: true,
             state_stamp: stamp,
