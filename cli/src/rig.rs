@@ -39,8 +39,23 @@ pub struct BridgeArgs {
     /// Seed of the simulated rig.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// The batter's pose on the table, "X,Y,FACING" (cm, cm, +1 or -1):
+    /// camera frames are in the table's frame (overrides the file's
+    /// [bridge] pose; the simulated rig's batter is put there too).
+    #[arg(long, allow_hyphen_values = true)]
+    pub pose: Option<String>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+}
+
+/// A pose from "X,Y,FACING".
+fn pose_arg(s: &str, flag: &str) -> Result<flatland_core::table::TablePose, Failure> {
+    let v = crate::args::numbers(s, flag).map_err(Failure::input)?;
+    let [x, y, f] = v[..] else {
+        return Err(Failure::Input(format!("{flag} takes X,Y,FACING")));
+    };
+    flatland_core::table::TablePose::new(x, y, f)
+        .map_err(|e| Failure::Input(format!("{flag}: {e}")))
 }
 
 /// The bridge's config file.
@@ -74,6 +89,10 @@ pub fn run_bridge(a: &BridgeArgs) -> Result<(), Failure> {
     }
     if let Some(seed) = a.seed {
         file.sim.seed = seed;
+    }
+    if let Some(p) = &a.pose {
+        file.bridge.pose = pose_arg(p, "--pose")?;
+        file.sim.pose = file.bridge.pose;
     }
     file.bridge.validate().map_err(Failure::Input)?;
     let zc = a
@@ -136,12 +155,23 @@ pub struct GoalArgs {
     /// The rig.
     #[arg(long, default_value = "sim")]
     pub rig: String,
-    /// juggle, reach or stop.
+    /// juggle, reach, rally or stop.
     #[arg(value_name = "MODE")]
     pub rig_mode: String,
-    /// juggle: apex x,y; reach: x,y,phi,xd,yd,phid.
+    /// juggle: apex x,y; reach: x,y,phi,xd,yd,phid; rally: the rig's
+    /// reception point x,y in its own frame.
     #[arg(long, allow_hyphen_values = true)]
     pub goal: Option<String>,
+    /// rally: the partner rig's name.
+    #[arg(long)]
+    pub partner: Option<String>,
+    /// rally: the partner's pose on the table, "X,Y,FACING".
+    #[arg(long, allow_hyphen_values = true)]
+    pub partner_pose: Option<String>,
+    /// rally: where passes should peak, "X,Y" on the table (the partner's
+    /// reception point).
+    #[arg(long, allow_hyphen_values = true)]
+    pub pass_to: Option<String>,
     /// Six weights (default: the mode's).
     #[arg(long)]
     pub weights: Option<String>,
@@ -166,10 +196,11 @@ pub fn goal_message(
     let (mode, need) = match mode {
         "juggle" => (RigMode::Juggle, 2),
         "reach" => (RigMode::Reach, 6),
+        "rally" => (RigMode::Rally, 2),
         "stop" => (RigMode::Stop, 0),
         m => {
             return Err(Failure::Input(format!(
-                "--mode must be juggle, reach or stop, got {m:?}"
+                "--mode must be juggle, reach, rally or stop, got {m:?}"
             )));
         }
     };
@@ -195,6 +226,35 @@ pub fn goal_message(
         weights,
         ..RigGoal::default()
     };
+    if mode == RigMode::Rally {
+        // The rally's own fields come from rally_fields; checked there.
+        return Ok(m);
+    }
+    flatland_proto::rig::validate_goal(&m).map_err(|e| Failure::Input(e.message))?;
+    Ok(m)
+}
+
+/// A rally goal's partner, its pose and the pass's place, from the flags.
+fn rally_fields(a: &GoalArgs, mut m: RigGoal) -> Result<RigGoal, Failure> {
+    if m.mode == RigMode::Rally as i32 {
+        let need = |v: &Option<String>, flag: &str| {
+            v.clone()
+                .ok_or_else(|| Failure::Input(format!("rally needs {flag}")))
+        };
+        m.partner = need(&a.partner, "--partner")?;
+        let pose = pose_arg(&need(&a.partner_pose, "--partner-pose")?, "--partner-pose")?;
+        m.partner_pose = Some(flatland_proto::rig::pose_to_wire(&pose));
+        let to = crate::args::numbers(&need(&a.pass_to, "--pass-to")?, "--pass-to")
+            .map_err(Failure::input)?;
+        let [x, y] = to[..] else {
+            return Err(Failure::Input("--pass-to takes X,Y".into()));
+        };
+        m.pass_to = Some(pb::TablePlace { x, y });
+    } else if a.partner.is_some() || a.partner_pose.is_some() || a.pass_to.is_some() {
+        return Err(Failure::Input(
+            "--partner, --partner-pose and --pass-to are for rally".into(),
+        ));
+    }
     flatland_proto::rig::validate_goal(&m).map_err(|e| Failure::Input(e.message))?;
     Ok(m)
 }
@@ -204,7 +264,10 @@ pub fn run_goal(a: &GoalArgs) -> Result<(), Failure> {
     let seq = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(1, |d| d.as_millis() as u64);
-    let msg = goal_message(&a.rig_mode, a.goal.as_deref(), a.weights.as_deref(), seq)?;
+    let msg = rally_fields(
+        a,
+        goal_message(&a.rig_mode, a.goal.as_deref(), a.weights.as_deref(), seq)?,
+    )?;
     let zc = a
         .zenoh
         .to_config(Role::Connect)

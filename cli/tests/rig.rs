@@ -19,6 +19,36 @@ fn bad_goals_and_bridge_flags_are_input_errors() {
         &["bridge"][..],
         &["bridge", "--sim", "--rig", "a/b"][..],
         &["bridge", "--sim", "--state", "1,1,0,0,0,0"][..],
+        &["bridge", "--sim", "--pose", "150,0"][..],
+        &["bridge", "--sim", "--pose", "150,0,0.5"][..],
+        &["goal", "rally", "--goal", "55,35"][..],
+        &[
+            "goal",
+            "rally",
+            "--goal",
+            "55,35",
+            "--partner",
+            "right",
+            "--partner-pose",
+            "150,0,2",
+            "--pass-to",
+            "95,35",
+        ][..],
+        &[
+            "goal",
+            "rally",
+            "--goal",
+            "55,35",
+            "--partner",
+            "a/b",
+            "--partner-pose",
+            "150,0,-1",
+            "--pass-to",
+            "95,35",
+        ][..],
+        &["goal", "juggle", "--goal", "35,35", "--partner", "right"][..],
+        &["demo", "--rally", "--reception", "55"][..],
+        &["demo", "--rally", "--passes", "0"][..],
     ] {
         let out = flatland(args, None);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
@@ -233,4 +263,47 @@ fn hop_crosses_the_easy_course_and_refuses_bad_input() {
     assert_eq!(feet.last().unwrap()["stone"], 4);
     assert!(text.contains("stopped on the last stone"));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `flatland demo --rally`: a line per pass, and with --json a last line
+/// with the passes, drops, apex errors and wrong-batter hits.
+#[test]
+fn demo_rally_passes_and_reports_as_json() {
+    let out = flatland(
+        &[
+            "demo",
+            "--rally",
+            "--passes",
+            "2",
+            "--seconds",
+            "40",
+            "--json",
+        ],
+        None,
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(
+        lines[0].starts_with("rally: left at (0, 0) facing +1, right at (150, 0) facing -1"),
+        "{text}"
+    );
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.starts_with("pass  1") && l.contains("left -> right")),
+        "{text}"
+    );
+    let v: serde_json::Value = serde_json::from_str(lines.last().unwrap()).unwrap();
+    assert_eq!(v["passes"], 2, "{v}");
+    assert_eq!(v["drops"], 0, "{v}");
+    assert_eq!(v["wrong_batter_hits"], 0, "{v}");
+    let errs = v["apex_errors_cm"].as_array().unwrap();
+    assert_eq!(errs.len(), 2);
+    assert!(errs.iter().all(|e| e.as_f64().unwrap() < 3.0), "{v}");
 }

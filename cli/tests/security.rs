@@ -750,3 +750,49 @@ async fn a_rig_juggles_through_the_secure_router() {
     assert!(report.plans_applied > 10, "{report:?}");
     site.close(vec![rig1, operator]).await;
 }
+
+/// Two rigs rally through layout 2's router as shipped: rig1 and rig2 on
+/// sessions of their own, each allowed to publish only its own estimates
+/// and status (the posing test above), the planner's per-rig loops seeing
+/// both. rig1's goal comes from the operator; rig2 has no operator in this
+/// layout, so its goal is put on the rig PC, from its own session.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn two_rigs_rally_through_the_secure_router() {
+    use flatland_bridge::{RallyScenario, rally};
+
+    let site = Site::start("rally").await;
+    let (rig1, rig2, operator) = (
+        site.node("rig1").await,
+        site.node("rig2").await,
+        site.node("operator").await,
+    );
+    let sc = RallyScenario {
+        passes: 4,
+        seed: 12,
+        rigs: ["rig1".into(), "rig2".into()],
+        max_time: 40.0,
+        ..RallyScenario::default()
+    };
+    let r = tokio::time::timeout(
+        Duration::from_secs(60),
+        rally(
+            [rig1.clone(), rig2.clone()],
+            [operator.clone(), rig2.clone()],
+            &sc,
+            |_| {},
+        ),
+    )
+    .await
+    .expect("the rally hung")
+    .unwrap();
+    eprintln!(
+        "through the secure router: {} passes, drops {}, apex errors {:?} cm",
+        r.passes.len(),
+        r.drops,
+        r.apex_errors_cm
+    );
+    assert_eq!(r.drops, 0, "{:?}", r.lost);
+    assert_eq!(r.passes.len(), 4);
+    assert!(r.apex_errors_cm.iter().all(|e| *e < 3.0));
+    site.close(vec![rig1, rig2, operator]).await;
+}

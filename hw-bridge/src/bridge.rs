@@ -490,3 +490,104 @@ fn fresh_epoch() -> u64 {
     h.write_u32(std::process::id());
     h.finish().max(1)
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use flatland_proto::{TablePlace, TablePose as WirePose};
+
+    /// A bridge for the right batter (pivot 150, facing -x) of a rally with
+    /// the paper's batter at the origin.
+    fn right_rig() -> BridgeCore {
+        let cfg = BridgeConfig {
+            rig: "right".into(),
+            pose: TablePose::new(150.0, 0.0, -1.0).unwrap(),
+            ..BridgeConfig::default()
+        };
+        let mut core = BridgeCore::new(cfg, 0.0, Joint::default()).unwrap();
+        let goal = RigGoal {
+            sequence: 1,
+            mode: RigMode::Rally as i32,
+            goal: Some(proto::state_to_wire(&DiskState {
+                x: 55.0,
+                y: 35.0,
+                ..DiskState::default()
+            })),
+            partner: "left".into(),
+            partner_pose: Some(WirePose {
+                x: 0.0,
+                y: 0.0,
+                facing: 1,
+            }),
+            pass_to: Some(TablePlace { x: 55.0, y: 35.0 }),
+            ..RigGoal::default()
+        };
+        core.set_goal(validate_goal(&goal).unwrap(), 0.0);
+        core
+    }
+
+    /// Tick `core` for `seconds` at 1 kHz with a 60 Hz camera (20 ms late)
+    /// on a disk thrown from `z0` (table frame, no batter in its way);
+    /// returns the estimates published.
+    fn fly(core: &mut BridgeCore, z0: [f64; 6], seconds: f64) -> Vec<Estimate> {
+        let params = Params::paper();
+        let z0 = DiskState::from_array(z0);
+        let mut out = Vec::new();
+        let mut next_frame = 0;
+        for k in 1..=(seconds * 1000.0) as usize {
+            let now = k as f64 * 1e-3;
+            let mut frames = Vec::new();
+            while f64::from(next_frame) / 60.0 + 0.02 <= now {
+                let t = f64::from(next_frame) / 60.0;
+                let z = flight(&params, &z0, t);
+                frames.push(Frame {
+                    stamp: t,
+                    x: z.x,
+                    y: z.y,
+                    phi: z.phi,
+                });
+                next_frame += 1;
+            }
+            let theta = core.theta_desired;
+            let tick = core.tick(
+                now,
+                Ok(Joint {
+                    theta,
+                    theta_dot: 0.0,
+                }),
+                frames,
+            );
+            out.extend(tick.estimate);
+        }
+        out
+    }
+
+    #[test]
+    fn a_mirrored_rig_estimates_in_its_own_frame_and_parks_while_the_partner_owns_the_disk() {
+        // Over the partner's half, rising toward an apex at x = 40 on the
+        // table: the partner's disk.
+        let mut core = right_rig();
+        assert!(core.parked(), "a rally starts parked");
+        let est = fly(&mut core, [30.0, 60.0, 0.3, 10.0, 0.0, 0.0], 0.6);
+        let last = est.last().unwrap();
+        let z = proto::state_from_wire(last.state.as_ref().unwrap());
+        // In the right batter's frame: x_b = -(x - 150), xd_b = -xd.
+        let truth = flight(
+            &Params::paper(),
+            &DiskState::from_array([30.0, 60.0, 0.3, 10.0, 0.0, 0.0]),
+            last.stamp,
+        );
+        assert!((z.x - (150.0 - truth.x)).abs() < 0.05, "{z:?} vs {truth:?}");
+        assert!((z.xd + truth.xd).abs() < 0.5 && (z.phi + truth.phi).abs() < 0.05);
+        assert_eq!(last.pose.as_ref().unwrap().facing, -1);
+        assert!(core.parked());
+        assert!((core.theta_desired - core.cfg.park_theta).abs() < 1e-9);
+        assert!(!core.controller().faults().planner_silent);
+        // Over its own half: its disk, plans wanted, no longer parked.
+        let mut core = right_rig();
+        fly(&mut core, [100.0, 60.0, 0.0, -5.0, 0.0, 0.0], 0.4);
+        assert!(!core.parked());
+        assert!(!core.status(0.4, None).parked);
+    }
+}

@@ -416,3 +416,64 @@ pub async fn rally(
         log: l,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::sim::SimImpact;
+
+    fn hit(time: f64, batter: usize, pre: [f64; 6]) -> SimImpact {
+        let pre = DiskState::from_array(pre);
+        SimImpact {
+            time,
+            batter,
+            theta: 0.0,
+            theta_dot: 0.0,
+            along: 0.0,
+            pre,
+            post: pre,
+            mode: "stick",
+        }
+    }
+
+    #[test]
+    fn passes_are_bats_answered_by_the_other_batter_and_wrong_hits_are_counted() {
+        let sc = RallyScenario::default();
+        let reception = [sc.reception_on_table(0), sc.reception_on_table(1)];
+        assert_eq!(reception[1], (95.0, 35.0));
+        let log = SimLog {
+            impacts: vec![
+                // Left bats a disk falling on its side; right receives and
+                // juggles; then passes back; then right bats a disk whose
+                // flight peaked over the left half: a wrong-batter hit.
+                hit(1.0, 0, [55.0, 6.0, 0.0, 0.0, -60.0, 0.0]),
+                hit(3.0, 1, [95.0, 6.0, 0.0, 1.0, -60.0, 0.0]),
+                hit(4.0, 1, [95.0, 6.0, 0.0, 0.0, -60.0, 0.0]),
+                hit(6.0, 0, [55.0, 6.0, 0.0, 0.0, -60.0, 0.0]),
+                hit(7.0, 1, [70.0, 6.0, 0.0, 30.0, -60.0, 0.0]),
+            ],
+            apexes: vec![
+                (2.0, DiskState::from_array([95.3, 35.4, 0.0, 1.0, 0.0, 0.0])),
+                (3.5, DiskState::from_array([95.0, 35.0, 0.0, 0.0, 0.0, 0.0])),
+                (5.0, DiskState::from_array([55.0, 34.0, 0.0, 0.0, 0.0, 0.0])),
+            ],
+            ..SimLog::default()
+        };
+        let (passes, wrong) = passes_of(&log, &Params::paper(), &sc.poses, &reception);
+        assert_eq!(passes.len(), 3);
+        assert_eq!((passes[0].from, passes[0].to, passes[0].time), (0, 1, 1.0));
+        assert!((passes[0].error_cm - 0.5).abs() < 1e-9);
+        assert_eq!((passes[1].from, passes[1].to, passes[1].time), (1, 0, 4.0));
+        assert!((passes[1].error_cm - 1.0).abs() < 1e-9);
+        // Batted before its apex: no apex, no error figure.
+        assert!(passes[2].error_cm.is_nan());
+        assert_eq!(wrong, 1);
+        // The scenario's goals name the partner and the place to pass to.
+        let g = flatland_proto::rig::validate_goal(&sc.goal(1, 1)).unwrap();
+        let r = g.rally.unwrap();
+        assert_eq!(r.partner, "left");
+        assert_eq!(r.pass_to, (55.0, 35.0));
+        assert_eq!(r.partner_pose, TablePose::ORIGIN);
+    }
+}

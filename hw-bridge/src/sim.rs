@@ -1005,6 +1005,56 @@ mod tests {
     }
 
     #[test]
+    fn a_mirrored_partner_bats_the_mirror_image_and_both_bridges_see_every_frame() {
+        // A disk falling onto the partner (pivot at x = 150, facing -x) at
+        // x = 120 on the table is the mirror of one falling at x = 30 onto
+        // the paper's batter: same contact time, mirrored rebound.
+        let partner = PartnerBatter {
+            pose: TablePose::new(150.0, 0.0, -1.0).unwrap(),
+            theta0: 0.0,
+        };
+        let cfg = SimConfig {
+            speed: 1e3,
+            initial: [120.0, 20.0, 0.0, 3.0, 0.0, 0.0],
+            partner: Some(partner),
+            table: [-30.0, 180.0, -40.0, 120.0],
+            ..quiet()
+        };
+        let table = SimTable::new(cfg.clone()).unwrap();
+        let (mut a, mut b) = (table.rig(0).unwrap(), table.rig(1).unwrap());
+        assert!(table.rig(2).is_none());
+        a.wait_until(1.0);
+        b.wait_until(1.0);
+        let hit = table.log().lock().unwrap().impacts[0];
+        let mut single = quiet();
+        single.initial = [30.0, 20.0, 0.0, -3.0, 0.0, 0.0];
+        let mut one = SimRig::new(single).unwrap();
+        one.wait_until(1.0);
+        let want = one.log().lock().unwrap().impacts[0];
+        assert_eq!(hit.batter, 1);
+        assert!((hit.time - want.time).abs() < 1e-9);
+        let (p, q) = (hit.post, want.post);
+        assert!((p.x - (150.0 - q.x)).abs() < 1e-6 && (p.xd + q.xd).abs() < 1e-6);
+        assert!((p.y - q.y).abs() < 1e-6 && (p.yd - q.yd).abs() < 1e-6);
+        // One camera: the same frames, in the table's frame, to both.
+        let (mut fa, mut fb) = (Vec::new(), Vec::new());
+        while let Some(f) = a.next_frame() {
+            fa.push(f);
+        }
+        while let Some(f) = b.next_frame() {
+            fb.push(f);
+        }
+        assert_eq!(fa, fb);
+        assert!(fa.len() >= 58 && (fa[0].x - 120.0).abs() < 1e-9);
+        // The batter the disk hit took the kick; the other did not move.
+        assert!(a.joint().unwrap().theta.abs() < 1e-4);
+        // A one-batter rig refuses a partner; a shared table must run in
+        // real time.
+        assert!(SimRig::new(cfg.clone()).is_err());
+        assert!(SimTable::new(SimConfig { speed: 0.0, ..cfg }).is_err());
+    }
+
+    #[test]
     fn blackouts_and_bad_configs() {
         let mut cfg = quiet();
         cfg.camera.blackouts = vec![[0.1, 0.3]];

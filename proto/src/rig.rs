@@ -284,3 +284,72 @@ pub fn decode_joint_reading(bytes: &[u8]) -> Result<JointReading, WireError> {
     }
     Ok(j)
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::{DiskState, TablePlace};
+
+    fn rally_goal() -> RigGoal {
+        RigGoal {
+            sequence: 3,
+            mode: RigMode::Rally as i32,
+            goal: Some(DiskState {
+                x: 55.0,
+                y: 35.0,
+                ..DiskState::default()
+            }),
+            partner: "right".into(),
+            partner_pose: Some(TablePose {
+                x: 150.0,
+                y: 0.0,
+                facing: -1,
+            }),
+            pass_to: Some(TablePlace { x: 95.0, y: 35.0 }),
+            ..RigGoal::default()
+        }
+    }
+
+    #[test]
+    fn a_rally_goal_names_its_partner_and_pass_and_bad_ones_are_refused() {
+        let g = validate_goal(&rally_goal()).unwrap();
+        let r = g.rally.unwrap();
+        assert_eq!(r.partner, "right");
+        assert_eq!(r.partner_pose, CorePose::new(150.0, 0.0, -1.0).unwrap());
+        assert_eq!(r.pass_to, (95.0, 35.0));
+        let bad = |f: fn(&mut RigGoal)| {
+            let mut m = rally_goal();
+            f(&mut m);
+            validate_goal(&m).unwrap_err()
+        };
+        assert_eq!(bad(|m| m.partner.clear()).code, Code::InvalidGoal);
+        assert_eq!(bad(|m| m.partner = "a/b".into()).code, Code::InvalidGoal);
+        assert_eq!(bad(|m| m.pass_to = None).code, Code::InvalidGoal);
+        assert_eq!(
+            bad(|m| m.pass_to = Some(TablePlace {
+                x: f64::NAN,
+                y: 0.0
+            }))
+            .code,
+            Code::InvalidGoal
+        );
+        assert_eq!(
+            bad(|m| m.partner_pose.as_mut().unwrap().facing = 2).code,
+            Code::BadRequest
+        );
+        assert_eq!(
+            bad(|m| m.partner_pose.as_mut().unwrap().x = f64::INFINITY).code,
+            Code::BadRequest
+        );
+        assert_eq!(bad(|m| m.goal = None).code, Code::InvalidGoal);
+        // Outside RALLY the fields are ignored; an unset pose is the origin.
+        let mut j = rally_goal();
+        j.mode = RigMode::Juggle as i32;
+        j.partner.clear();
+        assert!(validate_goal(&j).unwrap().rally.is_none());
+        assert_eq!(pose_from_wire(None).unwrap(), CorePose::ORIGIN);
+        let p = CorePose::new(150.0, 0.0, -1.0).unwrap();
+        assert_eq!(pose_from_wire(Some(&pose_to_wire(&p))).unwrap(), p);
+    }
+}

@@ -781,4 +781,84 @@ mod tests {
         // STOP plans nothing.
         assert_eq!(p.step(&estimate(4, t, z, RigMode::Stop, 0)), Step::Idle);
     }
+
+    fn rally_estimate(sequence: u64, stamp: f64, z: DiskState) -> ValidEstimate {
+        let goal = RigGoal {
+            sequence: 1,
+            mode: RigMode::Rally as i32,
+            goal: Some(proto::state_to_wire(&DiskState::from_array([
+                55.0, 35.0, 0.0, 0.0, 0.0, 0.0,
+            ]))),
+            partner: "right".into(),
+            partner_pose: Some(proto::TablePose {
+                x: 150.0,
+                y: 0.0,
+                facing: -1,
+            }),
+            pass_to: Some(proto::TablePlace { x: 95.0, y: 35.0 }),
+            ..RigGoal::default()
+        };
+        ValidEstimate {
+            goal: validate_goal(&goal).unwrap(),
+            ..estimate(sequence, stamp, z, RigMode::Juggle, 0)
+        }
+    }
+
+    #[test]
+    fn rally_plans_nothing_for_the_partners_disk_receives_then_passes_when_the_partner_is_ready() {
+        let params = Params::paper();
+        let mut p = RigPlanner::new(RigLoopConfig::default(), "left", "test");
+        // Rising toward an apex at x = 105: nearer the partner's pivot.
+        let theirs = DiskState::from_array([70.0, 20.0, 0.0, 60.0, 50.0, 0.0]);
+        assert_eq!(p.step(&rally_estimate(1, 0.0, theirs)), Step::Idle);
+        // Falling from an apex 3 cm off the reception point: not settled,
+        // so a receive to (55, 35) even with the partner ready.
+        p.set_partner_ready(true);
+        let off = flight(
+            &params,
+            &DiskState::from_array([58.0, 35.0, 0.0, 0.0, 0.0, 0.0]),
+            0.2,
+        );
+        let Step::Planned(r) = p.step(&rally_estimate(2, 0.2, off)) else {
+            panic!("no receive")
+        };
+        assert!(!r.pass && r.mode == RigMode::Rally as i32);
+        let f = r.plan.as_ref().unwrap().final_state.as_ref().unwrap();
+        // (Toward it: a vertical arrival 3 cm off cannot leave at rest in
+        // x at the point, so the juggle's objective trades the two.)
+        assert!(
+            (f.x - 55.0).abs() < 1.0 && (f.y - 35.0).abs() < 0.1,
+            "{f:?}"
+        );
+        // Falling from the reception point, but the partner is not ready:
+        // keep juggling there.
+        let mut p = RigPlanner::new(RigLoopConfig::default(), "left", "test");
+        let home = flight(
+            &params,
+            &DiskState::from_array([55.0, 35.0, 0.0, 0.0, 0.0, 0.0]),
+            0.2,
+        );
+        let Step::Planned(j) = p.step(&rally_estimate(1, 0.2, home)) else {
+            panic!("no juggle")
+        };
+        assert!(!j.pass);
+        // The partner ready: a pass whose next apex is the partner's
+        // reception point, (95, 35) here.
+        p.set_partner_ready(true);
+        let Step::Planned(pass) = p.step(&rally_estimate(2, 0.21, flight(&params, &home, 0.01)))
+        else {
+            panic!("no pass")
+        };
+        assert!(pass.pass);
+        let f = pass.plan.as_ref().unwrap().final_state.as_ref().unwrap();
+        assert!(
+            (f.x - 95.0).abs() < 0.01 && (f.y - 35.0).abs() < 0.01,
+            "{f:?}"
+        );
+        // Once passed (the bat seen), the new flight is the partner's.
+        let after = DiskState::from_array([45.0, 8.0, 0.0, 40.0, 80.0, 0.0]);
+        let mut e = rally_estimate(3, 0.5, after);
+        e.bats = 1;
+        assert_eq!(p.step(&e), Step::Idle);
+    }
 }

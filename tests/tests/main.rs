@@ -12,5 +12,6 @@
 mod common;
 mod closed_loop;
 mod hopper;
+mod rally;
 mod rig;
 mod service;
