@@ -7,9 +7,10 @@ use flatland_figures::data;
 
 use crate::Failure;
 
-/// Write Figures 5 to 11 into a directory, and the hopper figure (a run
-/// of the hard course, flown by the controller on plans from an in-process
-/// planner over zenoh on loopback: about 15 s).
+/// Write Figures 5 to 11 into a directory, the hopper figure (a run of the
+/// hard course, flown by the controller on plans from an in-process planner
+/// over zenoh on loopback: about 15 s) and the rally figure (four passes
+/// between two rigs 150 cm apart, the same way: about 20 s).
 #[derive(Debug, Args)]
 pub struct FiguresArgs {
     /// Output directory (made if missing).
@@ -101,6 +102,30 @@ pub fn run(a: &FiguresArgs) -> Result<(), Failure> {
         std::path::Path::new(&a.out),
         "hopper",
         &crate::hop::figure_of(&course, &r, opts.noisy),
+    )
+    .map_err(|e| Failure::Other(e.into()))?;
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    let sc = flatland_bridge::RallyScenario {
+        passes: 4,
+        max_time: 60.0,
+        ..flatland_bridge::RallyScenario::default()
+    };
+    let rt = crate::runtime()?;
+    let run = rt
+        .block_on(crate::rig::rally_demo(&sc, false))
+        .map_err(Failure::Other)?;
+    println!(
+        "rally figure: {} passes, {} drops, apex errors {:.2?} cm",
+        run.passes.len(),
+        run.drops,
+        run.apex_errors_cm
+    );
+    let files = flatland_figures::rally::write(
+        std::path::Path::new(&a.out),
+        "rally",
+        &crate::rig::rally_figure(&sc, &run),
     )
     .map_err(|e| Failure::Other(e.into()))?;
     for f in files {

@@ -388,6 +388,10 @@ pub struct DemoArgs {
     /// Rally: each rig's reception point in its own frame, "X,Y" cm.
     #[arg(long, default_value = "55,35")]
     pub reception: String,
+    /// Rally: draw the run into this directory as
+    /// rally-<spacing>cm-seed<N>.png and .svg.
+    #[arg(long)]
+    pub figure: Option<String>,
 }
 
 /// `flatland bench loop`: the demo's juggle for `seconds`, quietly, and the
@@ -404,6 +408,7 @@ pub fn bench_loop(seconds: f64, json: bool) -> Result<(), Failure> {
         passes: 0,
         spacing: 150.0,
         reception: String::new(),
+        figure: None,
     };
     let rt = crate::runtime()?;
     let s = rt.block_on(demo(&a, false)).map_err(Failure::Other)?;
@@ -555,6 +560,18 @@ fn run_rally(a: &DemoArgs) -> Result<(), Failure> {
         speed_limit: run.speed_limit,
         time: run.time,
     };
+    if let Some(dir) = &a.figure {
+        let name = format!("rally-{}cm-seed{}", a.spacing, a.seed);
+        let files = flatland_figures::rally::write(
+            std::path::Path::new(dir),
+            &name,
+            &rally_figure(&sc, &run),
+        )
+        .map_err(|e| Failure::Other(e.into()))?;
+        for f in files {
+            println!("wrote {}", f.display());
+        }
+    }
     if a.json {
         crate::print_json(&summary)?;
     } else {
@@ -579,6 +596,57 @@ fn run_rally(a: &DemoArgs) -> Result<(), Failure> {
         );
     }
     Ok(())
+}
+
+/// The figure's data for a rally run.
+pub fn rally_figure(
+    sc: &flatland_bridge::RallyScenario,
+    run: &flatland_bridge::RallyRun,
+) -> flatland_figures::rally::RallyFigure {
+    use flatland_figures::rally::{RallyBat, RallyFigure, RallyPass};
+    let cfg = sc.table();
+    let params = cfg
+        .params
+        .validate()
+        .unwrap_or_else(|_| flatland_core::Params::paper());
+    RallyFigure {
+        title: format!(
+            "Rally, pivots {} cm apart, seed {}: {} passes, {} drops (true path and both batters at each bat, table frame)",
+            sc.poses[1].x - sc.poses[0].x,
+            sc.seed,
+            run.passes.len(),
+            run.drops
+        ),
+        poses: run.poses,
+        batter_length: cfg.motor.length,
+        disk_radius: params.radius(),
+        reception: [sc.reception_on_table(0), sc.reception_on_table(1)],
+        path: run
+            .log
+            .samples
+            .iter()
+            .filter_map(|s| s.disk.map(|z| (z.x, z.y)))
+            .collect(),
+        bats: run
+            .log
+            .impacts
+            .iter()
+            .map(|i| RallyBat {
+                batter: i.batter,
+                theta: i.theta,
+                disk: (i.pre.x, i.pre.y),
+            })
+            .collect(),
+        passes: run
+            .passes
+            .iter()
+            .map(|p| RallyPass {
+                to: p.to,
+                apex: (p.apex[0], p.apex[1]),
+                error_cm: p.error_cm,
+            })
+            .collect(),
+    }
 }
 
 /// The rally on an in-process planner, both bridges on sessions of their

@@ -113,9 +113,13 @@ fn figures_writes_every_image() {
         text.contains("156/156") && text.contains("119/156"),
         "{text}"
     );
-    for n in 5..=11 {
+    assert!(text.contains("rally figure: 4 passes, 0 drops"), "{text}");
+    let names = (5..=11)
+        .map(|n| format!("figure{n}"))
+        .chain(["hopper".into(), "rally".into()]);
+    for n in names {
         for ext in ["png", "svg"] {
-            let f = dir.join(format!("figure{n}.{ext}"));
+            let f = dir.join(format!("{n}.{ext}"));
             assert!(
                 std::fs::metadata(&f)
                     .map(|m| m.len() > 1000)

@@ -36,6 +36,49 @@ pub(crate) fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTran
         .map_err(e)
 }
 
+/// A lower panel with one slot per item (pass, touchdown) along x, 1 to
+/// `n`, and `y` in cm.
+pub(crate) fn index_chart<'a, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, Shift>,
+    caption: &str,
+    n: usize,
+    x_desc: &str,
+    y: std::ops::Range<f64>,
+) -> Result<
+    ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    String,
+> {
+    let mut c = ChartBuilder::on(root)
+        .caption(caption, (FONT, 16))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.5..(n as f64 + 0.5), y)
+        .map_err(e)?;
+    c.configure_mesh()
+        .x_desc(x_desc)
+        .y_desc("cm")
+        .x_labels(n.min(30))
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .label_style((FONT, 13))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(e)?;
+    Ok(c)
+}
+
+/// Make the output directory.
+pub(crate) fn out_dir(dir: &std::path::Path) -> Result<(), DrawError> {
+    std::fs::create_dir_all(dir).map_err(|x| DrawError {
+        name: "output directory".into(),
+        message: x.to_string(),
+    })
+}
+
 /// A chart of the table plane: x and y in cm, labelled, no minor grid.
 pub(crate) fn table_chart<'a, DB: DrawingBackend>(
     root: &'a DrawingArea<DB, Shift>,
@@ -479,10 +522,7 @@ pub fn write_all(
     paper: &[DoaPoint],
     three: &(Plan, Path),
 ) -> Result<Vec<PathBuf>, DrawError> {
-    std::fs::create_dir_all(dir).map_err(|x| DrawError {
-        name: "output directory".into(),
-        message: x.to_string(),
-    })?;
+    crate::draw::out_dir(dir)?;
     let mut out = Vec::new();
     out.extend(both!(
         dir,

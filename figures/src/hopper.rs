@@ -15,7 +15,7 @@ use flatland_core::hopper::{BodyState, Stone};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::draw::{DrawError, legend, table_chart};
+use crate::draw::{DrawError, index_chart, legend, out_dir, table_chart};
 use crate::e;
 
 /// One touchdown as flown.
@@ -172,25 +172,13 @@ fn errors<DB: DrawingBackend>(
     let errs = run.foot_errors();
     let worst = errs.iter().map(|x| x.1.abs()).fold(0.5, f64::max) * 1.15;
     let n = run.touchdowns.len().max(1);
-    let mut c = ChartBuilder::on(root)
-        .caption(
-            "flown foothold minus aimed foothold, per touchdown",
-            (crate::FONT, 16),
-        )
-        .margin(10)
-        .x_label_area_size(40)
-        .y_label_area_size(55)
-        .build_cartesian_2d(0.5..(n as f64 + 0.5), -worst..worst)
-        .map_err(e)?;
-    c.configure_mesh()
-        .x_desc("touchdown")
-        .y_desc("cm")
-        .x_labels(n.min(30))
-        .x_label_formatter(&|v| format!("{v:.0}"))
-        .label_style((crate::FONT, 13))
-        .light_line_style(WHITE.mix(0.0))
-        .draw()
-        .map_err(e)?;
+    let mut c = index_chart(
+        root,
+        "flown foothold minus aimed foothold, per touchdown",
+        n,
+        "touchdown",
+        -worst..worst,
+    )?;
     c.draw_series(std::iter::once(PathElement::new(
         vec![(0.5, 0.0), (n as f64 + 0.5, 0.0)],
         BLACK.stroke_width(1),
@@ -351,9 +339,6 @@ fn plan_view<DB: DrawingBackend>(
 
 /// Write the run as `<dir>/<name>.png` and `.svg`.
 pub fn write(dir: &FsPath, name: &str, run: &HopperRun) -> Result<Vec<PathBuf>, DrawError> {
-    std::fs::create_dir_all(dir).map_err(|x| DrawError {
-        name: "output directory".into(),
-        message: x.to_string(),
-    })?;
+    out_dir(dir)?;
     both!(dir, name, size(run, 1500), course, run)
 }

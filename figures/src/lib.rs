@@ -44,6 +44,7 @@ macro_rules! both {
 pub mod data;
 pub mod draw;
 pub mod hopper;
+pub mod rally;
 pub mod record;
 
 pub use draw::{DrawError, write_all};

@@ -315,10 +315,7 @@ fn run_distance<DB: DrawingBackend>(
 /// Draw a record: the path, the batter against its plan, the distance to
 /// the goal per bat, as PNG and SVG in `dir`.
 pub fn plot(lines: &[Line], dir: &FsPath) -> Result<Vec<PathBuf>, DrawError> {
-    std::fs::create_dir_all(dir).map_err(|x| DrawError {
-        name: "output directory".into(),
-        message: x.to_string(),
-    })?;
+    crate::draw::out_dir(dir)?;
     let mut out = both!(dir, "run_path", (800, 800), run_path, lines)?;
     out.extend(both!(dir, "run_batter", (1100, 550), run_batter, lines)?);
     out.extend(both!(dir, "run_distance", (800, 500), run_distance, lines)?);

@@ -47,7 +47,10 @@
 //!   batter angles past the limits (measured in `plan::rally`), hence the
 //!   two touches. Without a ready partner the rig keeps juggling at its
 //!   reception point, and passes once the partner is back. Not owning the
-//!   disk, the loop plans nothing (its bridge parks the batter).
+//!   disk, the loop plans nothing (its bridge parks the batter). A pass
+//!   that falls short (its flight peaks nearer the passer's pivot) is still
+//!   the passer's by the same rule, so the passer receives it again and
+//!   passes once it has settled: no rescue of its own is needed.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -860,5 +863,15 @@ mod tests {
         let mut e = rally_estimate(3, 0.5, after);
         e.bats = 1;
         assert_eq!(p.step(&e), Step::Idle);
+        // A pass that fell short (its flight peaks at x = 57, nearer this
+        // pivot) is this rig's again: it receives it.
+        let short = DiskState::from_array([45.0, 8.0, 0.0, 15.0, 70.0, 0.0]);
+        let mut e = rally_estimate(4, 0.5, short);
+        e.bats = 1;
+        let step = p.step(&e);
+        let Step::Planned(again) = step else {
+            panic!("a short pass was not received: {step:?}")
+        };
+        assert!(!again.pass);
     }
 }
