@@ -139,8 +139,7 @@ fn table_view<DB: DrawingBackend>(
     .map_err(e)?
     .label("disk's centre (true path)")
     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2)));
-    for i in 0..2 {
-        let colour = COLOURS[i];
+    for (i, &colour) in COLOURS.iter().enumerate() {
         let pivot = (run.poses[i].x, run.poses[i].y);
         let mut first = true;
         for b in run.bats.iter().filter(|b| b.batter == i) {
