@@ -15,9 +15,11 @@ use crate::Failure;
 /// the service (`bench rtt`).
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// What to measure: planner (default), rtt, load (N clients against P
-    /// planners for T seconds), or loop (the bridge's 1 kHz
-    /// loop in a juggle over zenoh: tick jitter, estimate to applied plan).
+    /// What to measure: planner (default), hopper, rtt, load (N clients
+    /// against P planners for T seconds), loop (the bridge's 1 kHz loop in
+    /// a juggle over zenoh: tick jitter, estimate to applied plan), or demo
+    /// (the demo run --runs times, seeds 1..=N: its outcome as a
+    /// distribution).
     #[arg(default_value = "planner")]
     pub what: String,
     /// rtt: round trips per latency row.
@@ -56,6 +58,9 @@ pub struct BenchArgs {
     /// Fast: Levenberg–Marquardt starts.
     #[arg(long)]
     pub starts: Option<usize>,
+    /// demo: runs of the demo (seeds 1..=N, in sequence).
+    #[arg(long, default_value_t = 10)]
+    pub runs: u64,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -186,6 +191,7 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
         "planner" | "hopper" => {}
         "rtt" => return crate::bench_rtt::run(a.rounds, a.clients, a.seconds, a.json),
         "loop" => return crate::rig::bench_loop(a.seconds, a.json),
+        "demo" => return crate::rig::bench_demo(a.runs, a.json),
         "load" => {
             return crate::bench_load::run(
                 a.planners, a.clients, a.seconds, a.three, a.soak, a.json,
@@ -193,7 +199,7 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
         }
         other => {
             return Err(Failure::Input(format!(
-                "bench measures planner, hopper, rtt, loop or load, not {other:?}"
+                "bench measures planner, hopper, rtt, loop, load or demo, not {other:?}"
             )));
         }
     }

@@ -424,6 +424,117 @@ pub fn bench_loop(seconds: f64, json: bool) -> Result<(), Failure> {
     Ok(())
 }
 
+/// One run of `bench demo`.
+#[derive(Debug, Serialize)]
+pub struct DemoRun {
+    /// The seed.
+    pub seed: u64,
+    /// The largest of the last five juggle apex errors, cm.
+    pub juggle_worst_last5_cm: f64,
+    /// The reach met.
+    pub reached: bool,
+    /// When, s after the reach goal.
+    pub reach_time_s: Option<f64>,
+    /// Why the disk was lost, if it was.
+    pub lost: Option<String>,
+    /// Plans refused by the bridge, by kind.
+    pub refusals: std::collections::BTreeMap<String, u64>,
+}
+
+/// `flatland bench demo`: the demo `runs` times (seeds 1..=runs, one after
+/// another), its outcome as a distribution: a line per run, then the
+/// totals (with `--json`, one object per run and the totals last).
+pub fn bench_demo(runs: u64, json: bool) -> Result<(), Failure> {
+    if runs == 0 {
+        return Err(Failure::Input("--runs must be >= 1".into()));
+    }
+    let rt = crate::runtime()?;
+    let mut all = Vec::new();
+    for seed in 1..=runs {
+        let a = DemoArgs {
+            juggle_bats: 12,
+            reach_seconds: 30.0,
+            seed,
+            seconds: 120.0,
+            record: None,
+            json,
+            rally: false,
+            passes: 0,
+            spacing: 150.0,
+            reception: String::new(),
+            figure: None,
+        };
+        let s = rt.block_on(demo(&a, false)).map_err(Failure::Other)?;
+        let run = DemoRun {
+            seed,
+            juggle_worst_last5_cm: s.juggle_last_apexes_cm.iter().copied().fold(0.0, f64::max),
+            reached: s.reached,
+            reach_time_s: s.reach_time_s,
+            lost: s.lost.clone(),
+            refusals: s.loop_report.refusals.clone(),
+        };
+        if json {
+            crate::print_json(&run)?;
+        } else {
+            println!(
+                "seed {seed:3}: juggle worst of last 5 {:.2} cm; reach {}{}; refused {:?}",
+                run.juggle_worst_last5_cm,
+                if run.reached { "met" } else { "not met" },
+                match (&run.reach_time_s, &run.lost) {
+                    (_, Some(w)) => format!("; disk lost: {w}"),
+                    (Some(t), None) => format!(" after {t:.2} s"),
+                    (None, None) => String::new(),
+                },
+                run.refusals
+            );
+        }
+        all.push(run);
+    }
+    let n = all.len();
+    let met = all.iter().filter(|r| r.reached).count();
+    let lost: Vec<String> = all
+        .iter()
+        .filter_map(|r| r.lost.as_ref().map(|w| format!("seed {}: {w}", r.seed)))
+        .collect();
+    let mut times: Vec<f64> = all.iter().filter_map(|r| r.reach_time_s).collect();
+    times.sort_by(f64::total_cmp);
+    let mut juggle: Vec<f64> = all.iter().map(|r| r.juggle_worst_last5_cm).collect();
+    juggle.sort_by(f64::total_cmp);
+    let mut refusals = std::collections::BTreeMap::<String, u64>::new();
+    for r in &all {
+        for (k, v) in &r.refusals {
+            *refusals.entry(k.clone()).or_default() += v;
+        }
+    }
+    let q = |v: &[f64], f: f64| v.get(((v.len().max(1) - 1) as f64 * f) as usize).copied();
+    let totals = serde_json::json!({
+        "runs": n,
+        "reached": met,
+        "lost": lost,
+        "reach_time_s": {"p50": q(&times, 0.5), "max": times.last()},
+        "juggle_worst_last5_cm": {"p50": q(&juggle, 0.5), "max": juggle.last()},
+        "refusals": refusals,
+    });
+    if json {
+        crate::print_json(&totals)?;
+    } else {
+        println!(
+            "{n} runs: reach met in {met}; disks lost {}{}; reach time p50 {:.2} s max {:.2} s; juggle worst-of-last-5 p50 {:.2} cm max {:.2} cm; plans refused {refusals:?}",
+            lost.len(),
+            if lost.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", lost.join("; "))
+            },
+            q(&times, 0.5).unwrap_or(f64::NAN),
+            times.last().copied().unwrap_or(f64::NAN),
+            q(&juggle, 0.5).unwrap_or(f64::NAN),
+            juggle.last().copied().unwrap_or(f64::NAN),
+        );
+    }
+    Ok(())
+}
+
 /// What the demo measured.
 #[derive(Debug, Serialize)]
 pub struct DemoSummary {
@@ -436,6 +547,8 @@ pub struct DemoSummary {
     pub reach_closest: Option<[f64; 4]>,
     /// Whether the reach met (1 cm, 2 cm/s, 0.1 rad, 0.5 rad/s).
     pub reached: bool,
+    /// Table time from the reach goal to meeting it, s.
+    pub reach_time_s: Option<f64>,
     /// Why the disk was lost, if it was.
     pub lost: Option<String>,
     /// Largest torque and speed against their limits.
@@ -937,6 +1050,7 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
         juggle_last_apexes_cm: last5,
         reach_closest: closest,
         reached,
+        reach_time_s: reach_from.and_then(|t0| met_at.map(|m| m - t0)),
         lost: l.lost_why.clone(),
         max_torque_nm: l.max_torque,
         torque_limit_nm: torque_limit,

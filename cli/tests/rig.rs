@@ -49,6 +49,7 @@ fn bad_goals_and_bridge_flags_are_input_errors() {
         &["goal", "juggle", "--goal", "35,35", "--partner", "right"][..],
         &["demo", "--rally", "--reception", "55"][..],
         &["demo", "--rally", "--passes", "0"][..],
+        &["bench", "demo", "--runs", "0"][..],
     ] {
         let out = flatland(args, None);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
@@ -310,4 +311,44 @@ fn demo_rally_passes_and_reports_as_json() {
     let errs = v["apex_errors_cm"].as_array().unwrap();
     assert_eq!(errs.len(), 2);
     assert!(errs.iter().all(|e| e.as_f64().unwrap() < 3.0), "{v}");
+}
+
+/// `flatland bench demo`: the demo as a distribution, a JSON object per run
+/// and the totals last.
+#[test]
+fn bench_demo_reports_each_run_and_the_totals() {
+    let out = flatland(&["bench", "demo", "--runs", "1", "--json"], None);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 2, "{text}");
+    let (run, totals) = (&lines[0], &lines[1]);
+    // The outcome is the loop's (real time); the report must be
+    // consistent with itself.
+    assert_eq!(run["seed"], 1);
+    let reached = run["reached"].as_bool().unwrap();
+    assert_eq!(
+        run["reach_time_s"].as_f64().is_some_and(|t| t > 0.0),
+        reached,
+        "{run}"
+    );
+    assert!(
+        run["juggle_worst_last5_cm"].as_f64().unwrap() >= 0.0,
+        "{run}"
+    );
+    assert!(run["refusals"].is_object());
+    assert_eq!(totals["runs"], 1);
+    assert_eq!(totals["reached"], u64::from(reached));
+    assert_eq!(
+        totals["lost"].as_array().unwrap().len(),
+        usize::from(!run["lost"].is_null())
+    );
 }

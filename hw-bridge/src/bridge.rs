@@ -162,6 +162,8 @@ pub struct BridgeCore {
     /// RALLY: the partner owns the disk (by the last estimate published);
     /// the batter is parked.
     parked: bool,
+    /// Plans refused, by kind ([`Refusal::kind`]).
+    refusals: std::collections::BTreeMap<&'static str, u64>,
 }
 
 /// Estimates remembered for timing plans (two seconds at 60 Hz).
@@ -195,6 +197,7 @@ impl BridgeCore {
             epoch: fresh_epoch(),
             refused_other: 0,
             parked: false,
+            refusals: std::collections::BTreeMap::new(),
         })
     }
 
@@ -264,6 +267,11 @@ impl BridgeCore {
         (a, r + self.refused_other)
     }
 
+    /// Plans refused so far, by kind.
+    pub fn refusals(&self) -> &std::collections::BTreeMap<&'static str, u64> {
+        &self.refusals
+    }
+
     /// This bridge run's epoch.
     pub fn epoch(&self) -> u64 {
         self.epoch
@@ -277,6 +285,7 @@ impl BridgeCore {
         if plan.bridge_epoch != self.epoch {
             let e = Refusal::OtherEpoch(plan.bridge_epoch);
             self.refused_other += 1;
+            *self.refusals.entry(e.kind()).or_default() += 1;
             self.last_refusal = Some((now, e.to_string()));
             return Err(e);
         }
@@ -302,6 +311,7 @@ impl BridgeCore {
         };
         let r = self.controller.offer_checked(plan, now, joint, early);
         if let Err(e) = &r {
+            *self.refusals.entry(e.kind()).or_default() += 1;
             tracing::debug!(rig = %self.cfg.rig, "plan refused: {e}");
             self.last_refusal = Some((now, e.to_string()));
         }

@@ -162,6 +162,21 @@ pub enum Refusal {
     OtherEpoch(u64),
 }
 
+impl Refusal {
+    /// The kind, for counting: "not newer", "past", "motor", "early
+    /// contact", "stopped", "other epoch".
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Refusal::NotNewer { .. } => "not newer",
+            Refusal::Past { .. } => "past",
+            Refusal::Motor(_) => "motor",
+            Refusal::EarlyContact(_) => "early contact",
+            Refusal::Stopped => "stopped",
+            Refusal::OtherEpoch(_) => "other epoch",
+        }
+    }
+}
+
 /// Faults the controller raises.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 pub struct Faults {

@@ -78,6 +78,9 @@ pub struct LoopReport {
     pub plans_applied: u64,
     /// Plans refused (older, past, beyond the motor, stopped).
     pub plans_refused: u64,
+    /// The refusals by kind ("not newer", "past", "motor", "early
+    /// contact", "stopped", "other epoch").
+    pub refusals: std::collections::BTreeMap<String, u64>,
     /// Messages that did not decode or validate.
     pub bad_messages: u64,
     /// Estimates published.
@@ -286,6 +289,11 @@ fn control_loop<R: Rig>(
     let (applied, refused) = core.counts();
     report.plans_applied = applied;
     report.plans_refused = refused;
+    report.refusals = core
+        .refusals()
+        .iter()
+        .map(|(k, v)| ((*k).to_string(), *v))
+        .collect();
     report.tick_jitter_us = Spread::of(jitter);
     report.estimate_to_plan_ms = Spread::of(latency);
     report.estimate_to_plan_arrival_us = Spread::of(arrival);
