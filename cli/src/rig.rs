@@ -394,22 +394,31 @@ pub struct DemoArgs {
     pub figure: Option<String>,
 }
 
+impl DemoArgs {
+    /// The demo as a command would run it (no rally, no record): `juggle_bats`
+    /// bats, then the reach for up to 30 s (none when `juggle_bats` is
+    /// `usize::MAX`), `seconds` in all.
+    fn juggle_and_reach(seed: u64, juggle_bats: usize, seconds: f64, json: bool) -> Self {
+        Self {
+            juggle_bats,
+            reach_seconds: if juggle_bats == usize::MAX { 0.0 } else { 30.0 },
+            seed,
+            seconds,
+            record: None,
+            json,
+            rally: false,
+            passes: 0,
+            spacing: 150.0,
+            reception: String::new(),
+            figure: None,
+        }
+    }
+}
+
 /// `flatland bench loop`: the demo's juggle for `seconds`, quietly, and the
 /// bridge loop's timing.
 pub fn bench_loop(seconds: f64, json: bool) -> Result<(), Failure> {
-    let a = DemoArgs {
-        juggle_bats: usize::MAX,
-        reach_seconds: 0.0,
-        seed: 1,
-        seconds,
-        json,
-        record: None,
-        rally: false,
-        passes: 0,
-        spacing: 150.0,
-        reception: String::new(),
-        figure: None,
-    };
+    let a = DemoArgs::juggle_and_reach(1, usize::MAX, seconds, json);
     let rt = crate::runtime()?;
     let s = rt.block_on(demo(&a, false)).map_err(Failure::Other)?;
     if json {
@@ -451,19 +460,7 @@ pub fn bench_demo(runs: u64, json: bool) -> Result<(), Failure> {
     let rt = crate::runtime()?;
     let mut all = Vec::new();
     for seed in 1..=runs {
-        let a = DemoArgs {
-            juggle_bats: 12,
-            reach_seconds: 30.0,
-            seed,
-            seconds: 120.0,
-            record: None,
-            json,
-            rally: false,
-            passes: 0,
-            spacing: 150.0,
-            reception: String::new(),
-            figure: None,
-        };
+        let a = DemoArgs::juggle_and_reach(seed, 12, 120.0, json);
         let s = rt.block_on(demo(&a, false)).map_err(Failure::Other)?;
         let run = DemoRun {
             seed,

@@ -36,6 +36,13 @@ pub(crate) fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTran
         .map_err(e)
 }
 
+/// A chart with f64 cm on both axes.
+pub(crate) type Chart<'a, DB> = ChartContext<
+    'a,
+    DB,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
 /// A lower panel with one slot per item (pass, touchdown) along x, 1 to
 /// `n`, and `y` in cm.
 pub(crate) fn index_chart<'a, DB: DrawingBackend>(
@@ -44,14 +51,7 @@ pub(crate) fn index_chart<'a, DB: DrawingBackend>(
     n: usize,
     x_desc: &str,
     y: std::ops::Range<f64>,
-) -> Result<
-    ChartContext<
-        'a,
-        DB,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
-    String,
-> {
+) -> Result<Chart<'a, DB>, String> {
     let mut c = ChartBuilder::on(root)
         .caption(caption, (FONT, 16))
         .margin(10)
@@ -85,14 +85,7 @@ pub(crate) fn table_chart<'a, DB: DrawingBackend>(
     title: &str,
     x: std::ops::Range<f64>,
     y: std::ops::Range<f64>,
-) -> Result<
-    ChartContext<
-        'a,
-        DB,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
-    String,
-> {
+) -> Result<Chart<'a, DB>, String> {
     let mut c = ChartBuilder::on(root)
         .caption(title, (FONT, 20))
         .margin(10)

@@ -17,6 +17,7 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use flatland_core::plan::{DEFAULT_POSES, DEFAULT_RECEPTION};
 use flatland_core::table::{TablePose, owner};
 use flatland_core::{DiskState, Params};
 use flatland_proto::rig::pose_to_wire;
@@ -71,15 +72,8 @@ impl Default for RallyScenario {
             passes: 20,
             seed: 1,
             rigs: ["left".into(), "right".into()],
-            poses: [
-                TablePose::ORIGIN,
-                TablePose {
-                    x: 150.0,
-                    y: 0.0,
-                    facing: -1.0,
-                },
-            ],
-            reception: [[55.0, 35.0]; 2],
+            poses: DEFAULT_POSES,
+            reception: [DEFAULT_RECEPTION; 2],
             noisy: true,
             max_time: 240.0,
             restart: None,

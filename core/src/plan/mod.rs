@@ -44,7 +44,9 @@ use crate::params::Params;
 use crate::state::DiskState;
 
 pub use juggle::{ApexRecord, DoaPoint, JuggleOptions, JuggleReport, JuggleStop, doa, juggle};
-pub use rally::{PassRecord, RallyOptions, RallyReport, RallyStop, rally};
+pub use rally::{
+    DEFAULT_POSES, DEFAULT_RECEPTION, PassRecord, RallyOptions, RallyReport, RallyStop, rally,
+};
 pub use system::{SystemPlan, SystemRequest};
 
 /// The most bats one plan may have.

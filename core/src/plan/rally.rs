@@ -52,19 +52,26 @@ pub struct RallyOptions {
     pub planner: PlannerOptions,
 }
 
+/// The default batters: the paper's at the origin, the second 150 cm
+/// along x facing it.
+pub const DEFAULT_POSES: [TablePose; 2] = [
+    TablePose::ORIGIN,
+    TablePose {
+        x: 150.0,
+        y: 0.0,
+        facing: -1.0,
+    },
+];
+
+/// The default reception point, each batter's own frame, cm.
+pub const DEFAULT_RECEPTION: [f64; 2] = [55.0, 35.0];
+
 impl Default for RallyOptions {
     fn default() -> Self {
         Self {
             passes: 20,
-            poses: [
-                TablePose::ORIGIN,
-                TablePose {
-                    x: 150.0,
-                    y: 0.0,
-                    facing: -1.0,
-                },
-            ],
-            reception: [[55.0, 35.0]; 2],
+            poses: DEFAULT_POSES,
+            reception: [DEFAULT_RECEPTION; 2],
             settle: [1.0, 2.0],
             params: Params::paper(),
             limits: Limits::default(),
