@@ -22,7 +22,15 @@
 //!   waits for the next plan, which the planner sends once it sees the bat.
 //! - The watchdog: no plan message for `plan_timeout` while a goal wants
 //!   plans puts the batter into a controlled HOLD (brake to rest, stay) and
-//!   raises a fault; the next acceptable plan resumes tracking.
+//!   raises a fault; the next acceptable plan resumes tracking. The silence
+//!   is counted from the first estimate the bridge published that no plan
+//!   message has followed ([`Controller::estimate_published`]), or from the
+//!   moment plans are wanted, not from the last plan message: a bridge that
+//!   was itself descheduled for longer than the timeout published nothing
+//!   the planner could answer, and tripping on its own stall would hold a
+//!   batter whose planner is healthy (seen once in CI: a 61 ms stall of the
+//!   loop thread on a loaded 2-core machine, against 60 ms). A planner that
+//!   dies is still seen within `plan_timeout` plus one estimate period.
 
 use flatland_proto::rig::{BatTarget, ValidRigPlan};
 use serde::{Deserialize, Serialize};
@@ -55,7 +63,7 @@ pub struct ControllerConfig {
     pub kd: f64,
     /// Start a new cubic from the encoder when this far off the reference, rad.
     pub resync_error: f64,
-    /// No plan for this long: hold, s.
+    /// No plan for this long after an estimate asked for one: hold, s.
     pub plan_timeout: f64,
     /// A plan whose first bat is sooner than this is refused as past, s.
     pub min_lead: f64,
@@ -204,7 +212,9 @@ pub struct Controller {
     /// Bats still ahead in the plan running, time order.
     ahead: Vec<BatTarget>,
     plan_estimate: Option<u64>,
-    last_plan_message: Option<f64>,
+    /// Since when the planner has owed a plan: the first estimate published
+    /// after the last plan message, or the moment plans were wanted.
+    awaiting_since: Option<f64>,
     wants_plans: bool,
     faults: Faults,
     applied: u64,
@@ -228,7 +238,7 @@ impl Controller {
             segment: Segment::Brake(brake),
             ahead: Vec::new(),
             plan_estimate: None,
-            last_plan_message: None,
+            awaiting_since: None,
             wants_plans: false,
             faults: Faults::default(),
             applied: 0,
@@ -278,7 +288,7 @@ impl Controller {
     pub fn set_wants_plans(&mut self, wants: bool, now: f64) {
         if wants && !self.wants_plans {
             // The watchdog counts from the moment plans are wanted.
-            self.last_plan_message = Some(now);
+            self.awaiting_since = Some(now);
         }
         if !wants && self.phase != Phase::Hold {
             self.hold(now);
@@ -286,6 +296,15 @@ impl Controller {
         self.wants_plans = wants;
         if !wants {
             self.faults.planner_silent = false;
+        }
+    }
+
+    /// The bridge published an estimate at `now`: the planner owes a plan
+    /// from here on, and the watchdog counts its silence from the first
+    /// such estimate that no plan message has followed.
+    pub fn estimate_published(&mut self, now: f64) {
+        if self.awaiting_since.is_none() {
+            self.awaiting_since = Some(now);
         }
     }
 
@@ -363,7 +382,7 @@ impl Controller {
         }
         // A newer plan message means the planner is alive, whatever we do
         // with it.
-        self.last_plan_message = Some(now);
+        self.awaiting_since = None;
         let first = plan
             .bats
             .first()
@@ -506,8 +525,8 @@ impl Controller {
         // Watchdog.
         if self.wants_plans
             && self
-                .last_plan_message
-                .is_none_or(|t| now - t > self.cfg.plan_timeout)
+                .awaiting_since
+                .is_some_and(|t| now - t > self.cfg.plan_timeout)
         {
             if !self.faults.planner_silent {
                 tracing::warn!(
@@ -653,7 +672,17 @@ mod tests {
         ctl.set_wants_plans(true, 0.0);
         let mut j = Joint::default();
         ctl.offer(&plan(1, &[(0.8, 0.3, 2.0)]), 0.0, j).unwrap();
-        drive(&mut ctl, &mut j, 0.0, timeout + 0.002);
+        // An estimate goes out at 5 ms and nothing answers it.
+        drive(&mut ctl, &mut j, 0.0, 0.005);
+        ctl.estimate_published(0.005);
+        drive(&mut ctl, &mut j, 0.005, 0.005 + timeout - 0.002);
+        assert_eq!(ctl.phase(), Phase::Tracking, "not silent yet");
+        drive(
+            &mut ctl,
+            &mut j,
+            0.005 + timeout - 0.002,
+            0.005 + timeout + 0.002,
+        );
         assert_eq!(ctl.phase(), Phase::Hold);
         assert!(ctl.faults().planner_silent);
         let worst = drive(&mut ctl, &mut j, timeout + 0.002, 0.4);
@@ -664,6 +693,30 @@ mod tests {
         ctl.offer(&plan(2, &[(0.9, 0.3, 2.0)]), 0.4, j).unwrap();
         assert_eq!(ctl.phase(), Phase::Tracking);
         assert!(!ctl.faults().planner_silent);
+    }
+
+    /// The bridge's own loop stalls for longer than the timeout (no tick,
+    /// so no estimate to answer): the planner owed nothing, the batter keeps
+    /// tracking. An estimate left unanswered past the timeout then holds.
+    #[test]
+    fn a_stall_of_the_bridge_itself_is_not_a_silent_planner() {
+        let cfg = ControllerConfig::default();
+        let timeout = cfg.plan_timeout;
+        let mut ctl = Controller::new(cfg, 0.0, Joint::default());
+        ctl.set_wants_plans(true, 0.0);
+        let mut j = Joint::default();
+        ctl.estimate_published(0.0);
+        ctl.offer(&plan(1, &[(0.8, 0.3, 2.0)]), 0.001, j).unwrap();
+        drive(&mut ctl, &mut j, 0.001, 0.01);
+        // No tick from 10 ms to 10 ms + 1.5 timeouts.
+        let woke = 0.01 + 1.5 * timeout;
+        ctl.tick(woke, Some(j));
+        assert_eq!(ctl.phase(), Phase::Tracking);
+        assert!(!ctl.faults().planner_silent);
+        ctl.estimate_published(woke);
+        drive(&mut ctl, &mut j, woke, woke + timeout + 0.002);
+        assert_eq!(ctl.phase(), Phase::Hold);
+        assert!(ctl.faults().planner_silent);
     }
 
     #[test]
