@@ -2,7 +2,7 @@
 
 use anyhow::{Context, bail};
 use clap::Args;
-use flatland_core::{DiskState, LimitsSpec, ParamsSpec};
+use flatland_core::{DiskState, LimitsSpec, ParamsSpec, TableBounds};
 
 /// Parse "a,b,c" into numbers; the message names the flag.
 pub fn numbers(text: &str, flag: &str) -> anyhow::Result<Vec<f64>> {
@@ -83,6 +83,28 @@ pub struct LimitArgs {
     /// Bound on the contact's distance from the pivot along the batter, cm.
     #[arg(long, allow_hyphen_values = true)]
     pub max_reach: Option<f64>,
+    /// The table the disk's centre stays on, in the plan's frame:
+    /// X_MIN,X_MAX,Y_MIN,Y_MAX cm (`inf`/`-inf` for no edge), or `none`
+    /// [-30,120,-40,120: the simulated table].
+    #[arg(long, allow_hyphen_values = true, value_parser = table_arg)]
+    pub table: Option<TableBounds>,
+    /// Every flight after a bat stays this far inside the table's edges, cm [5].
+    #[arg(long, allow_hyphen_values = true)]
+    pub table_margin: Option<f64>,
+}
+
+/// `--table`: four numbers or `none`.
+fn table_arg(s: &str) -> Result<TableBounds, String> {
+    if s == "none" {
+        return Ok(TableBounds::UNBOUNDED);
+    }
+    let v = numbers(s, "--table").map_err(|e| format!("{e:#}"))?;
+    let a: [f64; 4] = v
+        .try_into()
+        .map_err(|_| "--table takes X_MIN,X_MAX,Y_MIN,Y_MAX or none".to_string())?;
+    TableBounds::from_array(a)
+        .validate()
+        .map_err(|e| e.to_string())
 }
 
 impl LimitArgs {
@@ -95,6 +117,8 @@ impl LimitArgs {
             theta_dot_max: self.theta_dot_max.unwrap_or(d.theta_dot_max),
             max_abs_theta: self.max_abs_theta.unwrap_or(d.max_abs_theta),
             max_reach: self.max_reach.unwrap_or(d.max_reach),
+            table: self.table.unwrap_or(d.table),
+            table_margin: self.table_margin.unwrap_or(d.table_margin),
         }
     }
 }

@@ -101,6 +101,8 @@ impl HopperArgs {
             (l.theta_dot_max.is_some(), "--theta-dot-max"),
             (l.max_abs_theta.is_some(), "--max-abs-theta"),
             (l.max_reach.is_some(), "--max-reach"),
+            (l.table.is_some(), "--table"),
+            (l.table_margin.is_some(), "--table-margin"),
         ] {
             if given {
                 return Err(Failure::Input(format!("{flag} is the disk's")));

@@ -48,13 +48,7 @@ pub fn wire_request(
             restitution: Some(p.restitution),
             friction: Some(p.friction),
         }),
-        limits: Some(pb::Limits {
-            min_flight: Some(l.min_flight),
-            theta_dot_min: Some(l.theta_dot_min),
-            theta_dot_max: Some(l.theta_dot_max),
-            max_abs_theta: Some(l.max_abs_theta),
-            max_reach: Some(l.max_reach),
-        }),
+        limits: Some(pb::limits_to_wire(&l)),
         max_evaluations: j.max_evaluations.unwrap_or(0),
         ..Default::default()
     })
@@ -82,7 +76,7 @@ pub fn report(
         Ok(t) => (t.impacts, t.final_state),
         Err(e) => return Err(format!("the planner's controls do not simulate: {e}")),
     };
-    let violations = limits.violations(flight_times(&plan.controls), &impacts);
+    let violations = limits.violations(flight_times(&plan.controls), &impacts, &params);
     let weights = <[f64; 6]>::try_from(plan.weights.as_slice())
         .ok()
         .and_then(|w| Weights::new(w).ok())

@@ -98,7 +98,7 @@ pub fn run(a: &SimulateArgs) -> Result<(), Failure> {
     let params = a.model.spec().validate().map_err(Failure::input)?;
     let limits = a.limits.spec().validate().map_err(Failure::input)?;
     let traj = simulate(&params, &z0, &u).map_err(Failure::input)?;
-    let violations = limits.violations(flight_times(&u), &traj.impacts);
+    let violations = limits.violations(flight_times(&u), &traj.impacts, &params);
     let report = SimulateReport {
         bats: traj.impacts.iter().map(BatReport::from).collect(),
         final_state: traj.final_state.to_array(),

@@ -35,7 +35,9 @@ pub mod table;
 
 pub use dual::Dual;
 pub use impact::{ContactGeometry, ContactMode, ImpactError, ImpactOutcome};
-pub use limits::{Limits, LimitsError, LimitsSpec, Violation, flight_times};
+pub use limits::{
+    Limits, LimitsError, LimitsSpec, TableBounds, TableEdge, Violation, flight_box, flight_times,
+};
 pub use model::{
     BatOutcome, BatterPose, Controls, Forward, Impact, Input, ModelError, Trajectory, bat,
     batter_pose, flight, forward, simulate, state_at,

@@ -3,6 +3,9 @@
 use serde::{Deserialize, Serialize};
 
 use crate::model::{BatterPose, Impact};
+use crate::params::Params;
+use crate::real::Real;
+use crate::state::DiskState;
 
 /// Why a set of limits was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -24,6 +27,184 @@ pub enum LimitsError {
         /// Upper bound.
         max: f64,
     },
+    /// The table's bounds are NaN, or empty once the margin is taken off.
+    #[error(
+        "table [{x_min}, {x_max}] x [{y_min}, {y_max}] cm with a margin of {margin} cm leaves no room: \
+         bounds must not be NaN, the margin must be finite and >= 0, and each side less the margin must be a non-empty range"
+    )]
+    Table {
+        /// cm.
+        x_min: f64,
+        /// cm.
+        x_max: f64,
+        /// cm.
+        y_min: f64,
+        /// cm.
+        y_max: f64,
+        /// cm.
+        margin: f64,
+    },
+}
+
+/// The part of the table the disk's centre may cover, in the frame the plan
+/// is made in (the batter's), cm: the disk is lost once its centre leaves
+/// it, as the simulated table loses it. An infinite bound is no edge on
+/// that side ([`TableBounds::UNBOUNDED`] is no table at all).
+///
+/// The default is the simulated table of the demo and the tests, seen from
+/// the paper's batter at its origin: x in [-30, 120], y in [-40, 120].
+/// A batter elsewhere on the table sees it through its pose
+/// ([`crate::table::TablePose::bounds_to_batter`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TableBounds {
+    /// Left edge, cm.
+    pub x_min: f64,
+    /// Right edge, cm.
+    pub x_max: f64,
+    /// Bottom edge, cm.
+    pub y_min: f64,
+    /// Top edge, cm.
+    pub y_max: f64,
+}
+
+impl Default for TableBounds {
+    fn default() -> Self {
+        Self::SIMULATED
+    }
+}
+
+impl TableBounds {
+    /// The simulated table, from the paper's batter at the origin.
+    pub const SIMULATED: Self = Self {
+        x_min: -30.0,
+        x_max: 120.0,
+        y_min: -40.0,
+        y_max: 120.0,
+    };
+
+    /// No edges.
+    pub const UNBOUNDED: Self = Self {
+        x_min: f64::NEG_INFINITY,
+        x_max: f64::INFINITY,
+        y_min: f64::NEG_INFINITY,
+        y_max: f64::INFINITY,
+    };
+
+    /// `[x_min, x_max, y_min, y_max]`.
+    pub fn to_array(&self) -> [f64; 4] {
+        [self.x_min, self.x_max, self.y_min, self.y_max]
+    }
+
+    /// From `[x_min, x_max, y_min, y_max]`.
+    pub fn from_array([x_min, x_max, y_min, y_max]: [f64; 4]) -> Self {
+        Self {
+            x_min,
+            x_max,
+            y_min,
+            y_max,
+        }
+    }
+
+    /// Check bounds read from a file or the wire: no NaN, and each side a
+    /// non-empty range (infinite sides allowed).
+    ///
+    /// ```
+    /// use flatland_core::TableBounds;
+    /// assert!(TableBounds::SIMULATED.validate().is_ok());
+    /// assert!(TableBounds::UNBOUNDED.validate().is_ok());
+    /// assert!(TableBounds { x_min: 10.0, x_max: 10.0, ..TableBounds::SIMULATED }.validate().is_err());
+    /// assert!(TableBounds { y_max: f64::NAN, ..TableBounds::SIMULATED }.validate().is_err());
+    /// ```
+    pub fn validate(self) -> Result<Self, LimitsError> {
+        self.validate_with_margin(0.0).map(|_| self)
+    }
+
+    fn validate_with_margin(&self, margin: f64) -> Result<Self, LimitsError> {
+        let edges = self.shrunk(margin);
+        if self.to_array().iter().any(|v| v.is_nan())
+            || !(margin.is_finite() && margin >= 0.0)
+            || !(edges.x_min < edges.x_max && edges.y_min < edges.y_max)
+        {
+            return Err(LimitsError::Table {
+                x_min: self.x_min,
+                x_max: self.x_max,
+                y_min: self.y_min,
+                y_max: self.y_max,
+                margin,
+            });
+        }
+        Ok(edges)
+    }
+
+    /// The bounds moved `margin` inward on every side.
+    pub fn shrunk(&self, margin: f64) -> Self {
+        Self {
+            x_min: self.x_min + margin,
+            x_max: self.x_max - margin,
+            y_min: self.y_min + margin,
+            y_max: self.y_max - margin,
+        }
+    }
+
+    /// True when (x, y) is inside (edges included).
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        x >= self.x_min && x <= self.x_max && y >= self.y_min && y <= self.y_max
+    }
+}
+
+/// Which edge of the table a path crosses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TableEdge {
+    /// x below x_min.
+    Left,
+    /// x above x_max.
+    Right,
+    /// y below y_min.
+    Bottom,
+    /// y above y_max: the apex of a flight batted too high.
+    Top,
+}
+
+impl core::fmt::Display for TableEdge {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Self::Left => "left",
+            Self::Right => "right",
+            Self::Bottom => "bottom",
+            Self::Top => "top",
+        })
+    }
+}
+
+/// The box the disk's centre covers over a flight of `t` from `z`, in
+/// closed form: `[x_lo, x_hi, y_lo, y_hi]`. x moves linearly, so its extent
+/// is the flight's ends; y is a parabola opening down (`gravity` < 0), so its
+/// top is the apex when the apex falls inside the flight and an end
+/// otherwise, and its bottom is an end. Generic so the planner's margin
+/// rows get exact derivatives (branches on the value part).
+#[inline]
+pub fn flight_box<T: Real>(z: &DiskState<T>, t: T, gravity: f64) -> [T; 4] {
+    let end = z.ballistic(gravity, t);
+    let (x_lo, x_hi) = if end.x.re() < z.x.re() {
+        (end.x, z.x)
+    } else {
+        (z.x, end.x)
+    };
+    let (y_lo, y_end_hi) = if end.y.re() < z.y.re() {
+        (end.y, z.y)
+    } else {
+        (z.y, end.y)
+    };
+    // Apex time yd / -g, inside (0, t) when rising at the start and falling
+    // at the end.
+    let y_hi = if gravity < 0.0 && z.yd.re() > 0.0 && end.yd.re() < 0.0 {
+        z.y + z.yd * z.yd * (-0.5 / gravity)
+    } else {
+        y_end_hi
+    };
+    [x_lo, x_hi, y_lo, y_hi]
 }
 
 /// Limits as a user writes them, with DESIGN.md's defaults. Turn them into
@@ -41,6 +222,13 @@ pub struct LimitsSpec {
     pub max_abs_theta: f64,
     /// Contact point at most this far from the pivot along the batter, cm.
     pub max_reach: f64,
+    /// Where the disk's centre may go, in the plan's frame (DESIGN.md: the
+    /// disk's whole path stays on the table, with a margin).
+    pub table: TableBounds,
+    /// Every flight a plan decides stays at least this far inside the
+    /// table's edges, cm: room for the estimate's error and the model's
+    /// (apex errors in the simulated loop run to 3 cm; 5 cm is the default).
+    pub table_margin: f64,
 }
 
 impl Default for LimitsSpec {
@@ -51,6 +239,8 @@ impl Default for LimitsSpec {
             theta_dot_max: 3.0,
             max_abs_theta: 0.6,
             max_reach: 70.0,
+            table: TableBounds::SIMULATED,
+            table_margin: 5.0,
         }
     }
 }
@@ -82,6 +272,7 @@ impl LimitsSpec {
                 max: s.theta_dot_max,
             });
         }
+        let edges = s.table.validate_with_margin(s.table_margin)?;
         let cos_max_theta = if s.max_abs_theta >= core::f64::consts::PI {
             -2.0
         } else {
@@ -90,6 +281,7 @@ impl LimitsSpec {
         Ok(Limits {
             spec: s,
             cos_max_theta,
+            edges,
         })
     }
 }
@@ -102,6 +294,8 @@ pub struct Limits {
     /// cos(max_abs_theta): |theta| <= max iff cos theta >= this, so the check
     /// needs no atan2 (theta lies in (-pi, pi]).
     cos_max_theta: f64,
+    /// The table less its margin: the hard edges of every planned flight.
+    edges: TableBounds,
 }
 
 impl Default for Limits {
@@ -154,6 +348,17 @@ pub enum Violation {
         /// The maximum, cm.
         bound: f64,
     },
+    /// A flight's path goes past an edge of the table less its margin.
+    Table {
+        /// Which flight (2 to N + 1: the flights the plan decides).
+        flight: usize,
+        /// The edge crossed.
+        edge: TableEdge,
+        /// The path's extreme coordinate toward that edge, cm.
+        value: f64,
+        /// The edge less the margin, cm.
+        bound: f64,
+    },
 }
 
 impl core::fmt::Display for Violation {
@@ -182,6 +387,23 @@ impl core::fmt::Display for Violation {
                     "bat {bat}: contact {value:.3} cm along the batter > {bound} cm"
                 )
             }
+            Self::Table {
+                flight,
+                edge,
+                value,
+                bound,
+            } => {
+                let (x_or_y, cmp) = match edge {
+                    TableEdge::Left => ("x", "<"),
+                    TableEdge::Right => ("x", ">"),
+                    TableEdge::Bottom => ("y", "<"),
+                    TableEdge::Top => ("y", ">"),
+                };
+                write!(
+                    f,
+                    "flight {flight} leaves the table at its {edge} edge: {x_or_y} = {value:.2} cm {cmp} {bound} cm (the edge less the margin)"
+                )
+            }
         }
     }
 }
@@ -199,13 +421,68 @@ impl Limits {
         pose.cos >= self.cos_max_theta && pose.reach <= self.spec.max_reach
     }
 
+    /// The table less its margin: the edges every planned flight keeps
+    /// inside.
+    pub fn table_edges(&self) -> TableBounds {
+        self.edges
+    }
+
+    /// Call `report` for each table edge that a flight of `t` from `z`
+    /// (flight number `flight`) crosses.
+    #[inline]
+    pub fn for_each_table_violation(
+        &self,
+        flight: usize,
+        z: &DiskState,
+        t: f64,
+        gravity: f64,
+        mut report: impl FnMut(Violation),
+    ) {
+        let e = &self.edges;
+        let [x_lo, x_hi, y_lo, y_hi] = flight_box(z, t, gravity);
+        for (edge, value, bound, inside) in [
+            (TableEdge::Left, x_lo, e.x_min, x_lo >= e.x_min),
+            (TableEdge::Right, x_hi, e.x_max, x_hi <= e.x_max),
+            (TableEdge::Bottom, y_lo, e.y_min, y_lo >= e.y_min),
+            (TableEdge::Top, y_hi, e.y_max, y_hi <= e.y_max),
+        ] {
+            if !inside {
+                report(Violation::Table {
+                    flight,
+                    edge,
+                    value,
+                    bound,
+                });
+            }
+        }
+    }
+
+    /// True when a flight of `t` from `z` stays inside the table less its
+    /// margin.
+    #[inline]
+    pub fn flight_on_table(&self, z: &DiskState, t: f64, gravity: f64) -> bool {
+        let mut ok = true;
+        self.for_each_table_violation(0, z, t, gravity, |_| ok = false);
+        ok
+    }
+
     /// Call `report` for every limit the plan breaks; `flights` are the N + 1
-    /// flight times and `impacts` the N impacts the model computed for them.
-    /// Allocation-free and trig-free unless something is violated.
+    /// flight times and `impacts` the N impacts the model computed for them
+    /// with `params`. Allocation-free and trig-free unless something is
+    /// violated.
+    ///
+    /// The table is checked on flights 2 to N + 1, from each bat's outgoing
+    /// state: those are the flights the plan decides. The first flight is
+    /// the disk's own, from the state it is in; a plan cannot change its
+    /// path (only where it ends, at bat 1, which the reach and angle limits
+    /// keep by the batter), and refusing every plan because the disk's
+    /// present flight passes near an edge would leave the batter without a
+    /// plan at the moment it most needs one.
     pub fn for_each_violation(
         &self,
         flights: impl IntoIterator<Item = f64>,
         impacts: &[Impact<f64>],
+        params: &Params,
         mut report: impl FnMut(Violation),
     ) {
         let s = &self.spec;
@@ -216,6 +493,9 @@ impl Limits {
                     value: t,
                     bound: s.min_flight,
                 });
+            }
+            if let Some(from) = i.checked_sub(1).and_then(|k| impacts.get(k)) {
+                self.for_each_table_violation(i + 1, &from.post, t, params.gravity(), &mut report);
             }
         }
         for (i, imp) in impacts.iter().enumerate() {
@@ -250,9 +530,10 @@ impl Limits {
         &self,
         flights: impl IntoIterator<Item = f64>,
         impacts: &[Impact<f64>],
+        params: &Params,
     ) -> Vec<Violation> {
         let mut out = Vec::new();
-        self.for_each_violation(flights, impacts, |v| out.push(v));
+        self.for_each_violation(flights, impacts, params, |v| out.push(v));
         out
     }
 
@@ -261,9 +542,10 @@ impl Limits {
         &self,
         flights: impl IntoIterator<Item = f64>,
         impacts: &[Impact<f64>],
+        params: &Params,
     ) -> bool {
         let mut ok = true;
-        self.for_each_violation(flights, impacts, |_| ok = false);
+        self.for_each_violation(flights, impacts, params, |_| ok = false);
         ok
     }
 }
@@ -271,4 +553,137 @@ impl Limits {
 /// The flight times (t1, ..., tN+1) of a flat control vector.
 pub fn flight_times(u: &[f64]) -> impl Iterator<Item = f64> + '_ {
     u.iter().step_by(2).copied()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dual::Dual;
+    use crate::model::simulate;
+
+    const G: f64 = -85.0;
+
+    #[test]
+    fn a_flights_box_is_its_ends_or_its_apex() {
+        // Rising through the apex at t = 1: y peaks at 10 + 85 / 2.
+        let z = DiskState::from_array([0.0, 10.0, 0.0, 20.0, 85.0, 0.0]);
+        let [x_lo, x_hi, y_lo, y_hi] = flight_box(&z, 1.5, G);
+        assert_eq!((x_lo, x_hi), (0.0, 30.0));
+        assert!((y_hi - 52.5).abs() < 1e-12);
+        assert!(
+            (y_lo - 10.0).abs() < 1e-12,
+            "the start is lower than the end"
+        );
+        // Cut before the apex: the top is the end.
+        let [_, _, _, y_hi] = flight_box(&z, 0.5, G);
+        assert!((y_hi - (10.0 + 42.5 - 0.25 * 42.5)).abs() < 1e-12);
+        // Falling throughout, moving left: top the start, x reversed.
+        let z = DiskState::from_array([0.0, 50.0, 0.0, -10.0, -5.0, 0.0]);
+        let [x_lo, x_hi, y_lo, y_hi] = flight_box(&z, 1.0, G);
+        assert_eq!((x_lo, x_hi, y_hi), (-10.0, 0.0, 50.0));
+        assert!((y_lo - (50.0 - 5.0 - 42.5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_apex_height_has_exact_derivatives() {
+        // d/dyd (y + yd^2 / 2|g|) = yd / |g|; the flight time does not enter.
+        let z = DiskState {
+            x: Dual::<2>::cst(0.0),
+            y: Dual::cst(10.0),
+            phi: Dual::cst(0.0),
+            xd: Dual::cst(3.0),
+            yd: Dual::var(85.0, 0),
+            phid: Dual::cst(0.0),
+        };
+        let [_, x_hi, _, y_hi] = flight_box(&z, Dual::var(1.5, 1), G);
+        assert!((y_hi.re - 52.5).abs() < 1e-12);
+        assert!((y_hi.eps[0] - 1.0).abs() < 1e-12 && y_hi.eps[1] == 0.0);
+        assert!(x_hi.eps[0] == 0.0 && (x_hi.eps[1] - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_tables_are_refused() {
+        let bad = |table, table_margin| {
+            LimitsSpec {
+                table,
+                table_margin,
+                ..LimitsSpec::default()
+            }
+            .validate()
+        };
+        let t = TableBounds::SIMULATED;
+        assert!(bad(t, 5.0).is_ok());
+        assert!(bad(TableBounds::UNBOUNDED, 5.0).is_ok());
+        for (table, margin) in [
+            (
+                TableBounds {
+                    x_min: f64::NAN,
+                    ..t
+                },
+                5.0,
+            ),
+            (TableBounds { y_max: -50.0, ..t }, 5.0),
+            (t, f64::NAN),
+            (t, -1.0),
+            (t, f64::INFINITY),
+            // 150 cm wide: a margin of 75 leaves nothing.
+            (t, 75.0),
+        ] {
+            assert!(
+                matches!(bad(table, margin), Err(LimitsError::Table { .. })),
+                "{table:?} {margin}"
+            );
+        }
+    }
+
+    /// A bat that sends the disk over the top edge is a typed violation of
+    /// flight 2; the same flight before the bat (flight 1, the disk's own)
+    /// is not checked.
+    #[test]
+    fn a_flight_over_the_top_edge_is_named() {
+        let params = Params::paper();
+        let limits = Limits::default();
+        let z0 = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
+        // A hard bat (2.5 rad/s) sends it high.
+        let u = [0.8, 2.5, 1.0];
+        let t = simulate(&params, &z0, &u).unwrap();
+        let post = t.impacts[0].post;
+        let apex = flight_box(&post, u[2], params.gravity())[3];
+        let v = limits.violations(flight_times(&u), &t.impacts, &params);
+        let top: Vec<_> = v
+            .iter()
+            .filter(|v| matches!(v, Violation::Table { .. }))
+            .collect();
+        if apex > 115.0 {
+            assert!(
+                matches!(top[..], [Violation::Table { flight: 2, edge: TableEdge::Top, value, bound: 115.0 }] if (value - apex).abs() < 1e-9),
+                "{v:?}"
+            );
+            assert!(top[0].to_string().contains("top edge"));
+        } else {
+            panic!("the test's bat should send the disk over 115 cm: apex {apex}");
+        }
+        // Unbounded: nothing about the table.
+        let open = LimitsSpec {
+            table: TableBounds::UNBOUNDED,
+            ..LimitsSpec::default()
+        }
+        .validate()
+        .unwrap();
+        assert!(
+            open.violations(flight_times(&u), &t.impacts, &params)
+                .iter()
+                .all(|v| !matches!(v, Violation::Table { .. }))
+        );
+        // A disk whose own flight starts above the edge: flight 1 is not
+        // the plan's, so only what follows the bat counts.
+        let high = DiskState::from_array([35.0, 118.0, 0.0, 0.0, 0.0, 0.0]);
+        let t = simulate(&params, &high, &[2.9, 0.3, 0.6]).unwrap();
+        assert!(
+            limits
+                .violations(flight_times(&[2.9, 0.3, 0.6]), &t.impacts, &params)
+                .iter()
+                .all(|v| !matches!(v, Violation::Table { flight: 1, .. })),
+        );
+    }
 }

@@ -17,6 +17,7 @@
 //! orientation is mapped the same way, so plans are unaffected. We keep
 //! DESIGN.md's convention.
 
+use crate::limits::TableBounds;
 use crate::params::Params;
 use crate::state::DiskState;
 
@@ -112,6 +113,30 @@ impl TablePose {
             xd: s * z.xd,
             yd: z.yd,
             phid: s * z.phid,
+        }
+    }
+
+    /// The table's bounds (in the table's frame) as this batter sees them:
+    /// x_b = s (x - X) flips the x range for a mirrored batter.
+    ///
+    /// ```
+    /// use flatland_core::{TableBounds, table::TablePose};
+    /// let t = TableBounds { x_min: -30.0, x_max: 180.0, y_min: -40.0, y_max: 120.0 };
+    /// let b = TablePose::new(150.0, 0.0, -1.0).unwrap().bounds_to_batter(&t);
+    /// assert_eq!(b.to_array(), [-30.0, 180.0, -40.0, 120.0]);
+    /// let b = TablePose::new(10.0, 5.0, 1.0).unwrap().bounds_to_batter(&t);
+    /// assert_eq!(b.to_array(), [-40.0, 170.0, -45.0, 115.0]);
+    /// ```
+    pub fn bounds_to_batter(&self, t: &TableBounds) -> TableBounds {
+        let (a, b) = (
+            self.facing * (t.x_min - self.x),
+            self.facing * (t.x_max - self.x),
+        );
+        TableBounds {
+            x_min: a.min(b),
+            x_max: a.max(b),
+            y_min: t.y_min - self.y,
+            y_max: t.y_max - self.y,
         }
     }
 

@@ -320,7 +320,7 @@ proptest! {
         match plan(&req) {
             Ok(p) => {
                 let t = simulate(&req.params, &req.state, &p.controls).unwrap();
-                let v = req.limits.violations(flight_times(&p.controls), &t.impacts);
+                let v = req.limits.violations(flight_times(&p.controls), &t.impacts, &req.params);
                 prop_assert_eq!(p.feasible, v.is_empty(), "{:?}", v);
                 prop_assert!(p.feasible, "fast plans are feasible by construction: {:?}", v);
                 prop_assert_eq!(t.final_state, p.final_state);
@@ -344,5 +344,96 @@ fn default_limits_are_the_design_ones() {
             l.max_reach
         ),
         (0.2, -0.5, 3.0, 0.6, 70.0)
+    );
+}
+
+/// The seed-2 loss of `flatland bench demo` (issue 18), replayed. The reach
+/// started from the estimate (34.92, 34.94, -10.93, 0.226, -0.450, -0.355):
+/// its three-bat stayed low (apex 45 cm). After the first bat, the
+/// two-bat stage replanned at t = 20.004 s from the estimate below, and
+/// with no table in the model its best plan batted the disk up at
+/// 143 cm/s from y = 12 cm: an apex of 132 cm, off the 120 cm table, and
+/// the disk was lost at (54.7, 120.0). With the simulated table the
+/// planner must keep every flight after a bat inside it, less the margin.
+#[test]
+fn the_seed_2_replan_that_threw_the_disk_off_the_table_is_replaced() {
+    use flatland_core::{LimitsSpec, TableBounds, TableEdge, Violation, flight_box};
+    let state = DiskState::from_array([
+        37.86473050979205,
+        17.34037832803695,
+        -11.70106486185395,
+        15.249704990598763,
+        69.15979152505133,
+        -2.448345249133129,
+    ]);
+    let goal = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]);
+    let request = |table| {
+        let mut r = PlanRequest::new(state, goal, 2);
+        r.weights = Some(Weights::THREE_BAT);
+        r.limits = LimitsSpec {
+            table,
+            ..LimitsSpec::default()
+        }
+        .validate()
+        .unwrap();
+        r
+    };
+    let on_table = Limits::default();
+    let params = Params::paper();
+    // Without a table: the plan that was sent, over the top edge.
+    let open = plan(&request(TableBounds::UNBOUNDED)).unwrap();
+    assert!(open.feasible);
+    let t = simulate(&params, &state, &open.controls).unwrap();
+    let v = on_table.violations(flight_times(&open.controls), &t.impacts, &params);
+    assert!(
+        v.iter().any(|v| matches!(
+            v,
+            Violation::Table { flight: 2, edge: TableEdge::Top, value, .. } if *value > 120.0
+        )),
+        "the unbounded plan should leave the table: {v:?}"
+    );
+    // With the table: feasible, and every flight after a bat inside it.
+    let kept = plan(&request(TableBounds::SIMULATED)).unwrap();
+    assert!(kept.feasible, "{:?}", kept.violations);
+    let t = simulate(&params, &state, &kept.controls).unwrap();
+    assert!(
+        on_table
+            .violations(flight_times(&kept.controls), &t.impacts, &params)
+            .is_empty()
+    );
+    let edges = on_table.table_edges();
+    for (k, imp) in t.impacts.iter().enumerate() {
+        let [x_lo, x_hi, y_lo, y_hi] =
+            flight_box(&imp.post, kept.controls[2 * k + 2], params.gravity());
+        assert!(
+            edges.contains(x_lo, y_lo) && edges.contains(x_hi, y_hi),
+            "flight {} covers [{x_lo:.1}, {x_hi:.1}] x [{y_lo:.1}, {y_hi:.1}]",
+            k + 2
+        );
+    }
+    // And it is no worse a plan for the goal than the one that left.
+    assert!(
+        kept.objective <= open.objective,
+        "{} vs {}",
+        kept.objective,
+        open.objective
+    );
+}
+
+/// A goal above the table's top edge cannot be reached with the table on:
+/// like any unreachable goal, the answer is the best feasible plan, not
+/// exact, and here it stops at the top edge less the margin (115 cm)
+/// instead of throwing the disk away.
+#[test]
+fn a_goal_off_the_table_gets_the_best_plan_on_it() {
+    let state = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
+    let goal = DiskState::from_array([35.0, 130.0, 0.0, 0.0, 0.0, 0.0]);
+    let p = plan(&PlanRequest::new(state, goal, 1)).unwrap();
+    assert!(p.feasible && !p.exact, "{p:?}");
+    let top = Limits::default().table_edges().y_max;
+    assert!(
+        p.final_state.y <= top + 1e-9 && p.final_state.y > top - 1.0,
+        "the apex goes to the edge: {:?}",
+        p.final_state
     );
 }

@@ -11,6 +11,7 @@
 //! owns the disk; while it does not, it wants no plans and parks its batter
 //! at `park_theta`, out of the way of a disk the partner is batting.
 
+use flatland_core::TableBounds;
 use flatland_core::table::{TablePose, owner};
 use flatland_core::{DiskState, Params, ParamsSpec, flight};
 use flatland_proto::rig::{ValidGoal, ValidRigPlan, validate_goal};
@@ -52,6 +53,11 @@ pub struct BridgeConfig {
     /// RALLY: where the batter waits while the partner owns the disk, rad
     /// (below the horizontal: clear of a disk in flight above it).
     pub park_theta: f64,
+    /// The table the disk flies on, in the table's frame, cm: sent with
+    /// every estimate so the planner keeps its plans on it. A side left out
+    /// of a config file takes the simulated table's value; `inf` (TOML) is
+    /// no edge.
+    pub table: TableBounds,
 }
 
 impl Default for BridgeConfig {
@@ -68,6 +74,7 @@ impl Default for BridgeConfig {
             controller: ControllerConfig::default(),
             pose: TablePose::ORIGIN,
             park_theta: -0.5,
+            table: TableBounds::SIMULATED,
         }
     }
 }
@@ -103,6 +110,7 @@ impl BridgeConfig {
         }
         self.controller.validate()?;
         self.pose.validate().map_err(|e| e.to_string())?;
+        self.table.validate().map_err(|e| format!("table: {e}"))?;
         if !(self.park_theta.abs() < self.controller.theta_max) {
             return Err(format!(
                 "park_theta {} must be inside the controller's theta_max {}",
@@ -393,6 +401,7 @@ impl BridgeCore {
                     goal: Some(self.goal.wire.clone()),
                     bridge_epoch: self.epoch,
                     pose: Some(proto::rig::pose_to_wire(&self.cfg.pose)),
+                    table: Some(proto::table_to_wire(&self.cfg.table)),
                 });
             }
         }

@@ -17,6 +17,7 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use flatland_core::TableBounds;
 use flatland_core::plan::{DEFAULT_POSES, DEFAULT_RECEPTION};
 use flatland_core::table::{TablePose, owner};
 use flatland_core::{DiskState, Params};
@@ -93,7 +94,6 @@ impl RallyScenario {
     /// 0's reception point, the table's x span 30 cm past each pivot.
     pub fn table(&self) -> SimConfig {
         let (x0, y0) = self.reception_on_table(0);
-        let xs = [self.poses[0].x, self.poses[1].x];
         SimConfig {
             seed: self.seed,
             initial: [x0, y0 + 25.0, 0.0, 0.0, 0.0, 0.0],
@@ -112,22 +112,29 @@ impl RallyScenario {
                     ..CameraModel::default()
                 }
             },
-            table: [
-                xs[0].min(xs[1]) - 30.0,
-                xs[0].max(xs[1]) + 30.0,
-                -40.0,
-                120.0,
-            ],
+            table: self.bounds(),
             ..SimConfig::default()
         }
     }
 
-    /// Rig `i`'s bridge.
+    /// The shared table's bounds: 30 cm beyond either pivot, the
+    /// simulated table's height.
+    pub fn bounds(&self) -> TableBounds {
+        let xs = [self.poses[0].x, self.poses[1].x];
+        TableBounds {
+            x_min: xs[0].min(xs[1]) - 30.0,
+            x_max: xs[0].max(xs[1]) + 30.0,
+            ..TableBounds::SIMULATED
+        }
+    }
+
+    /// Rig `i`'s bridge, on the shared table.
     pub fn bridge(&self, i: usize) -> BridgeConfig {
         BridgeConfig {
             rig: self.rigs[i].clone(),
             prefix: self.prefix.clone(),
             pose: self.poses[i],
+            table: self.bounds(),
             ..BridgeConfig::default()
         }
     }

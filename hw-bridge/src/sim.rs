@@ -32,6 +32,7 @@ use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use flatland_core::TableBounds;
 use flatland_core::plan::benchset::Rng;
 use flatland_core::table::TablePose;
 use flatland_core::{ContactMode, DiskState, Params, ParamsSpec, bat, flight};
@@ -131,9 +132,10 @@ pub struct SimConfig {
     pub motor: MotorModel,
     /// Camera.
     pub camera: CameraModel,
-    /// The table: the disk is lost once its centre leaves
-    /// [x_min, x_max] x [y_min, y_max], cm.
-    pub table: [f64; 4],
+    /// The table, in the table's frame: the disk is lost once its centre
+    /// leaves it. A bridge on this table says so in its config
+    /// ([`crate::BridgeConfig::table`]), so that plans keep to it.
+    pub table: TableBounds,
     /// Physics step, s (the bridge's tick is a whole number of steps).
     pub step: f64,
     /// Run against the wall clock (1.0: real time; 0: as fast as possible).
@@ -154,7 +156,7 @@ impl Default for SimConfig {
             disk_mass: 0.05,
             motor: MotorModel::default(),
             camera: CameraModel::default(),
-            table: [-30.0, 120.0, -40.0, 120.0],
+            table: TableBounds::SIMULATED,
             step: 0.000_5,
             speed: 1.0,
             record_every: 0.01,
@@ -569,8 +571,7 @@ impl World {
         }
         self.t += dt;
         if let Some(z) = self.disk {
-            let [x0, x1, y0, y1] = self.cfg.table;
-            if !(x0..=x1).contains(&z.x) || !(y0..=y1).contains(&z.y) {
+            if !self.cfg.table.contains(z.x, z.y) {
                 lost = Some(format!("left the table at ({:.1}, {:.1}) cm", z.x, z.y));
             }
         }
@@ -1017,7 +1018,10 @@ mod tests {
             speed: 1e3,
             initial: [120.0, 20.0, 0.0, 3.0, 0.0, 0.0],
             partner: Some(partner),
-            table: [-30.0, 180.0, -40.0, 120.0],
+            table: TableBounds {
+                x_max: 180.0,
+                ..TableBounds::SIMULATED
+            },
             ..quiet()
         };
         let table = SimTable::new(cfg.clone()).unwrap();

@@ -30,7 +30,8 @@ use flatland_core::plan::{
 };
 use flatland_core::plan::{SystemPlan, SystemRequest};
 use flatland_core::{
-    ContactMode as CoreMode, DiskState as CoreState, LimitsSpec, ParamsSpec, Weights,
+    ContactMode as CoreMode, DiskState as CoreState, LimitsSpec, ParamsSpec,
+    TableBounds as CoreTableBounds, Weights,
 };
 use prost::Message;
 
@@ -167,6 +168,42 @@ pub fn limits_spec(l: Option<&Limits>) -> LimitsSpec {
         theta_dot_max: l.theta_dot_max.unwrap_or(d.theta_dot_max),
         max_abs_theta: l.max_abs_theta.unwrap_or(d.max_abs_theta),
         max_reach: l.max_reach.unwrap_or(d.max_reach),
+        table: l.table.as_ref().map_or(d.table, table_from_wire),
+        table_margin: l.table_margin.unwrap_or(d.table_margin),
+    }
+}
+
+/// Limits onto the wire, every field spelled out.
+pub fn limits_to_wire(l: &LimitsSpec) -> Limits {
+    Limits {
+        min_flight: Some(l.min_flight),
+        theta_dot_min: Some(l.theta_dot_min),
+        theta_dot_max: Some(l.theta_dot_max),
+        max_abs_theta: Some(l.max_abs_theta),
+        max_reach: Some(l.max_reach),
+        table: Some(table_to_wire(&l.table)),
+        table_margin: Some(l.table_margin),
+    }
+}
+
+/// Table bounds from the wire: an unset side has no edge.
+pub fn table_from_wire(t: &TableBounds) -> CoreTableBounds {
+    CoreTableBounds {
+        x_min: t.x_min.unwrap_or(f64::NEG_INFINITY),
+        x_max: t.x_max.unwrap_or(f64::INFINITY),
+        y_min: t.y_min.unwrap_or(f64::NEG_INFINITY),
+        y_max: t.y_max.unwrap_or(f64::INFINITY),
+    }
+}
+
+/// Table bounds onto the wire: an infinite side is left unset.
+pub fn table_to_wire(t: &CoreTableBounds) -> TableBounds {
+    let side = |v: f64| v.is_finite().then_some(v);
+    TableBounds {
+        x_min: side(t.x_min),
+        x_max: side(t.x_max),
+        y_min: side(t.y_min),
+        y_max: side(t.y_max),
     }
 }
 
@@ -481,13 +518,7 @@ pub fn plan_to_wire(p: &core_plan::Plan, req: &core_plan::PlanRequest, ctx: &Pla
             restitution: Some(ps.restitution),
             friction: Some(ps.friction),
         }),
-        limits: Some(Limits {
-            min_flight: Some(ls.min_flight),
-            theta_dot_min: Some(ls.theta_dot_min),
-            theta_dot_max: Some(ls.theta_dot_max),
-            max_abs_theta: Some(ls.max_abs_theta),
-            max_reach: Some(ls.max_reach),
-        }),
+        limits: Some(limits_to_wire(&ls)),
         weights: p.weights.get().to_vec(),
         state_stamp: ctx.state_stamp,
         valid_until: ctx.state_stamp + p.controls.first().copied().unwrap_or(0.0),

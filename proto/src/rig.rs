@@ -3,7 +3,7 @@
 //! then checks every number it hands on.
 
 use flatland_core::table::TablePose as CorePose;
-use flatland_core::{DiskState as CoreState, Weights};
+use flatland_core::{DiskState as CoreState, TableBounds as CoreTableBounds, Weights};
 
 use crate::{
     CameraFrame, Estimate, JointReading, RigGoal, RigMode, RigPlan, TablePose, WireError, decode,
@@ -137,6 +137,9 @@ pub struct ValidEstimate {
     pub goal: ValidGoal,
     /// The rig's batter on the table; `state` is in its frame.
     pub pose: CorePose,
+    /// The table the disk flies on, table frame (checked: no NaN, each
+    /// side a non-empty range).
+    pub table: CoreTableBounds,
 }
 
 /// Decode and check an Estimate.
@@ -162,6 +165,12 @@ pub fn decode_estimate(bytes: &[u8]) -> Result<ValidEstimate, WireError> {
         bridge_epoch: e.bridge_epoch,
         goal,
         pose: pose_from_wire(e.pose.as_ref())?,
+        table: match &e.table {
+            Some(t) => crate::table_from_wire(t)
+                .validate()
+                .map_err(|e| WireError::new(Code::BadRequest, format!("table: {e}")))?,
+            None => CoreTableBounds::SIMULATED,
+        },
     })
 }
 

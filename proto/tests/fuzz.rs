@@ -92,17 +92,44 @@ fn limits() -> impl Strategy<Value = Option<pb::Limits>> {
             opt(number(-5.0, 5.0)),
             opt(number(-1.0, 4.0)),
             opt(number(-10.0, 200.0)),
+            prop::option::weighted(0.5, table()),
+            opt(number(-5.0, 80.0)),
         )
             .prop_map(
-                |(min_flight, theta_dot_min, theta_dot_max, max_abs_theta, max_reach)| pb::Limits {
+                |(
                     min_flight,
                     theta_dot_min,
                     theta_dot_max,
                     max_abs_theta,
                     max_reach,
+                    table,
+                    table_margin,
+                )| pb::Limits {
+                    min_flight,
+                    theta_dot_min,
+                    theta_dot_max,
+                    max_abs_theta,
+                    max_reach,
+                    table,
+                    table_margin,
                 },
             ),
     )
+}
+
+fn table() -> impl Strategy<Value = pb::TableBounds> {
+    (
+        opt(number(-200.0, 50.0)),
+        opt(number(-50.0, 200.0)),
+        opt(number(-200.0, 50.0)),
+        opt(number(-50.0, 200.0)),
+    )
+        .prop_map(|(x_min, x_max, y_min, y_max)| pb::TableBounds {
+            x_min,
+            x_max,
+            y_min,
+            y_max,
+        })
 }
 
 fn hopper() -> impl Strategy<Value = Option<pb::HopperProblem>> {

@@ -122,3 +122,54 @@ fn refusals() {
     };
     assert!(decode_joint_reading(&j.encode_to_vec()).is_err());
 }
+
+/// An estimate's table: unset is the simulated table, a set one is read
+/// side by side (an unset side has no edge), and a NaN or an empty range
+/// is refused with a message that names the table.
+#[test]
+fn an_estimates_table_is_read_and_checked() {
+    use flatland_core::TableBounds;
+    let est = |table| pb::Estimate {
+        stamp: 1.0,
+        state: Some(pb::DiskState {
+            x: 30.0,
+            y: 30.0,
+            ..Default::default()
+        }),
+        table,
+        ..Default::default()
+    };
+    let read = |table| decode_estimate(&est(table).encode_to_vec());
+    assert_eq!(read(None).unwrap().table, TableBounds::SIMULATED);
+    let wide = TableBounds {
+        x_max: 180.0,
+        ..TableBounds::SIMULATED
+    };
+    assert_eq!(read(Some(pb::table_to_wire(&wide))).unwrap().table, wide);
+    let open = pb::TableBounds {
+        y_max: Some(90.0),
+        ..Default::default()
+    };
+    assert_eq!(
+        read(Some(open)).unwrap().table,
+        TableBounds {
+            y_max: 90.0,
+            ..TableBounds::UNBOUNDED
+        }
+    );
+    for bad in [
+        pb::TableBounds {
+            x_min: Some(f64::NAN),
+            ..Default::default()
+        },
+        pb::TableBounds {
+            y_min: Some(50.0),
+            y_max: Some(40.0),
+            ..Default::default()
+        },
+    ] {
+        let e = read(Some(bad)).unwrap_err();
+        assert_eq!(e.code, pb::plan_error::Code::BadRequest);
+        assert!(e.message.contains("table"), "{}", e.message);
+    }
+}

@@ -138,6 +138,12 @@ impl ServerConfig {
                 "cache_ttl_s and default_deadline_ms must be > 0".into(),
             ));
         }
+        let m = self.rig.table_margin;
+        if !(m.is_finite() && m >= 0.0) {
+            return Err(ServerError::Config(format!(
+                "rig.table_margin {m} must be finite and >= 0"
+            )));
+        }
         Ok(())
     }
 

@@ -59,7 +59,7 @@ use std::time::{Duration, Instant};
 
 use flatland_core::plan::{Method, Plan as CorePlan, PlanRequest, WarmStart, plan_until};
 use flatland_core::table::owner;
-use flatland_core::{DiskState, Limits, Params, Weights, flight};
+use flatland_core::{DiskState, Limits, LimitsSpec, Params, Weights, flight};
 use flatland_proto::rig::{ValidEstimate, decode_estimate};
 use flatland_proto::{self as proto, PlanContext, RigMode, RigPlan};
 use prost::Message;
@@ -95,6 +95,9 @@ pub struct RigLoopConfig {
     /// RALLY: the partner is ready while its last estimate is younger than
     /// this, s.
     pub partner_timeout: f64,
+    /// Every planned flight stays this far inside the table that the rig's
+    /// estimates name (`Estimate.table`, seen through `Estimate.pose`), cm.
+    pub table_margin: f64,
 }
 
 impl Default for RigLoopConfig {
@@ -111,6 +114,7 @@ impl Default for RigLoopConfig {
             rally_settle_cm: 2.0,
             rally_settle_speed: 5.0,
             partner_timeout: 0.25,
+            table_margin: LimitsSpec::default().table_margin,
         }
     }
 }
@@ -236,6 +240,16 @@ impl RigPlanner {
             self.reset();
             self.goal_key = Some(key);
         }
+        // The rig's table, in its batter's frame, bounds every plan.
+        let mut spec = self.limits.spec();
+        spec.table = est.pose.bounds_to_batter(&est.table);
+        spec.table_margin = self.cfg.table_margin;
+        if spec != self.limits.spec() {
+            match spec.validate() {
+                Ok(l) => self.limits = l,
+                Err(e) => return Step::Failed(format!("the rig's table: {e}")),
+            }
+        }
         if let Some(c) = &self.committed {
             let lead = self.limits.spec().min_flight + self.cfg.commit_margin;
             if est.bats == c.bats_at {
@@ -352,7 +366,7 @@ impl RigPlanner {
         let plan = plan
             .ok()
             .filter(|p| p.feasible && p.objective <= self.cfg.reach_accept)?;
-        tracing::info!(rig = %self.rig, objective = plan.objective, solve_us, "three-bat planned");
+        tracing::info!(rig = %self.rig, objective = plan.objective, solve_us, state = ?est.state.to_array(), controls = ?plan.controls, "three-bat planned");
         self.reach = Some(Reach {
             start_bats: est.bats,
         });
@@ -749,6 +763,7 @@ mod tests {
             bridge_epoch: 9,
             goal: validate_goal(&goal).unwrap(),
             pose: flatland_core::table::TablePose::ORIGIN,
+            table: flatland_core::TableBounds::SIMULATED,
         }
     }
 
@@ -783,6 +798,61 @@ mod tests {
         assert_eq!(c.plan, second.plan);
         // STOP plans nothing.
         assert_eq!(p.step(&estimate(4, t, z, RigMode::Stop, 0)), Step::Idle);
+    }
+
+    /// The table an estimate names bounds the rig's plans, seen through
+    /// its pose; a table the margin leaves no room on is a typed failure.
+    #[test]
+    fn the_estimates_table_through_its_pose_bounds_the_plans() {
+        use flatland_core::table::TablePose;
+        use flatland_core::{LimitsSpec, TableBounds, flight_times, simulate};
+        let params = Params::paper();
+        let pose = TablePose::new(150.0, 0.0, -1.0).unwrap();
+        // A low table: its top at 38 cm, so 33 with the margin, under the
+        // juggle's apex at 35.
+        let table = TableBounds {
+            x_min: -30.0,
+            x_max: 180.0,
+            y_min: -40.0,
+            y_max: 38.0,
+        };
+        let z0 = DiskState::from_array([15.0, 30.0, 0.0, 0.0, 0.0, 0.0]);
+        let est = ValidEstimate {
+            pose,
+            table,
+            ..estimate(1, 0.0, z0, RigMode::Juggle, 0)
+        };
+        let mut p = RigPlanner::new(RigLoopConfig::default(), "r", "test");
+        let Step::Planned(plan) = p.step(&est) else {
+            panic!("no plan")
+        };
+        let controls = plan.plan.unwrap().controls;
+        let limits = LimitsSpec {
+            table: pose.bounds_to_batter(&table),
+            ..LimitsSpec::default()
+        }
+        .validate()
+        .unwrap();
+        let t = simulate(&params, &z0, &controls).unwrap();
+        assert!(
+            limits
+                .violations(flight_times(&controls), &t.impacts, &params)
+                .is_empty()
+        );
+        let apex = t.final_state.y;
+        assert!(apex <= 33.0 + 1e-9 && apex > 30.0, "apex {apex}");
+        // 8 cm of table: nothing is left inside a 5 cm margin.
+        let est = ValidEstimate {
+            table: TableBounds {
+                y_min: 30.0,
+                ..table
+            },
+            ..est
+        };
+        match p.step(&est) {
+            Step::Failed(why) => assert!(why.contains("table"), "{why}"),
+            other => panic!("expected the table's failure, got {other:?}"),
+        }
     }
 
     fn rally_estimate(sequence: u64, stamp: f64, z: DiskState) -> ValidEstimate {

@@ -68,7 +68,7 @@ pub fn reachable(n: usize, bats: usize, seed: u64) -> Vec<Case> {
         let Ok(t) = simulate(&params, &z0, &u) else {
             continue;
         };
-        if !limits.is_feasible(flight_times(&u), &t.impacts) {
+        if !limits.is_feasible(flight_times(&u), &t.impacts, &params) {
             continue;
         }
         let mut request = PlanRequest::new(z0, t.final_state, bats);

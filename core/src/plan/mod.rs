@@ -249,6 +249,9 @@ pub struct Infeasibility {
     pub not_approaching: u64,
     /// Candidates where the disk was within R + h of the pivot.
     pub inside_batter: u64,
+    /// Candidates whose path left the table less its margin.
+    #[serde(default)]
+    pub table: u64,
     /// The hopper's reasons (zero for the disk).
     #[serde(default)]
     pub hopper: hop::HopInfeasibility,
@@ -264,6 +267,7 @@ impl Infeasibility {
             (self.inside_batter, "disk within R + h of the pivot"),
             (self.theta_dot, "batter velocity out of range"),
             (self.min_flight, "flight shorter than the minimum"),
+            (self.table, "the disk's path leaves the table"),
         ];
         all.iter()
             .max_by_key(|(n, _)| *n)
@@ -275,6 +279,7 @@ impl Infeasibility {
             Violation::Reach { .. } => self.reach += 1,
             Violation::ThetaDot { .. } => self.theta_dot += 1,
             Violation::MinFlight { .. } => self.min_flight += 1,
+            Violation::Table { .. } => self.table += 1,
         }
     }
     pub(crate) fn count_error(&mut self, e: &ModelError) {
@@ -307,14 +312,15 @@ impl core::fmt::Display for Infeasibility {
         }
         write!(
             f,
-            "{} (candidates refused: theta {}, reach {}, not approaching {}, inside batter {}, theta_dot {}, min flight {})",
+            "{} (candidates refused: theta {}, reach {}, not approaching {}, inside batter {}, theta_dot {}, min flight {}, table {})",
             self.dominant(),
             self.theta,
             self.reach,
             self.not_approaching,
             self.inside_batter,
             self.theta_dot,
-            self.min_flight
+            self.min_flight,
+            self.table
         )
     }
 }

@@ -21,8 +21,13 @@ const RATE_MARGIN: f64 = 1e-6;
 
 /// Rows of the residual vector the optimiser sees: the 6 objective
 /// residuals, then per bat a margin residual each for the batter angle, the
-/// reach and the approach speed, then one per control for its box limit.
-pub(super) const ROWS: usize = 6 + 3 * super::MAX_BATS + 2 * super::MAX_BATS + 1;
+/// reach and the approach speed, then one per control for its box limit,
+/// then two per flight after a bat for the table (its x extent, its y
+/// extent).
+pub(super) const ROWS: usize =
+    6 + 3 * super::MAX_BATS + 2 * super::MAX_BATS + 1 + 2 * super::MAX_BATS;
+/// First of the table's rows.
+const TABLE_ROW: usize = 6 + 3 * super::MAX_BATS + 2 * super::MAX_BATS + 1;
 
 /// Margin residuals keep plans off the edges of the feasible region when an
 /// interior solution exists: an exact plan on a limit's edge cannot absorb a
@@ -40,6 +45,8 @@ const APPROACH_BAND: f64 = 5.0;
 const FLIGHT_BAND: f64 = 0.03;
 /// Band inside the batter-velocity limits, rad/s.
 const RATE_BAND: f64 = 0.05;
+/// Band inside the table's edges less their margin, cm.
+const TABLE_BAND: f64 = 5.0;
 
 pub(super) struct Problem<'a, const N: usize, const M: usize> {
     pub params: &'a Params,
@@ -167,6 +174,31 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
                 out[row + 2] = (vn + APPROACH_BAND) * (MARGIN_WEIGHT / APPROACH_BAND);
             }
         }
+        // The table: flight k + 2 starts at bat k + 1's outgoing state and
+        // lasts u[2 (k + 1)] (see `Limits::for_each_violation`).
+        let inner = self.limits.table_edges().shrunk(TABLE_BAND);
+        let scale = MARGIN_WEIGHT / TABLE_BAND;
+        for (k, imp) in fwd.impacts.iter().enumerate() {
+            let [x_lo, x_hi, y_lo, y_hi] =
+                crate::limits::flight_box(&imp.post, u[2 * (k + 1)], self.params.gravity());
+            let row = TABLE_ROW + 2 * k;
+            let mut side = T::cst(0.0);
+            if x_lo.re() < inner.x_min {
+                side += (T::cst(inner.x_min) - x_lo) * scale;
+            }
+            if x_hi.re() > inner.x_max {
+                side += (x_hi - inner.x_max) * scale;
+            }
+            out[row] = side;
+            let mut height = T::cst(0.0);
+            if y_lo.re() < inner.y_min {
+                height += (T::cst(inner.y_min) - y_lo) * scale;
+            }
+            if y_hi.re() > inner.y_max {
+                height += (y_hi - inner.y_max) * scale;
+            }
+            out[row + 1] = height;
+        }
         for (i, &ui) in u.iter().enumerate() {
             let row = 6 + 3 * super::MAX_BATS + i;
             if i % 2 == 0 {
@@ -217,7 +249,7 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
     /// True when the impacts and flights of `u` satisfy every limit.
     pub fn feasible(&self, u: &SVector<f64, M>, fwd: &Forward<f64, N>) -> bool {
         self.limits
-            .is_feasible(flight_times(u.as_slice()), &fwd.impacts)
+            .is_feasible(flight_times(u.as_slice()), &fwd.impacts, self.params)
     }
 
     /// Cost of a feasible `u` and the merit the optimiser minimises (the
@@ -235,10 +267,12 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
                     Some((cost, merit))
                 } else {
                     let refused = &mut self.refused;
-                    self.limits
-                        .for_each_violation(flight_times(u.as_slice()), &fwd.impacts, |v| {
-                            refused.count_violation(&v)
-                        });
+                    self.limits.for_each_violation(
+                        flight_times(u.as_slice()),
+                        &fwd.impacts,
+                        self.params,
+                        |v| refused.count_violation(&v),
+                    );
                     None
                 }
             }
@@ -350,7 +384,9 @@ fn finish<const N: usize, const M: usize>(
         Ok(t) => (t.impacts, t.final_state),
         Err(_) => (Vec::new(), req.state),
     };
-    let violations = req.limits.violations(flight_times(&controls), &impacts);
+    let violations = req
+        .limits
+        .violations(flight_times(&controls), &impacts, &req.params);
     let objective = objective(
         &prob.weights,
         req.params.gyration_sq(),

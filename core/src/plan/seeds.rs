@@ -192,6 +192,10 @@ fn descend<const N: usize, const M: usize>(
         let n = final_flights(prob.params.gravity(), s.min_flight, z, &prob.goal, &mut tf);
         for &t in &tf[..n] {
             prob.evaluations += 1;
+            if !prob.limits.flight_on_table(z, t, prob.params.gravity()) {
+                prob.refused.table += 1;
+                continue;
+            }
             let zf = flight(prob.params, z, t);
             u[2 * N] = t;
             seeds.insert(
@@ -214,6 +218,11 @@ fn descend<const N: usize, const M: usize>(
         return;
     }
     for &t in &times[..n] {
+        // Flights after a bat are the plan's: keep them on the table.
+        if depth > 0 && !prob.limits.flight_on_table(z, t, prob.params.gravity()) {
+            prob.refused.table += 1;
+            continue;
+        }
         let pre = flight(prob.params, z, t);
         for &w in rates {
             prob.evaluations += 1;
