@@ -80,7 +80,9 @@ impl SystemRequest {
                     l.theta_dot_max,
                     l.max_abs_theta,
                     l.max_reach,
+                    l.table_margin,
                 ]));
+                k.extend(bits(&l.table.to_array()));
                 k
             }
             Self::Hopper(r) => {
@@ -153,5 +155,44 @@ impl SystemPlan {
             Self::Disk(_) => Vec::new(),
             Self::Hopper(p) => p.hops.iter().map(|h| h.time).collect(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::limits::{LimitsSpec, TableBounds};
+    use crate::plan::PlanRequest;
+    use crate::state::DiskState;
+
+    /// A warm start is reused only for the same problem: another table, or
+    /// another margin, is another problem.
+    #[test]
+    fn the_problem_key_names_the_table() {
+        let z = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
+        let key = |table, table_margin| {
+            let mut r = PlanRequest::new(z, z, 1);
+            r.limits = LimitsSpec {
+                table,
+                table_margin,
+                ..LimitsSpec::default()
+            }
+            .validate()
+            .unwrap();
+            SystemRequest::Disk(r).problem_key()
+        };
+        let base = key(TableBounds::SIMULATED, 5.0);
+        assert_eq!(base, key(TableBounds::SIMULATED, 5.0));
+        assert_ne!(base, key(TableBounds::SIMULATED, 4.0));
+        assert_ne!(
+            base,
+            key(
+                TableBounds {
+                    y_max: 100.0,
+                    ..TableBounds::SIMULATED
+                },
+                5.0
+            )
+        );
     }
 }
