@@ -418,6 +418,19 @@ fn the_seed_2_replan_that_threw_the_disk_off_the_table_is_replaced() {
         kept.objective,
         open.objective
     );
+    // The paper's method filters by the same limits: whatever it returns
+    // stays on the table.
+    let mut paper = request(TableBounds::SIMULATED);
+    paper.method = Method::Paper;
+    match plan(&paper) {
+        Ok(p) => {
+            let t = simulate(&params, &state, &p.controls).unwrap();
+            let v = on_table.violations(flight_times(&p.controls), &t.impacts, &params);
+            assert!(p.feasible && v.is_empty(), "{v:?}");
+        }
+        Err(PlanError::Infeasible(_)) => {}
+        Err(e) => panic!("paper: {e}"),
+    }
 }
 
 /// A goal above the table's top edge cannot be reached with the table on:
