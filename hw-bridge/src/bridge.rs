@@ -389,7 +389,7 @@ impl BridgeCore {
                 }
                 self.estimate_sequence += 1;
                 self.last_estimate = now;
-                self.controller.estimate_published(now);
+                self.controller.estimate_published();
                 self.sent[(self.estimate_sequence as usize) % SENT_KEPT] =
                     (self.estimate_sequence, now);
                 out.estimate = Some(Estimate {

@@ -25,12 +25,16 @@
 //!   raises a fault; the next acceptable plan resumes tracking. The silence
 //!   is counted from the first estimate the bridge published that no plan
 //!   message has followed ([`Controller::estimate_published`]), or from the
-//!   moment plans are wanted, not from the last plan message: a bridge that
-//!   was itself descheduled for longer than the timeout published nothing
-//!   the planner could answer, and tripping on its own stall would hold a
-//!   batter whose planner is healthy (seen once in CI: a 61 ms stall of the
-//!   loop thread on a loaded 2-core machine, against 60 ms). A planner that
-//!   dies is still seen within `plan_timeout` plus one estimate period.
+//!   moment plans are wanted, not from the last plan message, and it is
+//!   counted in loop time: each tick adds the time since the previous one,
+//!   but a gap between ticks adds at most [`MAX_SILENT_GAP`]. A bridge that
+//!   was itself descheduled (its loop, or its whole process, stopped) could
+//!   neither publish nor hear anything meanwhile; tripping on its own stall
+//!   would hold a batter whose planner is healthy (seen in CI on a loaded
+//!   2-core machine: loop stalls of 61 and 160 ms against the 60 ms
+//!   timeout, with the planner in the same process). A planner that dies
+//!   while the loop runs is still seen within `plan_timeout` plus one
+//!   estimate period.
 
 use flatland_proto::rig::{BatTarget, ValidRigPlan};
 use serde::{Deserialize, Serialize};
@@ -203,6 +207,10 @@ pub struct Command {
     pub reference: Reference,
 }
 
+/// The most one gap between ticks counts toward the planner's silence, s
+/// (see the module docs): ten ticks at 1 kHz.
+pub const MAX_SILENT_GAP: f64 = 0.01;
+
 /// The controller.
 #[derive(Debug, Clone)]
 pub struct Controller {
@@ -212,9 +220,12 @@ pub struct Controller {
     /// Bats still ahead in the plan running, time order.
     ahead: Vec<BatTarget>,
     plan_estimate: Option<u64>,
-    /// Since when the planner has owed a plan: the first estimate published
-    /// after the last plan message, or the moment plans were wanted.
-    awaiting_since: Option<f64>,
+    /// The planner's silence so far, loop time, s: counting since the first
+    /// estimate published after the last plan message, or the moment plans
+    /// were wanted; `None` while nothing is owed.
+    silence: Option<f64>,
+    /// The previous tick's time.
+    last_tick: Option<f64>,
     wants_plans: bool,
     faults: Faults,
     applied: u64,
@@ -238,7 +249,8 @@ impl Controller {
             segment: Segment::Brake(brake),
             ahead: Vec::new(),
             plan_estimate: None,
-            awaiting_since: None,
+            silence: None,
+            last_tick: None,
             wants_plans: false,
             faults: Faults::default(),
             applied: 0,
@@ -288,7 +300,7 @@ impl Controller {
     pub fn set_wants_plans(&mut self, wants: bool, now: f64) {
         if wants && !self.wants_plans {
             // The watchdog counts from the moment plans are wanted.
-            self.awaiting_since = Some(now);
+            self.silence = Some(0.0);
         }
         if !wants && self.phase != Phase::Hold {
             self.hold(now);
@@ -299,12 +311,12 @@ impl Controller {
         }
     }
 
-    /// The bridge published an estimate at `now`: the planner owes a plan
-    /// from here on, and the watchdog counts its silence from the first
-    /// such estimate that no plan message has followed.
-    pub fn estimate_published(&mut self, now: f64) {
-        if self.awaiting_since.is_none() {
-            self.awaiting_since = Some(now);
+    /// The bridge published an estimate: the planner owes a plan from here
+    /// on, and the watchdog counts its silence from the first such estimate
+    /// that no plan message has followed.
+    pub fn estimate_published(&mut self) {
+        if self.silence.is_none() {
+            self.silence = Some(0.0);
         }
     }
 
@@ -382,7 +394,7 @@ impl Controller {
         }
         // A newer plan message means the planner is alive, whatever we do
         // with it.
-        self.awaiting_since = None;
+        self.silence = None;
         let first = plan
             .bats
             .first()
@@ -468,6 +480,13 @@ impl Controller {
 
     /// The torque for `now`; `joint` is `None` when the encoder failed.
     pub fn tick(&mut self, now: f64, joint: Option<Joint>) -> Command {
+        let gap = self
+            .last_tick
+            .map_or(0.0, |t| (now - t).clamp(0.0, MAX_SILENT_GAP));
+        self.last_tick = Some(now);
+        if let Some(s) = &mut self.silence {
+            *s += gap;
+        }
         let Some(joint) = joint else {
             // Without an encoder there is no feedback: no torque, and hold
             // once it returns.
@@ -523,11 +542,7 @@ impl Controller {
             }
         }
         // Watchdog.
-        if self.wants_plans
-            && self
-                .awaiting_since
-                .is_some_and(|t| now - t > self.cfg.plan_timeout)
-        {
+        if self.wants_plans && self.silence.is_some_and(|s| s > self.cfg.plan_timeout) {
             if !self.faults.planner_silent {
                 tracing::warn!(
                     now,
@@ -674,7 +689,7 @@ mod tests {
         ctl.offer(&plan(1, &[(0.8, 0.3, 2.0)]), 0.0, j).unwrap();
         // An estimate goes out at 5 ms and nothing answers it.
         drive(&mut ctl, &mut j, 0.0, 0.005);
-        ctl.estimate_published(0.005);
+        ctl.estimate_published();
         drive(&mut ctl, &mut j, 0.005, 0.005 + timeout - 0.002);
         assert_eq!(ctl.phase(), Phase::Tracking, "not silent yet");
         drive(
@@ -705,15 +720,24 @@ mod tests {
         let mut ctl = Controller::new(cfg, 0.0, Joint::default());
         ctl.set_wants_plans(true, 0.0);
         let mut j = Joint::default();
-        ctl.estimate_published(0.0);
+        ctl.estimate_published();
         ctl.offer(&plan(1, &[(0.8, 0.3, 2.0)]), 0.001, j).unwrap();
         drive(&mut ctl, &mut j, 0.001, 0.01);
-        // No tick from 10 ms to 10 ms + 1.5 timeouts.
+        // No tick from 10 ms to 10 ms + 1.5 timeouts, with nothing owed.
         let woke = 0.01 + 1.5 * timeout;
         ctl.tick(woke, Some(j));
         assert_eq!(ctl.phase(), Phase::Tracking);
         assert!(!ctl.faults().planner_silent);
-        ctl.estimate_published(woke);
+        // An estimate goes out, then the whole process stalls (the planner
+        // with it): on waking its answer is in the queue.
+        ctl.estimate_published();
+        let woke2 = woke + 1.5 * timeout;
+        ctl.tick(woke2, Some(j));
+        assert_eq!(ctl.phase(), Phase::Tracking, "the stall is not silence");
+        ctl.offer(&plan(2, &[(0.9, 0.3, 2.0)]), woke2, j).unwrap();
+        // A planner that stops answering while the loop runs: held.
+        ctl.estimate_published();
+        let woke = woke2;
         drive(&mut ctl, &mut j, woke, woke + timeout + 0.002);
         assert_eq!(ctl.phase(), Phase::Hold);
         assert!(ctl.faults().planner_silent);
