@@ -18,6 +18,7 @@ mod figures;
 mod hop;
 mod juggle;
 mod plan;
+mod record;
 mod remote;
 mod rig;
 mod serve;
@@ -63,6 +64,9 @@ enum Command {
     Demo(rig::DemoArgs),
     /// Make a CA and node certificates for zenoh's mutual TLS (deploy/).
     Certs(certs::CertsArgs),
+    /// Record the network's messages (default flatland/**) to an MCAP file
+    /// with their protobuf schemas, until Ctrl-C or SIGTERM.
+    Record(record::RecordArgs),
     /// The planner, a simulated bow-leg hopper and its controller in one
     /// process over zenoh: across a course of stepping stones.
     Hop(hop::HopCourseArgs),
@@ -121,6 +125,7 @@ fn main() -> ExitCode {
         Command::Plot(a) => rig::run_plot(a),
         Command::Demo(a) => rig::run_demo(a),
         Command::Certs(a) => certs::run(a),
+        Command::Record(a) => record::run(a),
         Command::Hop(a) => hop::run_course(a),
     };
     match result {

@@ -9,6 +9,11 @@
 //! all (a planner restarting, or dying mid-query) is sent again while the
 //! deadline allows, so with several planners on the key, losing one loses no
 //! request.
+//!
+//! [`record`] writes what a zenoh session hears to MCAP with the protobuf
+//! schemas (`flatland record`).
+
+pub mod record;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

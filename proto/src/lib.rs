@@ -41,6 +41,7 @@ mod generated {
 }
 pub use generated::*;
 
+pub mod keys;
 pub mod rig;
 
 /// Largest payload a planner or bridge decodes, bytes. A PlanRequest is a

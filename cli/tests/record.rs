@@ -1,0 +1,258 @@
+//! `flatland record` against real processes (serve, bridge --sim, goal) on
+//! loopback, read back by a reader no one here wrote: Python's `mcap` and
+//! `mcap-protobuf-support`, installed under target/ by the test.
+
+// Helpers here panic on the unexpected: that is a test failure.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{flatland, free_port};
+use serde_json::Value;
+
+/// Kills the process if the test fails first.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `flatland ARGS`, its output piped (read it, or it may block) or not.
+fn spawn(args: &[&str], piped: bool) -> Proc {
+    let io = || if piped { Stdio::piped() } else { Stdio::null() };
+    Proc(
+        Command::new(env!("CARGO_BIN_EXE_flatland"))
+            .args(args)
+            .stdout(io())
+            .stderr(io())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .into()
+}
+
+/// The reference MCAP readers, installed once under target/ (one test at a
+/// time: two pips into one directory trip over each other).
+fn mcap_deps() -> PathBuf {
+    static INSTALL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one = INSTALL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let deps = root().join("target").join("pydeps-mcap");
+    let have = Command::new("python3")
+        .args(["-c", "import mcap, mcap_protobuf"])
+        .env("PYTHONPATH", &deps)
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !have {
+        let status = Command::new("python3")
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+                "--target",
+            ])
+            .arg(&deps)
+            .args(["mcap==1.6.0", "mcap-protobuf-support==0.6.0"])
+            .status()
+            .expect("python3 -m pip");
+        assert!(status.success(), "pip install mcap failed");
+    }
+    deps
+}
+
+/// examples/python/mcap_summary.py on `file`.
+fn python_read(file: &Path, stream: bool) -> Value {
+    let mut cmd = Command::new("python3");
+    cmd.arg(root().join("examples/python/mcap_summary.py"));
+    if stream {
+        cmd.arg("--stream");
+    }
+    let out = cmd
+        .arg(file)
+        .env("PYTHONPATH", mcap_deps())
+        .output()
+        .unwrap();
+    eprintln!(
+        "mcap_summary: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success());
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = root().join("target").join("test-record");
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(format!("{name}-{}.mcap", std::process::id()));
+    let _ = std::fs::remove_file(&p);
+    p
+}
+
+/// A planner and a simulated rig juggling, on loopback.
+fn rig(endpoint: &str) -> (Proc, Proc) {
+    let serve = spawn(&["serve", "--listen", endpoint], false);
+    let bridge = spawn(&["bridge", "--sim", "--connect", endpoint], false);
+    let out = flatland(
+        &[
+            "goal", "juggle", "--goal", "35,35", "-e", endpoint, "--wait", "15",
+        ],
+        None,
+    );
+    assert!(out.status.success());
+    (serve, bridge)
+}
+
+fn signal(pid: u32, sig: &str) {
+    let ok = Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "kill {sig} {pid}");
+}
+
+fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let end = Instant::now() + limit;
+    while Instant::now() < end {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("did not exit within {limit:?}");
+}
+
+/// Every message the recorder says it wrote, the reference reader decodes
+/// with the schema the file carries, channel by channel.
+#[test]
+fn a_recording_of_real_processes_reads_back_in_python_message_for_message() {
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let (_serve, _bridge) = rig(&ep);
+    let file = scratch("real");
+    let mut rec = spawn(
+        &[
+            "record",
+            "--out",
+            file.to_str().unwrap(),
+            "--json",
+            "-e",
+            &ep,
+        ],
+        true,
+    );
+    std::thread::sleep(Duration::from_secs(6));
+    signal(rec.0.id(), "-TERM");
+    let status = wait_exit(&mut rec.0, Duration::from_secs(20));
+    let mut out = String::new();
+    std::io::Read::read_to_string(rec.0.stdout.as_mut().unwrap(), &mut out).unwrap();
+    let mut err = String::new();
+    std::io::Read::read_to_string(rec.0.stderr.as_mut().unwrap(), &mut err).unwrap();
+    eprintln!("record stdout {out}\nrecord stderr {err}");
+    assert!(status.success(), "{status:?}");
+    let summary: Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let read = python_read(&file, false);
+    assert_eq!(read["truncated"], false);
+    assert_eq!(read["mismatched"], 0);
+    assert_eq!(read["messages"], summary["messages"]);
+    let (wrote, got) = (
+        summary["channels"].as_object().unwrap(),
+        read["channels"].as_object().unwrap(),
+    );
+    assert_eq!(
+        wrote.keys().collect::<Vec<_>>(),
+        got.keys().collect::<Vec<_>>()
+    );
+    for (topic, w) in wrote {
+        assert_eq!(got[topic]["messages"], w["messages"], "{topic}");
+        assert_eq!(got[topic]["schema"], w["schema"], "{topic}");
+    }
+    // The juggle's traffic is all there, with its own stamps.
+    for (topic, schema) in [
+        ("flatland/rig/sim/estimate", "flatland.v1.Estimate"),
+        ("flatland/rig/sim/status", "flatland.v1.RigStatus"),
+        ("flatland/rig/sim/plan", "flatland.v1.RigPlan"),
+    ] {
+        let c = &got[topic];
+        assert_eq!(c["schema"], schema);
+        assert!(c["messages"].as_u64().unwrap() > 50, "{topic}: {c}");
+    }
+    assert!(
+        got["flatland/rig/sim/estimate"]["stamped"]
+            .as_u64()
+            .unwrap()
+            > 50
+    );
+}
+
+/// SIGKILL: no summary is written, but every chunk flushed before it (one
+/// a second) reads back record by record.
+#[test]
+fn a_killed_recorder_leaves_its_flushed_chunks_readable() {
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let (_serve, _bridge) = rig(&ep);
+    let file = scratch("killed");
+    let mut rec = spawn(
+        &["record", "--out", file.to_str().unwrap(), "-e", &ep],
+        true,
+    );
+    // The first progress line (after 5 s) says how much is flushed.
+    let stderr = BufReader::new(rec.0.stderr.take().unwrap());
+    let mut flushed = None;
+    for line in stderr.lines() {
+        let line = line.unwrap();
+        eprintln!("record: {line}");
+        if let Some(rest) = line.strip_prefix("record: ") {
+            let n: Vec<u64> = rest
+                .split(|c: char| !c.is_ascii_digit())
+                .filter_map(|w| w.parse().ok())
+                .take(2)
+                .collect();
+            flushed = Some((n[0], n[1]));
+            break;
+        }
+    }
+    let (written, flushed) = flushed.expect("no progress line");
+    signal(rec.0.id(), "-KILL");
+    let _ = wait_exit(&mut rec.0, Duration::from_secs(10));
+    let read = python_read(&file, true);
+    let got = read["messages"].as_u64().unwrap();
+    eprintln!(
+        "killed after {written} messages written, {flushed} flushed at the last progress line; the reader decoded {got}"
+    );
+    assert!(flushed > 0);
+    assert!(got >= flushed, "{got} < {flushed}");
+    assert_eq!(read["mismatched"], 0);
+}
+
+/// A path that cannot be created is a clear error, exit 1, before any
+/// network.
+#[test]
+fn an_unwritable_path_is_an_error_not_a_panic() {
+    let out = flatland(&["record", "--out", "/nonexistent-dir/run.mcap"], None);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("error: cannot create /nonexistent-dir/run.mcap"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}
