@@ -19,6 +19,7 @@ mod hop;
 mod juggle;
 mod plan;
 mod record;
+mod recording;
 mod remote;
 mod rig;
 mod serve;

@@ -3,7 +3,6 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use anyhow::Context;
 use clap::Args;
 use flatland_bridge::{BridgeConfig, LoopReport, SimConfig, SimRig, UdpRig, UdpRigConfig};
 use flatland_core::DiskState;
@@ -367,8 +366,10 @@ pub struct DemoArgs {
     /// Stop after this many seconds in all.
     #[arg(long, default_value_t = 120.0)]
     pub seconds: f64,
-    /// Record the run (estimates, plans, status, truth, bats) as JSON lines
-    /// into this file (docs/record.md); `flatland plot FILE` draws it.
+    /// Record the run into this file: MCAP when it ends in `.mcap` (the
+    /// rig's traffic with its protobuf schemas, as `flatland record` writes
+    /// it, and the simulator's truth on sim/<rig>/{truth,bat,apex}), else
+    /// JSON lines (docs/record.md); `flatland plot FILE` draws either.
     #[arg(long)]
     pub record: Option<String>,
     /// Print the summary as JSON.
@@ -872,6 +873,8 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
     };
     let (torque_limit, speed_limit) = (sim.motor.torque_max, sim.motor.speed_max);
     let rig = SimRig::new(sim)?;
+    // The simulated clock reads 0 now (the MCAP truth's log times).
+    let clock_zero = flatland_client::record::now_ns();
     let log = rig.log();
     let cfg = BridgeConfig::default();
     let goal_key = cfg.key("goal");
@@ -890,8 +893,34 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let recorded: Arc<Mutex<Vec<Line>>> = Arc::default();
     let mut _recorders = Vec::new();
-    if a.record.is_some() {
-        _recorders = record_subscribers(&planner_session, &cfg, &recorded).await?;
+    let (stop_mcap, mcap_rx) = tokio::sync::oneshot::channel::<()>();
+    let mut mcap = None;
+    match &a.record {
+        Some(path) if path.ends_with(".mcap") => {
+            let file = flatland_client::record::McapFile::create(std::path::Path::new(path))?;
+            let opts = flatland_client::record::RecordOptions {
+                keys: vec![format!("{}/rig/{}/**", cfg.prefix, cfg.rig)],
+                ..Default::default()
+            };
+            let s = planner_session.clone();
+            mcap = Some(tokio::spawn(async move {
+                flatland_client::record::record_into(
+                    &s,
+                    file,
+                    &opts,
+                    async {
+                        let _ = mcap_rx.await;
+                    },
+                    |_| {},
+                )
+                .await
+            }));
+        }
+        Some(_) => {
+            _recorders =
+                crate::recording::line_subscribers(&planner_session, &cfg, &recorded).await?;
+        }
+        None => {}
     }
     let (stop_bridge, bridge_rx) = tokio::sync::oneshot::channel::<()>();
     let bridge = tokio::spawn(flatland_bridge::run(
@@ -1032,8 +1061,22 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
         .lock()
         .map_err(|_| anyhow::anyhow!("sim log poisoned"))?
         .clone();
-    if let Some(path) = &a.record {
-        write_record(path, &recorded, &l, talk)?;
+    let _ = stop_mcap.send(());
+    if let Some(task) = mcap {
+        let mut file = task.await??;
+        crate::recording::write_truth(&mut file, "sim", &l, clock_zero)?;
+        let s = file.finish()?;
+        if talk {
+            println!(
+                "recorded {} messages on {} channels to {} ({} bytes)",
+                s.messages,
+                s.channels.len(),
+                s.path,
+                s.file_bytes
+            );
+        }
+    } else if let Some(path) = &a.record {
+        crate::recording::write_lines(path, &recorded, &l, talk)?;
     }
     let juggle_n = reach_from.map_or(l.apexes.len(), |_| a.juggle_bats.min(l.apexes.len()));
     let errs = l.apex_errors(35.0, 35.0);
@@ -1057,147 +1100,10 @@ pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
     })
 }
 
-/// The messages recorded, the simulator's truth, in time order, as JSON lines.
-fn write_record(
-    path: &str,
-    recorded: &Mutex<Vec<Line>>,
-    l: &flatland_bridge::SimLog,
-    talk: bool,
-) -> anyhow::Result<()> {
-    let mut lines = recorded
-        .lock()
-        .map_err(|_| anyhow::anyhow!("record poisoned"))?
-        .clone();
-    lines.extend(l.samples.iter().map(|s| Line::Truth {
-        t: s.time,
-        disk: s.disk.map(|z| z.to_array()),
-        theta: s.theta,
-    }));
-    lines.extend(l.impacts.iter().map(|i| Line::Bat {
-        t: i.time,
-        theta: i.theta,
-        theta_dot: i.theta_dot,
-        pre: i.pre.to_array(),
-        post: i.post.to_array(),
-    }));
-    lines.extend(l.apexes.iter().map(|(t, z)| Line::Apex {
-        t: *t,
-        state: z.to_array(),
-    }));
-    lines.sort_by(|x, y| line_time(x).total_cmp(&line_time(y)));
-    let mut text = String::new();
-    for line in &lines {
-        text.push_str(&serde_json::to_string(line)?);
-        text.push('\n');
-    }
-    std::fs::write(path, text).with_context(|| format!("writing {path}"))?;
-    if talk {
-        println!("recorded {} lines to {path}", lines.len());
-    }
-    Ok(())
-}
-
-fn line_time(l: &Line) -> f64 {
-    match l {
-        Line::Goal { t, .. }
-        | Line::Estimate { t, .. }
-        | Line::Plan { t, .. }
-        | Line::Status { t, .. }
-        | Line::Truth { t, .. }
-        | Line::Bat { t, .. }
-        | Line::Apex { t, .. } => *t,
-    }
-}
-
-/// Subscribers that turn the rig's messages into record lines.
-async fn record_subscribers(
-    session: &zenoh::Session,
-    cfg: &BridgeConfig,
-    out: &Arc<Mutex<Vec<Line>>>,
-) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
-    let push = |out: &Arc<Mutex<Vec<Line>>>, line: Line| {
-        if let Ok(mut v) = out.lock() {
-            v.push(line);
-        }
-    };
-    let (o1, o2, o3) = (Arc::clone(out), Arc::clone(out), Arc::clone(out));
-    let a = session
-        .declare_subscriber(cfg.key("estimate"))
-        .callback(move |s| {
-            if let Ok(e) = flatland_proto::rig::decode_estimate(&s.payload().to_bytes()) {
-                push(
-                    &o1,
-                    Line::Estimate {
-                        t: e.stamp,
-                        seq: e.sequence,
-                        state: e.state.to_array(),
-                        age: e.measurement_age,
-                    },
-                );
-            }
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let b = session
-        .declare_subscriber(cfg.key("plan"))
-        .callback(move |s| {
-            if let Ok(p) = flatland_proto::rig::decode_rig_plan(&s.payload().to_bytes()) {
-                let objective =
-                    flatland_proto::decode::<flatland_proto::RigPlan>(&s.payload().to_bytes())
-                        .ok()
-                        .and_then(|r| r.plan)
-                        .map_or(f64::NAN, |p| p.objective);
-                push(
-                    &o2,
-                    Line::Plan {
-                        t: p.state_stamp,
-                        estimate: p.estimate_sequence,
-                        bats: p
-                            .bats
-                            .iter()
-                            .map(|b| [b.time, b.theta, b.theta_dot])
-                            .collect(),
-                        objective,
-                    },
-                );
-            }
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let c = session
-        .declare_subscriber(cfg.key("status"))
-        .callback(move |s| {
-            if let Ok(m) = flatland_proto::decode::<RigStatus>(&s.payload().to_bytes()) {
-                let batter = flatland_proto::BatterState::try_from(m.batter).map_or(
-                    "unknown".to_string(),
-                    |b| {
-                        b.as_str_name()
-                            .trim_start_matches("BATTER_STATE_")
-                            .to_lowercase()
-                    },
-                );
-                push(
-                    &o3,
-                    Line::Status {
-                        t: m.stamp,
-                        batter,
-                        theta: m.theta,
-                        theta_desired: m.theta_desired,
-                        torque: m.torque,
-                        faults: m.faults,
-                    },
-                );
-            }
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(vec![a, b, c])
-}
-
 /// Draw a recorded run.
 #[derive(Debug, Args)]
 pub struct PlotArgs {
-    /// A record written by `flatland demo --record`.
+    /// A record written by `flatland demo --record` (MCAP or JSON lines).
     pub file: String,
     /// Output directory.
     #[arg(long, default_value = ".")]
@@ -1206,11 +1112,7 @@ pub struct PlotArgs {
 
 /// Run `flatland plot`.
 pub fn run_plot(a: &PlotArgs) -> Result<(), Failure> {
-    let text = std::fs::read_to_string(&a.file)
-        .with_context(|| format!("reading {}", a.file))
-        .map_err(Failure::Other)?;
-    let lines = flatland_figures::record::parse(&text)
-        .map_err(|e| Failure::Input(format!("{}: {e}", a.file)))?;
+    let lines = crate::recording::read_lines(&a.file)?;
     if lines.is_empty() {
         return Err(Failure::Input(format!("{}: no records", a.file)));
     }

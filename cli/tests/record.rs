@@ -49,7 +49,9 @@ fn root() -> PathBuf {
 /// time: two pips into one directory trip over each other).
 fn mcap_deps() -> PathBuf {
     static INSTALL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    let _one = INSTALL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let _one = INSTALL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let deps = root().join("target").join("pydeps-mcap");
     let have = Command::new("python3")
         .args(["-c", "import mcap, mcap_protobuf"])
@@ -255,4 +257,64 @@ fn an_unwritable_path_is_an_error_not_a_panic() {
         "{err}"
     );
     assert!(!err.contains("panicked"), "{err}");
+}
+
+/// `demo --record FILE.mcap`: the rig's traffic and the simulator's truth in
+/// one MCAP file, every message decoded by the reference reader, and
+/// `flatland plot` draws it with a line per message.
+#[test]
+fn the_demo_records_mcap_with_its_truth_and_plot_draws_it() {
+    let file = scratch("demo");
+    let f = file.to_str().unwrap();
+    let out = flatland(
+        &[
+            "demo",
+            "--juggle-bats",
+            "3",
+            "--reach-seconds",
+            "0.5",
+            "--seconds",
+            "12",
+            "--record",
+            f,
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(0));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let wrote: u64 = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("recorded "))
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .expect("no 'recorded N messages' line");
+    let read = python_read(&file, false);
+    assert_eq!(read["truncated"], false);
+    assert_eq!(read["mismatched"], 0);
+    assert_eq!(read["messages"].as_u64(), Some(wrote));
+    let ch = read["channels"].as_object().unwrap();
+    for (topic, schema) in [
+        ("flatland/rig/sim/estimate", "flatland.v1.Estimate"),
+        ("flatland/rig/sim/plan", "flatland.v1.RigPlan"),
+        ("flatland/rig/sim/status", "flatland.v1.RigStatus"),
+        ("flatland/rig/sim/goal", "flatland.v1.RigGoal"),
+        ("sim/sim/truth", "flatland.v1.SimTruth"),
+        ("sim/sim/bat", "flatland.v1.SimBat"),
+        ("sim/sim/apex", "flatland.v1.SimApex"),
+    ] {
+        assert_eq!(ch[topic]["schema"], schema, "{topic}");
+        assert!(ch[topic]["messages"].as_u64().unwrap() > 0, "{topic}");
+    }
+    let dir = file.with_extension("plots");
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = flatland(&["plot", f, "--out", dir.to_str().unwrap()], None);
+    assert_eq!(out.status.code(), Some(0));
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.starts_with(&format!("{wrote} lines, ")),
+        "plot should read every message as a line: {said}"
+    );
+    for name in ["run_path", "run_batter", "run_distance"] {
+        assert!(dir.join(format!("{name}.png")).exists());
+    }
 }

@@ -45,8 +45,9 @@ pub enum RecordError {
         /// The OS's reason.
         source: std::io::Error,
     },
-    /// Writing failed (a full disk, a vanished mount).
-    #[error("writing {path}: {reason}")]
+    /// Writing (or reading back) failed: a full disk, a vanished mount, a
+    /// file that is not MCAP.
+    #[error("{path}: {reason}")]
     Write {
         /// The file.
         path: PathBuf,
@@ -105,14 +106,15 @@ impl Default for RecordOptions {
     }
 }
 
-fn now_ns() -> u64 {
+/// The wall clock, ns since the Unix epoch (MCAP's log time).
+pub fn now_ns() -> u64 {
     SystemTime::now()
         .duration_since(SystemTime::UNIX_EPOCH)
         .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
 }
 
 fn seconds_to_ns(s: f64) -> Option<u64> {
-    (s.is_finite() && s >= 0.0 && s < 1.8e10).then(|| (s * 1e9) as u64)
+    (0.0..1.8e10).contains(&s).then_some((s * 1e9) as u64)
 }
 
 /// An MCAP file being written: one channel per topic, protobuf schemas.
@@ -279,6 +281,20 @@ pub async fn record(
     stop: impl std::future::Future<Output = ()>,
     progress: impl FnMut(&RecordSummary) + Send + 'static,
 ) -> Result<RecordSummary, RecordError> {
+    record_into(session, file, opts, stop, progress)
+        .await?
+        .finish()
+}
+
+/// [`record`], leaving the file open for more channels (a simulation's
+/// truth, say) before [`McapFile::finish`].
+pub async fn record_into(
+    session: &Session,
+    file: McapFile,
+    opts: &RecordOptions,
+    stop: impl std::future::Future<Output = ()>,
+    progress: impl FnMut(&RecordSummary) + Send + 'static,
+) -> Result<McapFile, RecordError> {
     let (tx, rx) = mpsc::channel::<(String, Vec<u8>, u64)>();
     let failed: Arc<Mutex<Option<String>>> = Arc::default();
     let (done_tx, done_rx) = tokio::sync::oneshot::channel();
@@ -338,7 +354,7 @@ fn write_loop(
     rx: &mpsc::Receiver<(String, Vec<u8>, u64)>,
     flush_every: Duration,
     mut progress: impl FnMut(&RecordSummary),
-) -> Result<RecordSummary, RecordError> {
+) -> Result<McapFile, RecordError> {
     let mut last_flush = Instant::now();
     loop {
         match rx.recv_timeout(flush_every / 4) {
@@ -354,7 +370,54 @@ fn write_loop(
             progress(file.summary());
         }
     }
-    file.finish()
+    file.flush()?;
+    Ok(file)
+}
+
+/// One message read back from a recording.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recorded {
+    /// The channel's topic (the zenoh key).
+    pub topic: String,
+    /// The message type.
+    pub schema: String,
+    /// Receive time, ns since the Unix epoch.
+    pub log_time: u64,
+    /// The sender's stamp, ns, or the log time.
+    pub publish_time: u64,
+    /// The serialised message.
+    pub data: Vec<u8>,
+}
+
+/// Every message of an MCAP file, in file order (for `flatland plot`).
+pub fn read(path: &Path) -> Result<Vec<Recorded>, RecordError> {
+    let failed = |reason: String| RecordError::Write {
+        path: path.into(),
+        reason,
+    };
+    let bytes = std::fs::read(path).map_err(|e| failed(e.to_string()))?;
+    let mut out = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).map_err(|e| failed(e.to_string()))? {
+        let m = m.map_err(|e| failed(e.to_string()))?;
+        out.push(Recorded {
+            topic: m.channel.topic.clone(),
+            schema: m
+                .channel
+                .schema
+                .as_ref()
+                .map(|s| s.name.clone())
+                .unwrap_or_default(),
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+            data: m.data.into_owned(),
+        });
+    }
+    Ok(out)
+}
+
+/// True when `bytes` open an MCAP file.
+pub fn is_mcap(bytes: &[u8]) -> bool {
+    bytes.starts_with(b"\x89MCAP")
 }
 
 #[cfg(test)]
