@@ -318,3 +318,19 @@ fn the_demo_records_mcap_with_its_truth_and_plot_draws_it() {
         assert!(dir.join(format!("{name}.png")).exists());
     }
 }
+
+/// A full disk (/dev/full: every write fails with ENOSPC) is a clear
+/// error, exit 1 (at the first flush, a second in).
+#[test]
+fn a_full_disk_is_an_error_not_a_panic() {
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let out = flatland(
+        &["record", "--out", "/dev/full", "--seconds", "20", "-e", &ep],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("error: /dev/full"), "{err}");
+    assert!(err.to_lowercase().contains("no space"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

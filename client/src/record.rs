@@ -117,6 +117,20 @@ fn seconds_to_ns(s: f64) -> Option<u64> {
     (0.0..1.8e10).contains(&s).then_some((s * 1e9) as u64)
 }
 
+/// An error with its causes: mcap's own message ("I/O error from
+/// writing...") says less than the OS's beneath it ("No space left on
+/// device").
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}
+
 /// An MCAP file being written: one channel per topic, protobuf schemas.
 pub struct McapFile {
     path: PathBuf,
@@ -150,7 +164,7 @@ impl McapFile {
             .create(BufWriter::new(file))
             .map_err(|e| RecordError::Write {
                 path: path.into(),
-                reason: e.to_string(),
+                reason: chain(&e),
             })?;
         Ok(Self {
             path: path.into(),
@@ -165,10 +179,10 @@ impl McapFile {
         })
     }
 
-    fn failed(&self, e: impl std::fmt::Display) -> RecordError {
+    fn failed(&self, e: impl std::error::Error) -> RecordError {
         RecordError::Write {
             path: self.path.clone(),
-            reason: e.to_string(),
+            reason: chain(&e),
         }
     }
 
