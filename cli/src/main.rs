@@ -68,6 +68,9 @@ enum Command {
     /// Record the network's messages (default flatland/**) to an MCAP file
     /// with their protobuf schemas, until Ctrl-C or SIGTERM.
     Record(record::RecordArgs),
+    /// Publish an MCAP recording again with its recorded spacing, or
+    /// (--plan) re-plan its estimates and compare with its plans.
+    Replay(record::ReplayArgs),
     /// The planner, a simulated bow-leg hopper and its controller in one
     /// process over zenoh: across a course of stepping stones.
     Hop(hop::HopCourseArgs),
@@ -127,6 +130,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => rig::run_demo(a),
         Command::Certs(a) => certs::run(a),
         Command::Record(a) => record::run(a),
+        Command::Replay(a) => record::run_replay(a),
         Command::Hop(a) => hop::run_course(a),
     };
     match result {

@@ -98,3 +98,81 @@ pub fn run(a: &RecordArgs) -> Result<(), Failure> {
     }
     Ok(())
 }
+
+/// Publish a recording again, or re-plan its estimates.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The MCAP file (from `flatland record` or `demo --record`).
+    pub file: String,
+    /// Speed: 2 plays twice as fast.
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Only these key expressions (default: every protocol key recorded).
+    #[arg(long = "keys", num_args = 1..)]
+    pub keys: Vec<String>,
+    /// Start again from the beginning at the end, until Ctrl-C.
+    #[arg(long = "loop")]
+    pub repeat: bool,
+    /// Publish nothing: re-plan every recorded estimate with this build's
+    /// planner and report how its plans differ from the recorded ones.
+    #[arg(long)]
+    pub plan: bool,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+/// Run `flatland replay`.
+pub fn run_replay(a: &ReplayArgs) -> Result<(), Failure> {
+    let msgs = flatland_client::record::read(std::path::Path::new(&a.file))
+        .map_err(|e| Failure::Input(e.to_string()))?;
+    if a.plan {
+        let r = crate::recording::replan(&msgs);
+        if a.json {
+            return crate::print_json(&r);
+        }
+        println!(
+            "{} estimates, {} recorded plans, {} plans today; {} compared, {} with the same bats (times within 1 ms, velocities within 1e-3 rad/s), {} answered by one side only",
+            r.estimates, r.recorded_plans, r.replanned, r.compared, r.same_bats, r.answered_by_one
+        );
+        println!(
+            "first bat time |difference|: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; objective |difference|: p50 {:.2e}, max {:.2e}",
+            r.first_bat_ms.p50,
+            r.first_bat_ms.p99,
+            r.first_bat_ms.max,
+            r.objective_diff.p50,
+            r.objective_diff.max
+        );
+        return Ok(());
+    }
+    if !(a.rate.is_finite() && a.rate > 0.0) {
+        return Err(Failure::Input("--rate must be > 0".into()));
+    }
+    let zc = a
+        .zenoh
+        .to_config(Role::Connect)
+        .map_err(|e| Failure::Input(format!("{e:#}")))?;
+    let rt = crate::runtime()?;
+    let sent = rt.block_on(async {
+        let session = zenoh::open(zc)
+            .await
+            .map_err(|e| Failure::Other(anyhow::anyhow!("opening zenoh session: {e}")))?;
+        // Let the session meet its peers before the first message.
+        tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+        let r = flatland_client::record::replay(
+            &session,
+            &msgs,
+            a.rate,
+            a.repeat,
+            &a.keys,
+            crate::serve::shutdown_signal(),
+        )
+        .await;
+        let _ = session.close().await;
+        r.map_err(|e| Failure::Other(e.into()))
+    })?;
+    eprintln!("replayed {sent} messages from {}", a.file);
+    Ok(())
+}

@@ -265,3 +265,113 @@ pub async fn line_subscribers(
     }
     Ok(subs)
 }
+
+/// How today's planner's plans differ from a recording's (`flatland replay
+/// --plan`).
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct ReplanReport {
+    /// Estimates in the recording.
+    pub estimates: u64,
+    /// Plans in the recording.
+    pub recorded_plans: u64,
+    /// Plans today's planner made for those estimates.
+    pub replanned: u64,
+    /// Estimates answered by both (compared).
+    pub compared: u64,
+    /// ... of which with as many bats, each bat time within 1 ms and each
+    /// batter velocity within 1e-3 rad/s.
+    pub same_bats: u64,
+    /// Estimates the recording answered and today's planner did not (or
+    /// the reverse).
+    pub answered_by_one: u64,
+    /// |first bat time difference| over the compared plans, ms.
+    pub first_bat_ms: flatland_bridge::Spread,
+    /// |objective difference| over the compared plans.
+    pub objective_diff: flatland_bridge::Spread,
+}
+
+/// Re-plan every recorded estimate, in file order, with today's per-rig
+/// planner (a fresh `RigPlanner` per rig, default tuning, so its warm
+/// starts follow the recording), and compare with the recorded plan that
+/// answered the same estimate. The planner's own determinism is the limit
+/// of agreement: its searches stop at a deadline, so a solve that ran out
+/// of time in one run may not in the other.
+pub fn replan(msgs: &[flatland_client::record::Recorded]) -> ReplanReport {
+    use std::collections::HashMap;
+    type Key = (String, u64, u64);
+    let rig_of = |topic: &str| topic.rsplit('/').nth(1).unwrap_or("").to_string();
+    let summary = |p: &pb::rig::ValidRigPlan, objective: f64| {
+        (
+            p.bats
+                .iter()
+                .map(|b| (b.time, b.theta_dot))
+                .collect::<Vec<_>>(),
+            objective,
+        )
+    };
+    let decode_plan = |data: &[u8]| {
+        let p = pb::rig::decode_rig_plan(data).ok()?;
+        let objective = pb::decode::<pb::RigPlan>(data)
+            .ok()
+            .and_then(|r| r.plan)
+            .map_or(f64::NAN, |p| p.objective);
+        Some((
+            (p.bridge_epoch, p.estimate_sequence),
+            summary(&p, objective),
+        ))
+    };
+    let mut report = ReplanReport::default();
+    let mut recorded: HashMap<Key, (Vec<(f64, f64)>, f64)> = HashMap::new();
+    for m in msgs.iter().filter(|m| m.schema == "flatland.v1.RigPlan") {
+        if let Some(((epoch, seq), s)) = decode_plan(&m.data) {
+            report.recorded_plans += 1;
+            recorded.insert((rig_of(&m.topic), epoch, seq), s);
+        }
+    }
+    let mut planners: HashMap<String, flatland_server::RigPlanner> = HashMap::new();
+    let mut today: HashMap<Key, (Vec<(f64, f64)>, f64)> = HashMap::new();
+    for m in msgs.iter().filter(|m| m.schema == "flatland.v1.Estimate") {
+        let Ok(est) = pb::rig::decode_estimate(&m.data) else {
+            continue;
+        };
+        report.estimates += 1;
+        let rig = rig_of(&m.topic);
+        let p = planners.entry(rig.clone()).or_insert_with(|| {
+            flatland_server::RigPlanner::new(
+                flatland_server::RigLoopConfig::default(),
+                &rig,
+                "replay",
+            )
+        });
+        let plan = match p.step(&est) {
+            flatland_server::Step::Planned(r) | flatland_server::Step::Committed(r) => r,
+            _ => continue,
+        };
+        if let Some((_, s)) = decode_plan(&plan.encode_to_vec()) {
+            report.replanned += 1;
+            today.insert((rig, est.bridge_epoch, est.sequence), s);
+        }
+    }
+    let (mut first, mut objective) = (Vec::new(), Vec::new());
+    for (k, (bats, obj)) in &recorded {
+        let Some((bats2, obj2)) = today.get(k) else {
+            report.answered_by_one += 1;
+            continue;
+        };
+        report.compared += 1;
+        if let (Some(a), Some(b)) = (bats.first(), bats2.first()) {
+            first.push((a.0 - b.0).abs() * 1e3);
+        }
+        objective.push((obj - obj2).abs());
+        let same = bats.len() == bats2.len()
+            && bats
+                .iter()
+                .zip(bats2)
+                .all(|(a, b)| (a.0 - b.0).abs() <= 1e-3 && (a.1 - b.1).abs() <= 1e-3);
+        report.same_bats += u64::from(same);
+    }
+    report.answered_by_one += today.keys().filter(|k| !recorded.contains_key(*k)).count() as u64;
+    report.first_bat_ms = flatland_bridge::Spread::of(first);
+    report.objective_diff = flatland_bridge::Spread::of(objective);
+    report
+}

@@ -317,6 +317,81 @@ fn the_demo_records_mcap_with_its_truth_and_plot_draws_it() {
     for name in ["run_path", "run_batter", "run_distance"] {
         assert!(dir.join(format!("{name}.png")).exists());
     }
+    // Today's planner re-plans the recorded estimates into the recorded
+    // plans (its searches stop at deadlines, hence not all of them).
+    let out = flatland(&["replay", "--plan", "--json", f], None);
+    assert_eq!(out.status.code(), Some(0));
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (compared, same) = (
+        r["compared"].as_u64().unwrap(),
+        r["same_bats"].as_u64().unwrap(),
+    );
+    assert!(
+        compared * 10 >= r["recorded_plans"].as_u64().unwrap() * 9,
+        "{r}"
+    );
+    assert!(same * 10 >= compared * 9, "{r}");
+    // Replayed into a running planner, the estimates get those plans again.
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let _serve = spawn(&["serve", "--listen", &ep], false);
+    let again = scratch("replanned");
+    let mut rec = spawn(
+        &[
+            "record",
+            "--keys",
+            "flatland/rig/sim/plan",
+            "--out",
+            again.to_str().unwrap(),
+            "-e",
+            &ep,
+        ],
+        false,
+    );
+    let out = flatland(
+        &[
+            "replay",
+            f,
+            "--keys",
+            "flatland/rig/sim/estimate",
+            "-e",
+            &ep,
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(0));
+    std::thread::sleep(Duration::from_millis(500));
+    signal(rec.0.id(), "-TERM");
+    assert!(wait_exit(&mut rec.0, Duration::from_secs(20)).success());
+    let plans = |path: &Path| {
+        flatland_client::record::read(path)
+            .unwrap()
+            .into_iter()
+            .filter(|m| m.schema == "flatland.v1.RigPlan")
+            .filter_map(|m| flatland_proto::rig::decode_rig_plan(&m.data).ok())
+            .map(|p| {
+                (
+                    p.estimate_sequence,
+                    p.bats.iter().map(|b| b.time).collect::<Vec<_>>(),
+                )
+            })
+            .collect::<std::collections::HashMap<_, _>>()
+    };
+    let (was, now) = (plans(&file), plans(&again));
+    let agree = was
+        .iter()
+        .filter(|(k, bats)| {
+            now.get(*k).is_some_and(|b| {
+                b.len() == bats.len() && b.iter().zip(*bats).all(|(x, y)| (x - y).abs() <= 1e-3)
+            })
+        })
+        .count();
+    eprintln!(
+        "replayed into a planner: {} of {} recorded plans again",
+        agree,
+        was.len()
+    );
+    assert!(agree * 10 >= was.len() * 9, "{agree} of {}", was.len());
 }
 
 /// A full disk (/dev/full: every write fails with ENOSPC) is a clear

@@ -429,6 +429,66 @@ pub fn read(path: &Path) -> Result<Vec<Recorded>, RecordError> {
     Ok(out)
 }
 
+/// Publish recorded messages again on their topics, with their recorded
+/// spacing (log times) divided by `rate`, from the start again while
+/// `repeat`, until done or `stop`. Only channels on a protocol key are
+/// published (not a simulation's truth), and of those only the ones that
+/// `keys` (key expressions) select, when given. Returns the messages
+/// published.
+pub async fn replay(
+    session: &Session,
+    msgs: &[Recorded],
+    rate: f64,
+    repeat: bool,
+    keys: &[String],
+    stop: impl std::future::Future<Output = ()>,
+) -> Result<u64, RecordError> {
+    use zenoh::key_expr::KeyExpr;
+    let bad = |e: String| RecordError::Zenoh(e);
+    if !(rate.is_finite() && rate > 0.0) {
+        return Err(bad(format!("rate {rate} must be > 0")));
+    }
+    let selectors = keys
+        .iter()
+        .map(|k| KeyExpr::try_from(k.clone()).map_err(|e| bad(format!("key {k}: {e}"))))
+        .collect::<Result<Vec<_>, _>>()?;
+    let chosen: Vec<&Recorded> = msgs
+        .iter()
+        .filter(|m| message_for_key(&m.topic).is_some())
+        .filter(|m| {
+            selectors.is_empty()
+                || KeyExpr::try_from(m.topic.as_str())
+                    .is_ok_and(|t| selectors.iter().any(|s| s.intersects(&t)))
+        })
+        .collect();
+    let Some(first) = chosen.iter().map(|m| m.log_time).min() else {
+        return Ok(0);
+    };
+    let mut sent = 0u64;
+    let run = async {
+        loop {
+            let start = tokio::time::Instant::now();
+            for m in &chosen {
+                let after = (m.log_time.saturating_sub(first)) as f64 * 1e-9 / rate;
+                tokio::time::sleep_until(start + Duration::from_secs_f64(after)).await;
+                session
+                    .put(m.topic.as_str(), m.data.clone())
+                    .await
+                    .map_err(|e| bad(format!("put {}: {e}", m.topic)))?;
+                sent += 1;
+            }
+            if !repeat {
+                return Ok::<(), RecordError>(());
+            }
+        }
+    };
+    tokio::select! {
+        r = run => r?,
+        () = stop => {}
+    }
+    Ok(sent)
+}
+
 /// True when `bytes` open an MCAP file.
 pub fn is_mcap(bytes: &[u8]) -> bool {
     bytes.starts_with(b"\x89MCAP")
