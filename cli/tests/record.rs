@@ -409,3 +409,25 @@ fn a_full_disk_is_an_error_not_a_panic() {
     assert!(err.to_lowercase().contains("no space"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// A file that is not there, or not MCAP, and a bad rate are input errors
+/// (exit 2) with a message, not a panic.
+#[test]
+fn bad_replays_are_input_errors() {
+    let not_mcap = scratch("not-mcap");
+    std::fs::write(&not_mcap, b"{\"kind\":\"goal\"}\n").unwrap();
+    let p = not_mcap.to_str().unwrap();
+    for args in [
+        &["replay", "/nonexistent-dir/run.mcap"][..],
+        &["replay", "--plan", p][..],
+        &["record", "--out", "x.mcap", "--seconds", "-1"][..],
+    ] {
+        let out = flatland(args, None);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.starts_with("error: ") && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+}
