@@ -9,21 +9,11 @@ mod common;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Stdio};
+use std::time::Duration;
 
-use common::{flatland, free_port};
+use common::{Proc, flatland, free_port, short_demo_recorded, signal, wait_exit};
 use serde_json::Value;
-
-/// Kills the process if the test fails first.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 /// `flatland ARGS`, its output piped (read it, or it may block) or not.
 fn spawn(args: &[&str], piped: bool) -> Proc {
@@ -121,26 +111,6 @@ fn rig(endpoint: &str) -> (Proc, Proc) {
     (serve, bridge)
 }
 
-fn signal(pid: u32, sig: &str) {
-    let ok = Command::new("kill")
-        .args([sig, &pid.to_string()])
-        .status()
-        .unwrap()
-        .success();
-    assert!(ok, "kill {sig} {pid}");
-}
-
-fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
-    let end = Instant::now() + limit;
-    while Instant::now() < end {
-        if let Some(s) = child.try_wait().unwrap() {
-            return s;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    panic!("did not exit within {limit:?}");
-}
-
 /// Every message the recorder says it wrote, the reference reader decodes
 /// with the schema the file carries, channel by channel.
 #[test]
@@ -162,7 +132,7 @@ fn a_recording_of_real_processes_reads_back_in_python_message_for_message() {
     );
     std::thread::sleep(Duration::from_secs(6));
     signal(rec.0.id(), "-TERM");
-    let status = wait_exit(&mut rec.0, Duration::from_secs(20));
+    let status = wait_exit(&mut rec.0, Duration::from_secs(20)).expect("record did not stop");
     let mut out = String::new();
     std::io::Read::read_to_string(rec.0.stdout.as_mut().unwrap(), &mut out).unwrap();
     let mut err = String::new();
@@ -234,7 +204,7 @@ fn a_killed_recorder_leaves_its_flushed_chunks_readable() {
     }
     let (written, flushed) = flushed.expect("no progress line");
     signal(rec.0.id(), "-KILL");
-    let _ = wait_exit(&mut rec.0, Duration::from_secs(10));
+    let _ = wait_exit(&mut rec.0, Duration::from_secs(10)).expect("record did not die");
     let read = python_read(&file, true);
     let got = read["messages"].as_u64().unwrap();
     eprintln!(
@@ -266,20 +236,7 @@ fn an_unwritable_path_is_an_error_not_a_panic() {
 fn the_demo_records_mcap_with_its_truth_and_plot_draws_it() {
     let file = scratch("demo");
     let f = file.to_str().unwrap();
-    let out = flatland(
-        &[
-            "demo",
-            "--juggle-bats",
-            "3",
-            "--reach-seconds",
-            "0.5",
-            "--seconds",
-            "12",
-            "--record",
-            f,
-        ],
-        None,
-    );
+    let out = short_demo_recorded(f);
     assert_eq!(out.status.code(), Some(0));
     let stdout = String::from_utf8_lossy(&out.stdout);
     let wrote: u64 = stdout
@@ -366,7 +323,7 @@ fn the_demo_records_mcap_with_its_truth_and_plot_draws_it() {
     assert_eq!(out.status.code(), Some(0));
     std::thread::sleep(Duration::from_millis(500));
     signal(rec.0.id(), "-TERM");
-    assert!(wait_exit(&mut rec.0, Duration::from_secs(20)).success());
+    assert!(wait_exit(&mut rec.0, Duration::from_secs(20)).is_some_and(|s| s.success()));
     let plans = |path: &Path| {
         flatland_client::record::read(path)
             .unwrap()

@@ -6,24 +6,15 @@
 
 mod common;
 
-use common::free_port;
+use common::{Proc as Serve, free_port, signal};
 
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use flatland_client::{ClientConfig, Planner};
 use flatland_proto as pb;
-
-struct Serve(Child);
-
-impl Drop for Serve {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 fn request(x: f64) -> pb::PlanRequest {
     pb::PlanRequest {
@@ -168,16 +159,6 @@ async fn a_query_survives_a_planner_killed_under_load() {
         seen_loss.is_some_and(|d| d < Duration::from_secs(1)),
         "{seen_loss:?}"
     );
-}
-
-/// The pid's process stopped (SIGSTOP) or continued (SIGCONT).
-fn signal(pid: u32, sig: &str) {
-    let ok = Command::new("kill")
-        .args([sig, &pid.to_string()])
-        .status()
-        .unwrap()
-        .success();
-    assert!(ok, "kill {sig} {pid}");
 }
 
 /// A planner that freezes (SIGSTOP: its links stay open, so only the

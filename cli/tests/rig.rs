@@ -143,20 +143,7 @@ fn demo_records_a_run_and_plot_draws_it() {
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("run.jsonl");
     let f = file.to_str().unwrap();
-    let out = flatland(
-        &[
-            "demo",
-            "--juggle-bats",
-            "3",
-            "--reach-seconds",
-            "0.5",
-            "--seconds",
-            "12",
-            "--record",
-            f,
-        ],
-        None,
-    );
+    let out = common::short_demo_recorded(f);
     assert_eq!(out.status.code(), Some(0));
     let text = std::fs::read_to_string(&file).unwrap();
     for kind in ["goal", "estimate", "plan", "status", "truth", "bat", "apex"] {

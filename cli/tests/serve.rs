@@ -6,33 +6,12 @@
 
 mod common;
 
-use common::free_port;
+use common::{Proc as Serve, free_port, signal, wait_exit};
 
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Stdio};
+use std::time::Duration;
 
 use serde_json::Value;
-
-/// Kills the server if the test fails before stopping it.
-struct Serve(Child);
-
-impl Drop for Serve {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn wait_exit(child: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {
-    let end = Instant::now() + limit;
-    while Instant::now() < end {
-        if let Some(s) = child.try_wait().unwrap() {
-            return Some(s);
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    None
-}
 
 #[test]
 fn remote_plan_matches_local_and_sigterm_stops_the_server() {
@@ -89,14 +68,7 @@ fn remote_plan_matches_local_and_sigterm_stops_the_server() {
     }
     assert!(r["planner_id"].as_str().is_some_and(|s| !s.is_empty()));
     // SIGTERM: a clean stop.
-    let pid = serve.0.id().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-TERM", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    signal(serve.0.id(), "-TERM");
     let status =
         wait_exit(&mut serve.0, Duration::from_secs(10)).expect("serve did not stop on SIGTERM");
     assert!(status.success(), "{status:?}");

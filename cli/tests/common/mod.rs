@@ -44,3 +44,57 @@ pub fn free_port() -> u16 {
         .unwrap()
         .port()
 }
+
+/// A child process killed (and reaped) when dropped, so a failing test
+/// leaves nothing running.
+pub struct Proc(pub std::process::Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Send `sig` (e.g. "-TERM", "-STOP") to `pid`.
+pub fn signal(pid: u32, sig: &str) {
+    let ok = Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "kill {sig} {pid}");
+}
+
+/// The child's exit status, if it exits within `limit`.
+pub fn wait_exit(
+    child: &mut std::process::Child,
+    limit: std::time::Duration,
+) -> Option<std::process::ExitStatus> {
+    let end = std::time::Instant::now() + limit;
+    while std::time::Instant::now() < end {
+        if let Some(s) = child.try_wait().unwrap() {
+            return Some(s);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    None
+}
+
+/// A short demo (3 juggle bats, 0.5 s of reach) recorded into `file`.
+pub fn short_demo_recorded(file: &str) -> Output {
+    flatland(
+        &[
+            "demo",
+            "--juggle-bats",
+            "3",
+            "--reach-seconds",
+            "0.5",
+            "--seconds",
+            "12",
+            "--record",
+            file,
+        ],
+        None,
+    )
+}
