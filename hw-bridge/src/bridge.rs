@@ -275,6 +275,18 @@ impl BridgeCore {
         (a, r + self.refused_other)
     }
 
+    /// The longest planner silence while plans were wanted, s (see
+    /// [`crate::Controller::longest_silence`]).
+    pub fn longest_silence(&self) -> f64 {
+        self.controller.longest_silence()
+    }
+
+    /// The wall-clock time the coming tick took (see
+    /// [`crate::Controller::wall_elapsed`]).
+    pub fn wall_elapsed(&mut self, dt: f64) {
+        self.controller.wall_elapsed(dt);
+    }
+
     /// Plans refused so far, by kind.
     pub fn refusals(&self) -> &std::collections::BTreeMap<&'static str, u64> {
         &self.refusals

@@ -35,6 +35,13 @@
 //!   timeout, with the planner in the same process). A planner that dies
 //!   while the loop runs is still seen within `plan_timeout` plus one
 //!   estimate period.
+//! - A loop whose clock can run ahead of the wall (a simulated rig that
+//!   fell behind runs its ticks back to back to catch up, so 80 ms of rig
+//!   time pass in a few ms of wall time, in which no planner could answer)
+//!   tells the controller the wall time each tick took
+//!   ([`Controller::wall_elapsed`]); a tick then adds the smaller of the
+//!   two. Seen in CI: an 83 ms stall of the simulated rig's loop, caught up
+//!   in a burst, held a batter whose planner answered every estimate.
 
 use flatland_proto::rig::{BatTarget, ValidRigPlan};
 use serde::{Deserialize, Serialize};
@@ -224,6 +231,11 @@ pub struct Controller {
     /// estimate published after the last plan message, or the moment plans
     /// were wanted; `None` while nothing is owed.
     silence: Option<f64>,
+    /// The longest silence seen while plans were wanted, loop time, s.
+    longest_silence: f64,
+    /// The wall time the coming tick took, when the loop gives it
+    /// ([`Controller::wall_elapsed`]).
+    wall_gap: Option<f64>,
     /// The previous tick's time.
     last_tick: Option<f64>,
     wants_plans: bool,
@@ -250,6 +262,8 @@ impl Controller {
             ahead: Vec::new(),
             plan_estimate: None,
             silence: None,
+            longest_silence: 0.0,
+            wall_gap: None,
             last_tick: None,
             wants_plans: false,
             faults: Faults::default(),
@@ -285,6 +299,13 @@ impl Controller {
         (self.applied, self.refused)
     }
 
+    /// The longest the planner has been silent while plans were wanted, as
+    /// the watchdog counts it (loop time, s): how close a run came to a
+    /// hold for want of a plan.
+    pub fn longest_silence(&self) -> f64 {
+        self.longest_silence
+    }
+
     /// |theta - planned theta| at the last bat, rad.
     pub fn last_impact_error(&self) -> Option<f64> {
         self.last_impact_error
@@ -318,6 +339,15 @@ impl Controller {
         if self.silence.is_none() {
             self.silence = Some(0.0);
         }
+    }
+
+    /// The wall-clock time since the previous tick, s, given before a
+    /// tick by a loop whose clock can run ahead of the wall (a simulation
+    /// catching up after a stall): that tick adds the smaller of its loop
+    /// time and this to the planner's silence (see the module docs). A
+    /// non-finite or negative value is ignored.
+    pub fn wall_elapsed(&mut self, dt: f64) {
+        self.wall_gap = (dt.is_finite() && dt >= 0.0).then_some(dt);
     }
 
     /// Park the batter at rest at `theta`, out of the way of a disk another
@@ -480,12 +510,16 @@ impl Controller {
 
     /// The torque for `now`; `joint` is `None` when the encoder failed.
     pub fn tick(&mut self, now: f64, joint: Option<Joint>) -> Command {
+        let wall = self.wall_gap.take().unwrap_or(f64::INFINITY);
         let gap = self
             .last_tick
-            .map_or(0.0, |t| (now - t).clamp(0.0, MAX_SILENT_GAP));
+            .map_or(0.0, |t| (now - t).min(wall).clamp(0.0, MAX_SILENT_GAP));
         self.last_tick = Some(now);
         if let Some(s) = &mut self.silence {
             *s += gap;
+            if self.wants_plans {
+                self.longest_silence = self.longest_silence.max(*s);
+            }
         }
         let Some(joint) = joint else {
             // Without an encoder there is no feedback: no torque, and hold
@@ -741,6 +775,41 @@ mod tests {
         drive(&mut ctl, &mut j, woke, woke + timeout + 0.002);
         assert_eq!(ctl.phase(), Phase::Hold);
         assert!(ctl.faults().planner_silent);
+    }
+
+    /// A simulated rig that fell behind catches up: 90 ticks of loop time
+    /// (more than the timeout) run in 2 ms of wall time with an estimate
+    /// owed. The planner had no time to answer: no hold. The same ticks at
+    /// wall speed with nobody answering: held.
+    #[test]
+    fn a_simulation_catching_up_is_not_a_silent_planner() {
+        let cfg = ControllerConfig::default();
+        let timeout = cfg.plan_timeout;
+        let run = |wall_per_tick: f64| {
+            let mut ctl = Controller::new(cfg.clone(), 0.0, Joint::default());
+            ctl.set_wants_plans(true, 0.0);
+            let j = Joint::default();
+            ctl.offer(&plan(1, &[(0.8, 0.3, 2.0)]), 0.0, j).unwrap();
+            ctl.tick(0.001, Some(j));
+            ctl.estimate_published();
+            let ticks = (1.5 * timeout / 0.001).round() as usize;
+            for k in 2..=ticks + 1 {
+                ctl.wall_elapsed(wall_per_tick);
+                ctl.tick(k as f64 * 0.001, Some(j));
+            }
+            ctl
+        };
+        let burst = run(2e-3 / 90.0);
+        assert_eq!(
+            burst.phase(),
+            Phase::Tracking,
+            "the catch-up is not silence"
+        );
+        assert!(!burst.faults().planner_silent);
+        let live = run(0.001);
+        assert_eq!(live.phase(), Phase::Hold);
+        assert!(live.faults().planner_silent);
+        assert!(live.longest_silence() > timeout);
     }
 
     #[test]

@@ -87,6 +87,9 @@ pub struct LoopReport {
     pub estimates: u64,
     /// Outgoing messages dropped because the publisher lagged.
     pub dropped_outgoing: u64,
+    /// The longest the planner was silent while plans were wanted, as the
+    /// watchdog counts it (loop time), ms; it holds past `plan_timeout`.
+    pub longest_silence_ms: f64,
 }
 
 /// What a 1 kHz loop hands to its publishing task (encoded messages).
@@ -222,6 +225,7 @@ fn control_loop<R: Rig>(
         let wall = Instant::now();
         if let Some(w) = last_wall {
             let dt = wall.duration_since(w).as_secs_f64();
+            core.wall_elapsed(dt);
             if jitter.len() < 1 << 22 {
                 jitter.push((dt - period).abs() * 1e6);
             }
@@ -294,6 +298,7 @@ fn control_loop<R: Rig>(
         .iter()
         .map(|(k, v)| ((*k).to_string(), *v))
         .collect();
+    report.longest_silence_ms = core.longest_silence() * 1e3;
     report.tick_jitter_us = Spread::of(jitter);
     report.estimate_to_plan_ms = Spread::of(latency);
     report.estimate_to_plan_arrival_us = Spread::of(arrival);

@@ -317,11 +317,16 @@ async fn a_client_flooding_the_planner_does_not_starve_the_rig_loop() {
     assert!(e.len() >= 20, "{} apexes", e.len());
     let settled = e[..20].windows(5).position(|w| w.iter().all(|d| *d < 1.5));
     assert!(settled.is_some(), "{e:?}");
-    let starved = statuses
+    let starved: Vec<f64> = statuses
         .iter()
         .filter(|s| s.faults.iter().any(|f| f.contains("no plan")))
-        .count();
-    assert_eq!(starved, 0, "the bridge held for want of a plan");
+        .map(|s| s.stamp)
+        .collect();
+    assert!(
+        starved.is_empty(),
+        "the bridge held for want of a plan: statuses at {starved:.3?} s (goal at {:.3} s)",
+        statuses.first().map_or(f64::NAN, |s| s.stamp)
+    );
     within_limits(&l);
 }
 
@@ -617,11 +622,16 @@ async fn one_planner_serves_a_batting_rig_and_a_hopper_at_once() {
     assert!(l.lost_at.is_none(), "{:?}", l.lost_why);
     let settled = e[..20].windows(5).position(|w| w.iter().all(|d| *d < 1.5));
     assert!(settled.is_some(), "{e:?}");
-    let starved = statuses
+    let starved: Vec<f64> = statuses
         .iter()
         .filter(|s| s.faults.iter().any(|f| f.contains("no plan")))
-        .count();
-    assert_eq!(starved, 0, "the bridge held for want of a plan");
+        .map(|s| s.stamp)
+        .collect();
+    assert!(
+        starved.is_empty(),
+        "the bridge held for want of a plan: statuses at {starved:.3?} s (goal at {:.3} s)",
+        statuses.first().map_or(f64::NAN, |s| s.stamp)
+    );
     assert!(r.falls.is_empty() && r.finished, "{r:?}");
     assert!(r.footholds.iter().all(|f| f.on_stone));
     assert_eq!(r.controller.fallbacks, 0, "the hopper went without plans");
