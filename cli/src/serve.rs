@@ -20,6 +20,10 @@ pub struct ServeArgs {
     /// Key prefix.
     #[arg(long)]
     pub prefix: Option<String>,
+    /// This planner's id (its own keys, liveliness token and replies);
+    /// default: the zenoh session's id.
+    #[arg(long = "id")]
+    pub planner_id: Option<String>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -84,6 +88,9 @@ pub fn run(a: &ServeArgs) -> Result<(), Failure> {
     }
     if let Some(p) = &a.prefix {
         config.prefix = p.clone();
+    }
+    if let Some(id) = &a.planner_id {
+        config.planner_id = id.clone();
     }
     config.validate().map_err(Failure::input)?;
     let zc = a

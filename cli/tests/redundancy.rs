@@ -1,6 +1,9 @@
-//! Three `flatland serve` processes answer one key; one is killed with
-//! SIGKILL under load. No query may fail: the client's retry and zenoh's
-//! routing carry every query to a live planner within its deadline.
+//! Several `flatland serve` processes share the load: each query is
+//! computed by one planner, a stream stays on its planner (warm) and moves
+//! when that planner is killed, and a rig's loop runs on one planner and
+//! is taken over when it dies. One is killed with SIGKILL under load: no
+//! query may fail, the client carries every query to a live planner within
+//! its deadline.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -41,25 +44,51 @@ async fn planners_and_client(
     lease_ms: Option<u64>,
 ) -> (Vec<Serve>, zenoh::Session, Planner) {
     let ports: Vec<u16> = (0..n).map(|_| free_port()).collect();
-    let planners: Vec<Serve> = ports
+    let planners = spawn_planners(&ports, false);
+    let (session, planner) = client_of(&ports, lease_ms, n).await;
+    (planners, session, planner)
+}
+
+/// `flatland serve --id p<i> --workers 1` on each port; with `mesh`,
+/// planner i also connects to planners 0..i (so they see each other's
+/// liveliness, as behind a router).
+fn spawn_planners(ports: &[u16], mesh: bool) -> Vec<Serve> {
+    ports
         .iter()
-        .map(|p| {
+        .enumerate()
+        .map(|(i, p)| {
+            let mut args: Vec<String> = [
+                "serve",
+                "--listen",
+                &format!("tcp/127.0.0.1:{p}"),
+                "--workers",
+                "1",
+                "--id",
+                &format!("p{i}"),
+            ]
+            .iter()
+            .map(|s| (*s).to_string())
+            .collect();
+            if mesh {
+                for q in &ports[..i] {
+                    args.extend(["--connect".into(), format!("tcp/127.0.0.1:{q}")]);
+                }
+            }
             Serve(
                 Command::new(env!("CARGO_BIN_EXE_flatland"))
-                    .args([
-                        "serve",
-                        "--listen",
-                        &format!("tcp/127.0.0.1:{p}"),
-                        "--workers",
-                        "1",
-                    ])
+                    .args(&args)
                     .stdout(Stdio::null())
                     .stderr(Stdio::null())
                     .spawn()
                     .unwrap(),
             )
         })
-        .collect();
+        .collect()
+}
+
+/// A client session connected to every port, returned once it sees `n`
+/// planners alive.
+async fn client_of(ports: &[u16], lease_ms: Option<u64>, n: usize) -> (zenoh::Session, Planner) {
     let mut c = zenoh::Config::default();
     c.insert_json5("scouting/multicast/enabled", "false")
         .unwrap();
@@ -87,7 +116,7 @@ async fn planners_and_client(
         );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    (planners, session, planner)
+    (session, planner)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
@@ -193,5 +222,328 @@ async fn a_frozen_planner_is_seen_gone_within_the_lease() {
     assert!(
         seen.is_some_and(|d| d < Duration::from_millis(1500)),
         "{seen:?}"
+    );
+}
+
+/// The latest load message of each planner.
+async fn watch_loads(
+    session: &zenoh::Session,
+) -> (
+    Arc<std::sync::Mutex<std::collections::HashMap<String, pb::PlannerLoad>>>,
+    zenoh::pubsub::Subscriber<()>,
+) {
+    let loads: Arc<std::sync::Mutex<std::collections::HashMap<String, pb::PlannerLoad>>> =
+        Arc::default();
+    let w = Arc::clone(&loads);
+    let sub = tokio::time::timeout(
+        Duration::from_secs(10),
+        session
+            .declare_subscriber("flatland/planner/*/load")
+            .callback(move |s| {
+                let l = pb::decode::<pb::PlannerLoad>(&s.payload().to_bytes()).unwrap();
+                w.lock().unwrap().insert(l.planner_id.clone(), l);
+            }),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    (loads, sub)
+}
+
+/// 600 streamless queries over three planners: each is computed once
+/// (the planners' own counters sum to 600, not 1,800) and all are answered,
+/// spread over the three.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn each_query_is_computed_by_one_planner() {
+    let (planners, session, planner) = planners_and_client(3, None).await;
+    let (loads, _sub) = watch_loads(&session).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let before: u64 = loads.lock().unwrap().values().map(|l| l.computed).sum();
+    let by: Arc<std::sync::Mutex<std::collections::HashMap<String, u64>>> = Arc::default();
+    let mut tasks = Vec::new();
+    for k in 0..4 {
+        let (p, by) = (planner.clone(), Arc::clone(&by));
+        tasks.push(tokio::spawn(async move {
+            for i in 0..150 {
+                let plan = p
+                    .plan(
+                        &request(10.0 + ((k * 150 + i) % 50) as f64),
+                        Duration::from_secs(5),
+                    )
+                    .await
+                    .unwrap();
+                *by.lock().unwrap().entry(plan.planner_id).or_default() += 1;
+            }
+        }));
+    }
+    for t in tasks {
+        tokio::time::timeout(Duration::from_secs(60), t)
+            .await
+            .unwrap()
+            .unwrap();
+    }
+    // The counters come every 100 ms: wait until they have settled.
+    let t0 = Instant::now();
+    let mut computed = 0;
+    while t0.elapsed() < Duration::from_secs(3) {
+        tokio::time::sleep(Duration::from_millis(250)).await;
+        let now: u64 = loads.lock().unwrap().values().map(|l| l.computed).sum();
+        if now == computed && now - before >= 600 {
+            break;
+        }
+        computed = now;
+    }
+    let computed = computed - before;
+    let by = by.lock().unwrap().clone();
+    let per: Vec<u64> = loads.lock().unwrap().values().map(|l| l.computed).collect();
+    eprintln!("600 queries: the planners computed {computed} ({per:?}); answers by planner {by:?}");
+    let _ = session.close().await;
+    drop(planners);
+    assert_eq!(computed, 600, "each query computed once");
+    assert_eq!(by.values().sum::<u64>(), 600);
+    assert_eq!(by.len(), 3, "spread over the three: {by:?}");
+    assert!(by.values().all(|n| *n >= 100), "{by:?}");
+}
+
+/// A juggle request of stream `s`, `k` ms along the flight from its start.
+fn stream_request(s: usize, k: usize) -> pb::PlanRequest {
+    let params = flatland_core::Params::paper();
+    let z0 =
+        flatland_core::DiskState::from_array([12.0 + 2.0 * s as f64, 60.0, 0.0, 0.0, 0.0, 0.0]);
+    let z = flatland_core::flight(&params, &z0, 0.001 * k as f64);
+    let a = z.to_array();
+    pb::PlanRequest {
+        stream_id: format!("stream-{s}"),
+        bats: 1,
+        state: Some(pb::DiskState {
+            x: a[0],
+            y: a[1],
+            phi: a[2],
+            xd: a[3],
+            yd: a[4],
+            phid: a[5],
+        }),
+        state_stamp: 0.001 * k as f64,
+        goal: Some(pb::DiskState {
+            x: 35.0,
+            y: 35.0,
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
+}
+
+/// Eight warm streams over three planners: each stays on one planner and
+/// its requests after the first hit the warm start; when the planner
+/// holding most streams is killed, its streams move to the others and are
+/// warm again by their second request there.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn streams_stay_warm_on_one_planner_and_move_when_it_is_killed() {
+    let (mut planners, session, planner) = planners_and_client(3, None).await;
+    let t = Duration::from_secs(5);
+    let hit = pb::WarmOutcome::Hit as i32;
+    let mut home: Vec<std::collections::BTreeSet<String>> = vec![Default::default(); 8];
+    let (mut hits, mut asked) = (0, 0);
+    for k in 0..20 {
+        for (s, h) in home.iter_mut().enumerate() {
+            let p = planner.plan(&stream_request(s, k), t).await.unwrap();
+            h.insert(p.planner_id.clone());
+            if k > 0 {
+                asked += 1;
+                hits += usize::from(p.warm == hit);
+            }
+        }
+    }
+    eprintln!("warm hits before the kill: {hits} of {asked}; homes {home:?}");
+    assert!(
+        home.iter().all(|h| h.len() == 1),
+        "a stream moved: {home:?}"
+    );
+    assert!(hits * 100 >= asked * 95, "{hits} of {asked} warm");
+    // Kill the planner holding most streams.
+    let mut count = std::collections::HashMap::<String, usize>::new();
+    for h in &home {
+        *count.entry(h.iter().next().unwrap().clone()).or_default() += 1;
+    }
+    let (victim, moved) = count.iter().max_by_key(|(_, n)| **n).unwrap();
+    let (victim, moved) = (victim.clone(), *moved);
+    let i: usize = victim[1..].parse().unwrap();
+    planners[i].0.kill().unwrap();
+    let _ = planners[i].0.wait();
+    let t0 = Instant::now();
+    while planner.planners().await.unwrap().len() != 2 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "the kill is never seen"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let mut after: Vec<Vec<(String, bool)>> = vec![Vec::new(); 8];
+    for k in 20..25 {
+        for (s, a) in after.iter_mut().enumerate() {
+            let p = planner.plan(&stream_request(s, k), t).await.unwrap();
+            a.push((p.planner_id.clone(), p.warm == hit));
+        }
+    }
+    let _ = session.close().await;
+    eprintln!("killed {victim} (held {moved} streams); after: {after:?}");
+    for (s, a) in after.iter().enumerate() {
+        let was = home[s].iter().next().unwrap();
+        assert!(
+            a.iter().all(|(p, _)| p != &victim),
+            "stream {s} asked the dead planner"
+        );
+        let there = &a[0].0;
+        assert!(
+            a.iter().all(|(p, _)| p == there),
+            "stream {s} wandered: {a:?}"
+        );
+        if was == &victim {
+            // Cold on its new planner at most once: warm by the second.
+            assert!(
+                a[1..].iter().all(|(_, w)| *w),
+                "stream {s} not warm again: {a:?}"
+            );
+        } else {
+            assert_eq!(there, was, "stream {s} moved without cause");
+            assert!(a.iter().all(|(_, w)| *w), "stream {s}: {a:?}");
+        }
+    }
+}
+
+/// Two planners (linked, as behind a router) and a simulated rig connected
+/// to both: one planner runs the rig's loop, never both; kill -9 of it and
+/// the other takes the rig over within 1 s, and the juggle goes on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_planners_rig_is_taken_over_within_a_second() {
+    use prost::Message;
+    let ports: Vec<u16> = (0..2).map(|_| free_port()).collect();
+    let mut planners = spawn_planners(&ports, true);
+    let eps: Vec<String> = ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect();
+    // The bridge listens too, for the goal and this test's session (peers
+    // do not route for each other).
+    let bport = free_port();
+    let bep = format!("tcp/127.0.0.1:{bport}");
+    let mut bridge_args = vec![
+        "bridge".to_string(),
+        "--sim".into(),
+        "--listen".into(),
+        bep.clone(),
+    ];
+    for e in &eps {
+        bridge_args.extend(["--connect".into(), e.clone()]);
+    }
+    let _bridge = Serve(
+        Command::new(env!("CARGO_BIN_EXE_flatland"))
+            .args(&bridge_args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let (session, _planner) = client_of(&[ports[0], ports[1], bport], None, 2).await;
+    type Seen = Arc<std::sync::Mutex<Vec<(Instant, String)>>>;
+    let plans: Seen = Arc::default();
+    let w = Arc::clone(&plans);
+    let _plans_sub = tokio::time::timeout(
+        Duration::from_secs(10),
+        session
+            .declare_subscriber("flatland/rig/sim/plan")
+            .callback(move |s| {
+                let p = pb::RigPlan::decode(&*s.payload().to_bytes()).unwrap();
+                let id = p.plan.map(|p| p.planner_id).unwrap_or_default();
+                w.lock().unwrap().push((Instant::now(), id));
+            }),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    let statuses: Arc<std::sync::Mutex<Vec<pb::RigStatus>>> = Arc::default();
+    let w = Arc::clone(&statuses);
+    let _status_sub = tokio::time::timeout(
+        Duration::from_secs(10),
+        session
+            .declare_subscriber("flatland/rig/sim/status")
+            .callback(move |s| {
+                w.lock()
+                    .unwrap()
+                    .push(pb::RigStatus::decode(&*s.payload().to_bytes()).unwrap());
+            }),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    let goal = [
+        "goal",
+        "juggle",
+        "--goal",
+        "35,35",
+        "--wait",
+        "10",
+        "--connect",
+        &bep,
+    ];
+    let out = common::flatland(&goal, None);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Juggle for 4 s; in the last 2 s one planner alone plans.
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    let settled = Instant::now() - Duration::from_secs(2);
+    let who: std::collections::BTreeSet<String> = plans
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(t, _)| *t > settled)
+        .map(|(_, p)| p.clone())
+        .collect();
+    assert_eq!(who.len(), 1, "planners of the last 2 s: {who:?}");
+    let incumbent = who.into_iter().next().unwrap();
+    let bats_before = statuses.lock().unwrap().last().map_or(0, |s| s.bats);
+    let i: usize = incumbent[1..].parse().unwrap();
+    let killed = Instant::now();
+    planners[i].0.kill().unwrap();
+    let _ = planners[i].0.wait();
+    let other = format!("p{}", 1 - i);
+    let mut took = None;
+    while killed.elapsed() < Duration::from_secs(5) {
+        if let Some((t, _)) = plans
+            .lock()
+            .unwrap()
+            .iter()
+            .find(|(t, p)| *t > killed && *p == other)
+        {
+            took = Some(t.duration_since(killed));
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    // The juggle goes on: three more bats (one every 1.3 to 1.8 s).
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(10)
+        && statuses.lock().unwrap().last().map_or(0, |s| s.bats) < bats_before + 3
+    {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let after = statuses.lock().unwrap().clone();
+    let _ = session.close().await;
+    let bats_after = after.last().map_or(0, |s| s.bats);
+    let lost = after
+        .iter()
+        .any(|s| s.faults.iter().any(|f| f.contains("lost")));
+    let held = after
+        .iter()
+        .filter(|s| s.faults.iter().any(|f| f.contains("no plan")))
+        .count();
+    eprintln!(
+        "killed {incumbent}: {other} planned after {took:?}; bats {bats_before} -> {bats_after}; statuses with a hold for want of a plan: {held}"
+    );
+    assert!(took.is_some_and(|d| d < Duration::from_secs(1)), "{took:?}");
+    assert!(!lost, "the disk was lost");
+    assert!(
+        bats_after >= bats_before + 3,
+        "the juggle stopped: {bats_before} -> {bats_after}"
     );
 }

@@ -10,13 +10,24 @@
 //! deadline allows, so with several planners on the key, losing one loses no
 //! request.
 //!
+//! With several planners, each query goes to one ([`Routing::Spread`], the
+//! default): the client watches the planners' liveliness tokens and their
+//! published loads, sends a request that names a stream to the stream's
+//! rendezvous planner ([`flatland_proto::route`], so its warm start is
+//! where its next request goes) and a streamless one to the least loaded
+//! planner, on the planner's own key `<prefix>/planner/<id>/plan`. A planner
+//! that answers OVERLOADED, or not at all, is skipped for that request and
+//! the next one is asked within the deadline. [`Routing::Shared`] sends to
+//! the shared key, which every planner serves and computes.
+//!
 //! [`record`] writes what a zenoh session hears to MCAP with the protobuf
 //! schemas (`flatland record`).
 
 pub mod record;
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::collections::{BTreeSet, HashMap, HashSet};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use flatland_proto::{self as proto, Plan, PlanReply, PlanRequest, plan_error::Code, plan_reply};
@@ -30,8 +41,22 @@ pub struct ClientConfig {
     /// Key-expression prefix, as the planner's.
     pub prefix: String,
     /// Longest wait for one attempt's reply; a slower attempt is abandoned
-    /// and the request sent again (to whichever planner answers best).
+    /// and the request sent again (to the next planner).
     pub attempt_timeout: Duration,
+    /// Which planners a query goes to.
+    pub routing: Routing,
+}
+
+/// Which planners a query goes to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Routing {
+    /// One planner per query, on its own key: a stream's rendezvous
+    /// planner, else the least loaded; the next on OVERLOADED or silence.
+    #[default]
+    Spread,
+    /// The shared key: every planner computes the query, the first reply
+    /// is taken (redundancy without throughput).
+    Shared,
 }
 
 impl Default for ClientConfig {
@@ -39,8 +64,25 @@ impl Default for ClientConfig {
         Self {
             prefix: "flatland".into(),
             attempt_timeout: Duration::from_millis(500),
+            routing: Routing::Spread,
         }
     }
+}
+
+/// What the client knows of the planners: the live ones (liveliness), their
+/// last published loads, and this client's queries in flight to each.
+#[derive(Debug, Default)]
+struct View {
+    live: BTreeSet<String>,
+    loads: HashMap<String, proto::PlannerLoad>,
+    in_flight: HashMap<String, u32>,
+}
+
+/// The watch on the planners, declared at the first plan.
+#[derive(Debug)]
+struct Watch {
+    _alive: zenoh::pubsub::Subscriber<()>,
+    _loads: zenoh::pubsub::Subscriber<()>,
 }
 
 /// Consecutive prompt, empty answers (closed in under
@@ -95,6 +137,27 @@ pub struct Planner {
     /// A planner was seen (and answered): later plans skip the liveliness
     /// check. Cleared when a query gets no reply at all.
     ready: Arc<AtomicBool>,
+    view: Arc<Mutex<View>>,
+    watch: Arc<tokio::sync::OnceCell<Watch>>,
+    /// Spreads ties between equally loaded planners.
+    counter: Arc<AtomicU64>,
+    /// Queries on the planners' own keys were closed at once, empty, while
+    /// they are alive (access control that allows only the shared key):
+    /// this client uses the shared key from then on.
+    own_keys_denied: Arc<AtomicBool>,
+}
+
+/// Leaves the in-flight count when the attempt ends, however it ends.
+struct InFlight<'a>(&'a Mutex<View>, String);
+
+impl Drop for InFlight<'_> {
+    fn drop(&mut self) {
+        if let Ok(mut v) = self.0.lock() {
+            if let Some(n) = v.in_flight.get_mut(&self.1) {
+                *n = n.saturating_sub(1);
+            }
+        }
+    }
 }
 
 impl Planner {
@@ -108,7 +171,93 @@ impl Planner {
             plan_key,
             alive_key,
             ready: Arc::new(AtomicBool::new(false)),
+            view: Arc::default(),
+            watch: Arc::default(),
+            counter: Arc::default(),
+            own_keys_denied: Arc::default(),
         }
+    }
+
+    /// Subscribe to the planners' liveliness and loads (once).
+    async fn watch(&self) -> Result<(), ClientError> {
+        self.watch
+            .get_or_try_init(|| async {
+                let zerr = |e: zenoh::Error| ClientError::Zenoh(e.to_string());
+                let view = Arc::clone(&self.view);
+                let alive = self
+                    .session
+                    .liveliness()
+                    .declare_subscriber(&self.alive_key)
+                    .history(true)
+                    .callback(move |s| {
+                        let id = s.key_expr().as_str().rsplit('/').next().unwrap_or_default();
+                        if let Ok(mut v) = view.lock() {
+                            if s.kind() == zenoh::sample::SampleKind::Put {
+                                v.live.insert(id.to_string());
+                            } else {
+                                v.live.remove(id);
+                                v.loads.remove(id);
+                            }
+                        }
+                    })
+                    .await
+                    .map_err(zerr)?;
+                let view = Arc::clone(&self.view);
+                let loads = self
+                    .session
+                    .declare_subscriber(format!("{}/planner/*/load", self.config.prefix))
+                    .callback(move |s| {
+                        let Ok(l) = proto::decode::<proto::PlannerLoad>(&s.payload().to_bytes())
+                        else {
+                            return;
+                        };
+                        if let Ok(mut v) = view.lock() {
+                            if v.live.contains(&l.planner_id) {
+                                v.loads.insert(l.planner_id.clone(), l);
+                            }
+                        }
+                    })
+                    .await
+                    .map_err(zerr)?;
+                Ok(Watch {
+                    _alive: alive,
+                    _loads: loads,
+                })
+            })
+            .await
+            .map(|_| ())
+    }
+
+    /// The live planners in the order this request should ask them:
+    /// a stream's rendezvous order, or the least loaded first.
+    fn order(&self, request: &PlanRequest, skip: &HashSet<String>) -> Vec<String> {
+        let Ok(v) = self.view.lock() else {
+            return Vec::new();
+        };
+        let live = v
+            .live
+            .iter()
+            .map(String::as_str)
+            .filter(|p| !skip.contains(*p));
+        if !request.stream_id.is_empty() {
+            return flatland_proto::route::rank(&request.stream_id, live)
+                .into_iter()
+                .map(str::to_string)
+                .collect();
+        }
+        let tie = self.counter.fetch_add(1, Ordering::Relaxed).to_string();
+        let mut scored: Vec<(f64, u64, &str)> = live
+            .map(|p| {
+                let mine = f64::from(v.in_flight.get(p).copied().unwrap_or(0));
+                let (theirs, workers) = v.loads.get(p).map_or((0.0, 1.0), |l| {
+                    (f64::from(l.queued + l.busy), f64::from(l.workers.max(1)))
+                });
+                let load = (theirs.max(mine) + 1.0) / workers;
+                (load, flatland_proto::route::weight(&tie, p), p)
+            })
+            .collect();
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
+        scored.into_iter().map(|(_, _, p)| p.to_string()).collect()
     }
 
     /// Ids of the planners whose liveliness tokens are visible now.
@@ -162,27 +311,96 @@ impl Planner {
             self.wait_for_planner(timeout).await?;
             self.ready.store(true, Ordering::Relaxed);
         }
+        let spread = self.config.routing == Routing::Spread;
+        if spread {
+            self.watch().await?;
+            // The watch's history comes in shortly after it is declared.
+            let fill = Instant::now() + Duration::from_millis(200);
+            while self.view.lock().is_ok_and(|v| v.live.is_empty())
+                && Instant::now() < fill.min(end)
+            {
+                tokio::time::sleep(Duration::from_millis(2)).await;
+            }
+        }
         let mut prompt_empties = 0;
+        let mut skip: HashSet<String> = HashSet::new();
+        let mut overloaded: Option<ClientError> = None;
         loop {
             let left = end.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                return Err(ClientError::Timeout);
+                return Err(overloaded.unwrap_or(ClientError::Timeout));
             }
             let mut req = request.clone();
             if req.deadline_us == 0 {
                 req.deadline_us = left.as_micros().max(1) as u64;
             }
             let attempt = left.min(self.config.attempt_timeout);
+            // One planner's own key, or the shared key.
+            let target = if spread && !self.own_keys_denied.load(Ordering::Relaxed) {
+                let mut order = self.order(&req, &skip);
+                if order.is_empty() && !skip.is_empty() {
+                    // Every live planner was tried: start the round again.
+                    skip.clear();
+                    tokio::time::sleep(Duration::from_millis(2)).await;
+                    order = self.order(&req, &skip);
+                }
+                order.into_iter().next()
+            } else {
+                None
+            };
             let sent = Instant::now();
-            if let Some(reply) = self.attempt(&req, attempt).await? {
+            let got = match &target {
+                Some(id) => {
+                    let key = format!("{}/planner/{id}/plan", self.config.prefix);
+                    if let Ok(mut v) = self.view.lock() {
+                        *v.in_flight.entry(id.clone()).or_default() += 1;
+                    }
+                    let _left = InFlight(&self.view, id.clone());
+                    self.attempt(&key, &req, attempt).await?
+                }
+                None => self.attempt(&self.plan_key, &req, attempt).await?,
+            };
+            if let Some(reply) = got {
                 return match reply.result {
                     Some(plan_reply::Result::Plan(p)) => Ok(p),
-                    Some(plan_reply::Result::Error(e)) => Err(ClientError::Rejected {
-                        code: Code::try_from(e.code).unwrap_or(Code::Unspecified),
-                        message: e.message,
-                    }),
+                    Some(plan_reply::Result::Error(e)) => {
+                        let err = ClientError::Rejected {
+                            code: Code::try_from(e.code).unwrap_or(Code::Unspecified),
+                            message: e.message,
+                        };
+                        match &target {
+                            // A busy planner: ask the next one.
+                            Some(id) if e.code == Code::Overloaded as i32 => {
+                                tracing::debug!(planner = %id, "overloaded: the next planner");
+                                skip.insert(id.clone());
+                                overloaded = Some(err);
+                                continue;
+                            }
+                            _ => Err(err),
+                        }
+                    }
                     None => Err(ClientError::Decode("empty PlanReply".into())),
                 };
+            }
+            if let Some(id) = &target {
+                // Silence from one planner: the next one, at once.
+                skip.insert(id.clone());
+                if sent.elapsed() < PROMPT_EMPTY
+                    && self.view.lock().is_ok_and(|v| v.live.contains(id))
+                {
+                    prompt_empties += 1;
+                    if prompt_empties >= DENIED_AFTER {
+                        tracing::warn!(
+                            "queries on the planners' own keys are denied: using the shared key {}",
+                            self.plan_key
+                        );
+                        self.own_keys_denied.store(true, Ordering::Relaxed);
+                        prompt_empties = 0;
+                    }
+                } else if sent.elapsed() >= PROMPT_EMPTY {
+                    prompt_empties = 0;
+                }
+                continue;
             }
             // No reply at all: the planner went away mid-query, none is
             // matching yet, or the query is denied. Try again while time is
@@ -206,15 +424,16 @@ impl Planner {
         }
     }
 
-    /// One query; `None` when no planner replied.
+    /// One query on `key`; `None` when no planner replied.
     async fn attempt(
         &self,
+        key: &str,
         req: &PlanRequest,
         timeout: Duration,
     ) -> Result<Option<PlanReply>, ClientError> {
         let replies = self
             .session
-            .get(&self.plan_key)
+            .get(key)
             .payload(req.encode_to_vec())
             .target(QueryTarget::BestMatching)
             .timeout(timeout)

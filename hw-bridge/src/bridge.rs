@@ -414,6 +414,8 @@ impl BridgeCore {
                     bridge_epoch: self.epoch,
                     pose: Some(proto::rig::pose_to_wire(&self.cfg.pose)),
                     table: Some(proto::table_to_wire(&self.cfg.table)),
+                    planner_id: self.controller.incumbent().to_string(),
+                    planner_silent: self.controller.faults().planner_silent,
                 });
             }
         }

@@ -236,6 +236,8 @@ pub struct Controller {
     /// The wall time the coming tick took, when the loop gives it
     /// ([`Controller::wall_elapsed`]).
     wall_gap: Option<f64>,
+    /// The planner whose plan was applied last ("" before the first).
+    incumbent: String,
     /// The previous tick's time.
     last_tick: Option<f64>,
     wants_plans: bool,
@@ -264,6 +266,7 @@ impl Controller {
             silence: None,
             longest_silence: 0.0,
             wall_gap: None,
+            incumbent: String::new(),
             last_tick: None,
             wants_plans: false,
             faults: Faults::default(),
@@ -297,6 +300,13 @@ impl Controller {
     /// Plans applied and refused.
     pub fn counts(&self) -> (u64, u64) {
         (self.applied, self.refused)
+    }
+
+    /// The planner whose plan was applied last ("" before the first): the
+    /// rig's incumbent, which estimates name so that one planner keeps the
+    /// rig.
+    pub fn incumbent(&self) -> &str {
+        &self.incumbent
     }
 
     /// The longest the planner has been silent while plans were wanted, as
@@ -398,7 +408,13 @@ impl Controller {
     ) -> Result<(), Refusal> {
         let r = self.try_offer(plan, now, joint, early);
         match &r {
-            Ok(()) => self.applied += 1,
+            Ok(()) => {
+                self.applied += 1;
+                if self.incumbent != plan.planner_id {
+                    tracing::info!(planner = %plan.planner_id, "plans from a new planner");
+                    self.incumbent.clone_from(&plan.planner_id);
+                }
+            }
             Err(_) => self.refused += 1,
         }
         r

@@ -16,8 +16,9 @@ pub const PACKAGE: &str = "flatland.v1";
 
 /// The fully qualified message type published on `key` (under any
 /// prefix), or `None` for a key this protocol does not publish on:
-/// `<prefix>/rig/<rig>/{estimate,plan,goal,status}` and
-/// `<prefix>/hopper/<id>/{estimate,status}`.
+/// `<prefix>/rig/<rig>/{estimate,plan,goal,status}`,
+/// `<prefix>/hopper/<id>/{estimate,status}` and
+/// `<prefix>/planner/<id>/load`.
 ///
 /// ```
 /// use flatland_proto::keys::message_for_key;
@@ -37,6 +38,7 @@ pub fn message_for_key(key: &str) -> Option<&'static str> {
         ("rig", "status") => "flatland.v1.RigStatus",
         ("hopper", "estimate") => "flatland.v1.HopperEstimate",
         ("hopper", "status") => "flatland.v1.HopperStatus",
+        ("planner", "load") => "flatland.v1.PlannerLoad",
         _ => return None,
     })
 }
@@ -73,6 +75,7 @@ mod tests {
             "RigStatus",
             "HopperEstimate",
             "HopperStatus",
+            "PlannerLoad",
         ] {
             assert!(fds.contains(&name.to_string()), "{name} not in {fds:?}");
         }

@@ -43,6 +43,7 @@ pub use generated::*;
 
 pub mod keys;
 pub mod rig;
+pub mod route;
 
 /// Largest payload a planner or bridge decodes, bytes. A PlanRequest is a
 /// few hundred bytes; anything far larger is refused before decoding.

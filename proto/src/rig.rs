@@ -140,6 +140,11 @@ pub struct ValidEstimate {
     /// The table the disk flies on, table frame (checked: no NaN, each
     /// side a non-empty range).
     pub table: CoreTableBounds,
+    /// The planner whose plan the bridge applied last ("" before the
+    /// first): the rig's incumbent planner.
+    pub planner_id: String,
+    /// The bridge held for want of the incumbent's plans since its last.
+    pub planner_silent: bool,
 }
 
 /// Decode and check an Estimate.
@@ -171,6 +176,8 @@ pub fn decode_estimate(bytes: &[u8]) -> Result<ValidEstimate, WireError> {
                 .map_err(|e| WireError::new(Code::BadRequest, format!("table: {e}")))?,
             None => CoreTableBounds::SIMULATED,
         },
+        planner_id: e.planner_id,
+        planner_silent: e.planner_silent,
     })
 }
 

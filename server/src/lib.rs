@@ -27,9 +27,21 @@
 //!
 //! A liveliness token `<prefix>/planner/alive/<id>` tells clients (and other
 //! planners) that this planner is up; several planners may serve one key.
+//!
+//! Several planners share the load rather than each computing every query:
+//! each also serves `<prefix>/planner/<id>/plan` (the same queue), and
+//! publishes its load and counters ([`proto::PlannerLoad`]) on
+//! `<prefix>/planner/<id>/load` every [`LOAD_PERIOD`]. A client that knows
+//! the live planners sends each query to one of them (`flatland-client`
+//! keeps a stream on its rendezvous planner, [`proto::route`], and spreads
+//! streamless requests by load); a query on the shared key still reaches
+//! every planner, each computing it. The per-rig loop runs on one planner
+//! per rig at a time (see [`rig`]): the rig's incumbent, or when it is gone
+//! or silent, the rig's rendezvous planner among the live ones.
 
 use std::future::Future;
 use std::num::NonZeroUsize;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -51,7 +63,8 @@ pub use rig::{RigLoopConfig, RigPlanner, Step};
 pub struct ServerConfig {
     /// Key-expression prefix of every Flatland key.
     pub prefix: String,
-    /// This planner's id in its liveliness token and replies; empty: the
+    /// This planner's id in its liveliness token, its own keys and its
+    /// replies (one key chunk: no `/`, `*`, `$`, `?` or `#`); empty: the
     /// zenoh session's id.
     pub planner_id: String,
     /// Planning threads; 0: one per core, less one (at least one) when the
@@ -120,6 +133,12 @@ impl ServerConfig {
                 self.prefix
             )));
         }
+        if self.planner_id.contains(['/', '*', '$', '?', '#']) {
+            return Err(ServerError::Config(format!(
+                "planner_id {:?} is not one plain key chunk",
+                self.planner_id
+            )));
+        }
         if !(0..=19).contains(&self.worker_nice) {
             return Err(ServerError::Config(format!(
                 "worker_nice {} is outside 0..=19",
@@ -151,6 +170,28 @@ impl ServerConfig {
     pub fn plan_key(&self) -> String {
         format!("{}/planner/plan", self.prefix)
     }
+
+    /// The key of the queryable that only the planner `id` serves.
+    pub fn own_plan_key(&self, id: &str) -> String {
+        format!("{}/planner/{id}/plan", self.prefix)
+    }
+
+    /// The key the planner `id` publishes its load on.
+    pub fn load_key(&self, id: &str) -> String {
+        format!("{}/planner/{id}/load", self.prefix)
+    }
+}
+
+/// How often a planner publishes its [`proto::PlannerLoad`].
+pub const LOAD_PERIOD: Duration = Duration::from_millis(100);
+
+/// A planner's load and counters, as the workers keep them.
+#[derive(Debug, Default)]
+struct Load {
+    queued: AtomicU32,
+    busy: AtomicU32,
+    computed: AtomicU64,
+    refused: AtomicU64,
 }
 
 /// Raise the calling thread's nice value by `nice` (see
@@ -213,6 +254,7 @@ struct Shared {
     config: ServerConfig,
     planner_id: String,
     cache: Mutex<LruCache<CacheKey, CacheEntry>>,
+    load: Load,
 }
 
 /// Serve plans on `session` until `shutdown` completes. In-flight queries
@@ -244,6 +286,7 @@ pub async fn run(
         config: config.clone(),
         planner_id: planner_id.clone(),
         cache: Mutex::new(LruCache::new(cache_cap)),
+        load: Load::default(),
     });
     let (tx, rx) = sync_channel::<Job>(config.queue);
     let rx = Arc::new(Mutex::new(rx));
@@ -261,12 +304,17 @@ pub async fn run(
             .map_err(|e| ServerError::Config(format!("cannot start a worker thread: {e}")))?;
         handles.push(h);
     }
-    let overload_id = planner_id.clone();
-    let queryable = session
-        .declare_queryable(config.plan_key())
-        .callback(move |query| enqueue(&tx, query, &overload_id))
-        .await
-        .map_err(|e| ServerError::Zenoh(e.to_string()))?;
+    let mut queryables = Vec::with_capacity(2);
+    for key in [config.plan_key(), config.own_plan_key(&planner_id)] {
+        let (tx, shared) = (tx.clone(), Arc::clone(&shared));
+        let q = session
+            .declare_queryable(key)
+            .callback(move |query| enqueue(&tx, query, &shared))
+            .await
+            .map_err(|e| ServerError::Zenoh(e.to_string()))?;
+        queryables.push(q);
+    }
+    drop(tx);
     let alive = format!("{}/planner/alive/{planner_id}", config.prefix);
     let token = session
         .liveliness()
@@ -282,16 +330,38 @@ pub async fn run(
     } else {
         None
     };
-    tracing::info!(key = %config.plan_key(), %alive, workers, queue = config.queue, rigs = config.rig.enabled, "planner serving");
+    let load_pub = session
+        .declare_publisher(config.load_key(&planner_id))
+        .congestion_control(zenoh::qos::CongestionControl::Drop)
+        .await
+        .map_err(|e| ServerError::Zenoh(e.to_string()))?;
+    let served = rigs.as_ref().map(rig::RigLoops::served);
+    let (load_shared, load_workers) = (Arc::clone(&shared), workers);
+    let loads = tokio::spawn(async move {
+        let mut every = tokio::time::interval(LOAD_PERIOD);
+        every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            every.tick().await;
+            let rigs = served.as_ref().map(|s| s()).unwrap_or_default();
+            let m = load_message(&load_shared, load_workers, rigs);
+            if let Err(e) = load_pub.put(m.encode_to_vec()).await {
+                tracing::debug!("cannot publish the load: {e}");
+            }
+        }
+    });
+    tracing::info!(key = %config.plan_key(), own = %config.own_plan_key(&planner_id), %alive, workers, queue = config.queue, rigs = config.rig.enabled, "planner serving");
     shutdown.await;
     tracing::info!("planner shutting down");
+    loads.abort();
     if let Some(r) = rigs {
         r.stop().await;
     }
-    // Undeclaring drops the callback and with it the queue's sender; the
-    // workers finish what is queued and stop.
+    // Undeclaring drops the callbacks and with them the queue's senders;
+    // the workers finish what is queued and stop.
     let _ = token.undeclare().await;
-    let _ = queryable.undeclare().await;
+    for q in queryables {
+        let _ = q.undeclare().await;
+    }
     let _ = tokio::task::spawn_blocking(move || {
         for h in handles {
             let _ = h.join();
@@ -301,14 +371,35 @@ pub async fn run(
     Ok(())
 }
 
+/// The load message of now.
+fn load_message(shared: &Shared, workers: usize, rigs: Vec<String>) -> proto::PlannerLoad {
+    let l = &shared.load;
+    proto::PlannerLoad {
+        planner_id: shared.planner_id.clone(),
+        workers: u32::try_from(workers).unwrap_or(u32::MAX),
+        queued: l.queued.load(Ordering::Relaxed),
+        busy: l.busy.load(Ordering::Relaxed),
+        computed: l.computed.load(Ordering::Relaxed),
+        refused: l.refused.load(Ordering::Relaxed),
+        queue: u32::try_from(shared.config.queue).unwrap_or(u32::MAX),
+        rigs,
+    }
+}
+
 /// The zenoh callback: stamp, queue, or refuse at once.
-fn enqueue(tx: &SyncSender<Job>, query: Query, planner_id: &str) {
+fn enqueue(tx: &SyncSender<Job>, query: Query, shared: &Shared) {
+    let planner_id = &shared.planner_id;
+    let load = &shared.load;
+    // Counted before the send: a worker may take the job at once.
+    load.queued.fetch_add(1, Ordering::Relaxed);
     match tx.try_send(Job {
         query,
         received: Instant::now(),
     }) {
         Ok(()) => {}
         Err(TrySendError::Full(job)) => {
+            load.queued.fetch_sub(1, Ordering::Relaxed);
+            load.refused.fetch_add(1, Ordering::Relaxed);
             tracing::debug!("queue full: OVERLOADED");
             reply(
                 &job.query,
@@ -316,6 +407,8 @@ fn enqueue(tx: &SyncSender<Job>, query: Query, planner_id: &str) {
             );
         }
         Err(TrySendError::Disconnected(job)) => {
+            load.queued.fetch_sub(1, Ordering::Relaxed);
+            load.refused.fetch_add(1, Ordering::Relaxed);
             reply(
                 &job.query,
                 &proto::error_reply(Code::Internal, "planner shutting down", 0, planner_id),
@@ -342,13 +435,24 @@ fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared) {
                 Err(_) => return,
             }
         };
-        let answer = handle(&job, shared);
+        let load = &shared.load;
+        load.queued.fetch_sub(1, Ordering::Relaxed);
+        load.busy.fetch_add(1, Ordering::Relaxed);
+        let (answer, planned) = handle(&job, shared);
+        load.busy.fetch_sub(1, Ordering::Relaxed);
+        let counter = if planned {
+            &load.computed
+        } else {
+            &load.refused
+        };
+        counter.fetch_add(1, Ordering::Relaxed);
         reply(&job.query, &answer);
     }
 }
 
-/// Answer one query.
-fn handle(job: &Job, shared: &Shared) -> PlanReply {
+/// Answer one query; `true` when it was planned (not refused unread,
+/// invalid or late).
+fn handle(job: &Job, shared: &Shared) -> (PlanReply, bool) {
     let id = &shared.planner_id;
     let bytes = job
         .query
@@ -357,14 +461,14 @@ fn handle(job: &Job, shared: &Shared) -> PlanReply {
         .unwrap_or_default();
     let req = match proto::decode_request(&bytes).and_then(|r| proto::validate_request(&r)) {
         Ok(r) => r,
-        Err(e) => return proto::error_reply(e.code, e.message, 0, id),
+        Err(e) => return (proto::error_reply(e.code, e.message, 0, id), false),
     };
     let deadline = req
         .deadline
         .unwrap_or(Duration::from_millis(shared.config.default_deadline_ms));
     let waited = job.received.elapsed();
     if waited >= deadline {
-        return proto::error_reply(
+        let late = proto::error_reply(
             Code::DeadlineExceeded,
             format!(
                 "waited {} us in the queue, past the {} us deadline",
@@ -374,8 +478,9 @@ fn handle(job: &Job, shared: &Shared) -> PlanReply {
             req.request_id,
             id,
         );
+        return (late, false);
     }
-    plan_request(req, job.received + deadline, shared)
+    (plan_request(req, job.received + deadline, shared), true)
 }
 
 /// Plan a validated request, warm when its stream has a seed; stops at

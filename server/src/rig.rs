@@ -51,6 +51,21 @@
 //!   that falls short (its flight peaks nearer the passer's pivot) is still
 //!   the passer's by the same rule, so the passer receives it again and
 //!   passes once it has settled: no rescue of its own is needed.
+//!
+//! One planner per rig ([`serves`]): every planner with the loop enabled
+//! hears every estimate, but plans only for the rigs it holds. The bridge
+//! names in each estimate the planner whose plan it applied last (the
+//! incumbent) and whether it has held for want of its plans since. While
+//! the incumbent works (not silent, and its liveliness token not seen to
+//! go), it alone plans; otherwise the rig goes to the first live planner
+//! in the rig's rendezvous order ([`proto::route`]), the old incumbent
+//! excluded. So a second planner never takes a rig from a working one,
+//! and takes it from a dead one at the next estimate (kill -9: its token
+//! goes with its link, within milliseconds on a LAN) or from a silent one
+//! once the bridge's watchdog says so, even with no link to it. Two planners answer the same
+//! estimate only before the bridge's first plan, when they see different
+//! live sets; the bridge applies the first and refuses the other (not
+//! newer), and from then on the estimates name the one.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -212,6 +227,14 @@ impl RigPlanner {
     /// arrive, with a RALLY goal).
     pub fn set_partner_ready(&mut self, ready: bool) {
         self.partner_ready = ready;
+    }
+
+    /// Forget everything of the rig's past (goal, committed plan, warm
+    /// starts): the rig comes back after another planner held it.
+    pub fn forget(&mut self) {
+        self.reset();
+        self.goal_key = None;
+        self.epoch = None;
     }
 
     fn reset(&mut self) {
@@ -559,7 +582,45 @@ fn timed(
 struct Slot {
     latest: Mutex<Option<ValidEstimate>>,
     ready: Condvar,
+    /// The rig came back to this planner after another held it: plan from
+    /// scratch (no committed plan or warm start from before).
+    fresh: AtomicBool,
 }
+
+/// The planners this one sees: live ones (their liveliness tokens) and
+/// those whose tokens it saw go.
+#[derive(Debug, Default, Clone)]
+pub struct PlannerView {
+    /// Tokens visible now.
+    pub live: std::collections::BTreeSet<String>,
+    /// Tokens seen to go (and not back since).
+    pub departed: std::collections::BTreeSet<String>,
+}
+
+/// Whether planner `me` plans for the rig of `est`, seeing `view` (see the
+/// module docs). The incumbent keeps the rig unless the bridge says it is
+/// silent or its token was seen to go: a planner that never saw the
+/// incumbent's token (no link to it) does not take a working rig.
+pub fn serves(me: &str, rig: &str, est: &ValidEstimate, view: &PlannerView) -> bool {
+    let inc = est.planner_id.as_str();
+    let gone = inc.is_empty() || est.planner_silent || (inc != me && view.departed.contains(inc));
+    if !gone {
+        return inc == me;
+    }
+    let key = format!("rig/{rig}");
+    let others = view.live.iter().map(String::as_str).filter(|p| *p != me);
+    let mut order = proto::route::rank(&key, others.chain(std::iter::once(me)));
+    if !inc.is_empty() && order.len() > 1 {
+        order.retain(|p| *p != inc);
+    }
+    order.first() == Some(&me)
+}
+
+/// Rigs held, with when each was last planned for.
+type Served = Arc<Mutex<HashMap<String, Instant>>>;
+
+/// A rig not planned for in this long is not listed as held.
+const HELD_FOR: Duration = Duration::from_millis(500);
 
 /// When each rig's last estimate arrived, and the mode of its goal: what
 /// a RALLY loop knows of its partner.
@@ -568,8 +629,10 @@ type Seen = Arc<Mutex<HashMap<String, (Instant, RigMode)>>>;
 /// The running per-rig loops.
 pub(crate) struct RigLoops {
     subscriber: zenoh::pubsub::Subscriber<()>,
+    planners: zenoh::pubsub::Subscriber<()>,
     stop: Arc<AtomicBool>,
     threads: Arc<Mutex<Vec<std::thread::JoinHandle<()>>>>,
+    served: Served,
 }
 
 impl RigLoops {
@@ -584,6 +647,28 @@ impl RigLoops {
         let threads = Arc::new(Mutex::new(Vec::new()));
         let slots: Arc<Mutex<HashMap<String, Arc<Slot>>>> = Arc::default();
         let seen: Seen = Arc::default();
+        let served: Served = Arc::default();
+        let live: Arc<Mutex<PlannerView>> = Arc::default();
+        let live_w = Arc::clone(&live);
+        let planners = session
+            .liveliness()
+            .declare_subscriber(format!("{prefix}/planner/alive/*"))
+            .history(true)
+            .callback(move |s| {
+                let id = s.key_expr().as_str().rsplit('/').next().unwrap_or_default();
+                if let Ok(mut v) = live_w.lock() {
+                    if s.kind() == zenoh::sample::SampleKind::Put {
+                        v.live.insert(id.to_string());
+                        v.departed.remove(id);
+                    } else {
+                        tracing::info!(planner = id, "a planner left");
+                        v.live.remove(id);
+                        v.departed.insert(id.to_string());
+                    }
+                }
+            })
+            .await?;
+        let served_w = Arc::clone(&served);
         let (s2, stop2, t2, p2, id2) = (
             session.clone(),
             Arc::clone(&stop),
@@ -611,6 +696,21 @@ impl RigLoops {
                 if let Ok(mut m) = seen.lock() {
                     m.insert(rig.to_string(), (Instant::now(), est.goal.mode));
                 }
+                let mine = live.lock().is_ok_and(|l| serves(&id2, rig, &est, &l));
+                let Ok(mut held) = served_w.lock() else { return };
+                let was = held.get(rig).is_some_and(|t| t.elapsed() < HELD_FOR);
+                if !mine {
+                    if was {
+                        tracing::info!(rig, incumbent = %est.planner_id, "the rig is another planner's: leaving it");
+                        held.remove(rig);
+                    }
+                    return;
+                }
+                held.insert(rig.to_string(), Instant::now());
+                drop(held);
+                if !was {
+                    tracing::info!(rig, incumbent = %est.planner_id, silent = est.planner_silent, "planning for the rig");
+                }
                 let Ok(mut map) = slots.lock() else { return };
                 let slot = map.entry(rig.to_string()).or_insert_with(|| {
                     let slot = Arc::new(Slot::default());
@@ -636,6 +736,9 @@ impl RigLoops {
                     }
                     slot
                 });
+                if !was {
+                    slot.fresh.store(true, Ordering::Relaxed);
+                }
                 if let Ok(mut l) = slot.latest.lock() {
                     // Newer estimates only (a reordered one is dropped).
                     if l.as_ref()
@@ -649,15 +752,37 @@ impl RigLoops {
             .await?;
         Ok(Self {
             subscriber,
+            planners,
             stop,
             threads,
+            served,
         })
+    }
+
+    /// The rigs this planner holds now (planned for in the last 0.5 s).
+    pub(crate) fn served(&self) -> impl Fn() -> Vec<String> + Send + 'static {
+        let served = Arc::clone(&self.served);
+        move || {
+            served.lock().map_or_else(
+                |_| Vec::new(),
+                |m| {
+                    let mut v: Vec<String> = m
+                        .iter()
+                        .filter(|(_, t)| t.elapsed() < HELD_FOR)
+                        .map(|(r, _)| r.clone())
+                        .collect();
+                    v.sort();
+                    v
+                },
+            )
+        }
     }
 
     /// Stop every rig thread.
     pub(crate) async fn stop(self) {
         self.stop.store(true, Ordering::Relaxed);
         let _ = self.subscriber.undeclare().await;
+        let _ = self.planners.undeclare().await;
         let threads = std::mem::take(&mut *self.threads.lock().unwrap_or_else(|e| e.into_inner()));
         let _ = tokio::task::spawn_blocking(move || {
             for t in threads {
@@ -708,6 +833,9 @@ fn rig_thread(
             l.take()
         };
         let Some(est) = est else { continue };
+        if slot.fresh.swap(false, Ordering::Relaxed) {
+            planner.forget();
+        }
         if let Some(r) = &est.goal.rally {
             let ready = seen.lock().is_ok_and(|m| {
                 m.get(&r.partner).is_some_and(|(at, mode)| {
@@ -764,6 +892,8 @@ mod tests {
             goal: validate_goal(&goal).unwrap(),
             pose: flatland_core::table::TablePose::ORIGIN,
             table: flatland_core::TableBounds::SIMULATED,
+            planner_id: String::new(),
+            planner_silent: false,
         }
     }
 
@@ -853,6 +983,63 @@ mod tests {
             Step::Failed(why) => assert!(why.contains("table"), "{why}"),
             other => panic!("expected the table's failure, got {other:?}"),
         }
+    }
+
+    /// One planner per rig: the working incumbent keeps it whatever the
+    /// others see; with none, or a silent or departed one, every planner
+    /// with the same view picks the same one, never the old incumbent.
+    #[test]
+    fn one_planner_holds_a_rig_and_another_takes_it_from_a_dead_or_silent_one() {
+        let z = DiskState::from_array([15.0, 60.0, 0.0, 0.0, 0.0, 0.0]);
+        let view = PlannerView {
+            live: ["p0", "p1", "p2"]
+                .iter()
+                .map(|s| (*s).to_string())
+                .collect(),
+            departed: Default::default(),
+        };
+        let holders = |est: &ValidEstimate, v: &PlannerView| -> Vec<&str> {
+            ["p0", "p1", "p2"]
+                .into_iter()
+                .filter(|me| serves(me, "sim", est, v))
+                .collect()
+        };
+        let fresh = estimate(1, 0.0, z, RigMode::Juggle, 0);
+        let first = holders(&fresh, &view);
+        assert_eq!(first.len(), 1, "{first:?}");
+        let chosen = first[0];
+        // Another planner is the incumbent and works: it keeps the rig, even
+        // for planners that never saw its token.
+        let other = if chosen == "p0" { "p1" } else { "p0" };
+        let working = ValidEstimate {
+            planner_id: other.into(),
+            ..fresh.clone()
+        };
+        assert_eq!(holders(&working, &view), vec![other]);
+        let blind = PlannerView {
+            live: ["p2".to_string()].into_iter().collect(),
+            departed: Default::default(),
+        };
+        assert!(!serves("p2", "sim", &working, &blind) || other == "p2");
+        // Silent, or seen gone: one other planner takes it.
+        let silent = ValidEstimate {
+            planner_silent: true,
+            ..working.clone()
+        };
+        let took = holders(&silent, &view);
+        assert_eq!(took.len(), 1, "{took:?}");
+        assert_ne!(took[0], other);
+        let mut gone = view.clone();
+        gone.live.remove(other);
+        gone.departed.insert(other.to_string());
+        let took2: Vec<&str> = ["p0", "p1", "p2"]
+            .into_iter()
+            .filter(|me| *me != other && serves(me, "sim", &working, &gone))
+            .collect();
+        assert_eq!(took2, took);
+        // Alone, a silent incumbent keeps trying.
+        let alone = PlannerView::default();
+        assert!(serves(other, "sim", &silent, &alone));
     }
 
     fn rally_estimate(sequence: u64, stamp: f64, z: DiskState) -> ValidEstimate {
