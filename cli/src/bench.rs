@@ -25,9 +25,20 @@ pub struct BenchArgs {
     /// rtt: round trips per latency row.
     #[arg(long, default_value_t = 2000)]
     pub rounds: usize,
-    /// load: planners serving (in this process, one session each).
+    /// load: planners serving (in this process, one session each; with
+    /// --processes, `flatland serve` processes).
     #[arg(long, default_value_t = 2)]
     pub planners: usize,
+    /// load: run each planner as a `flatland serve` process of its own.
+    #[arg(long)]
+    pub processes: bool,
+    /// load: query workers per planner.
+    #[arg(long, default_value_t = 1)]
+    pub workers: usize,
+    /// load: the clients' routing, spread (one planner per query) or
+    /// shared (every planner computes every query).
+    #[arg(long, default_value = "spread")]
+    pub routing: String,
     /// load: three-bat plans instead of one-bat.
     #[arg(long)]
     pub three: bool,
@@ -193,9 +204,26 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
         "loop" => return crate::rig::bench_loop(a.seconds, a.json),
         "demo" => return crate::rig::bench_demo(a.runs, a.json),
         "load" => {
-            return crate::bench_load::run(
-                a.planners, a.clients, a.seconds, a.three, a.soak, a.json,
-            );
+            let routing = match a.routing.as_str() {
+                "spread" => flatland_client::Routing::Spread,
+                "shared" => flatland_client::Routing::Shared,
+                other => {
+                    return Err(Failure::Input(format!(
+                        "--routing is spread or shared, not {other:?}"
+                    )));
+                }
+            };
+            return crate::bench_load::run(&crate::bench_load::LoadArgs {
+                planners: a.planners,
+                processes: a.processes,
+                workers: a.workers,
+                routing,
+                clients: a.clients,
+                seconds: a.seconds,
+                three: a.three,
+                soak: a.soak,
+                json: a.json,
+            });
         }
         other => {
             return Err(Failure::Input(format!(

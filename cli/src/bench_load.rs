@@ -1,14 +1,18 @@
 //! `flatland bench load`: N concurrent clients for T seconds against P
-//! planners, all in this process on loopback, each on its own zenoh
-//! session: throughput, latency percentiles, errors by code, and the
-//! process's peak memory (the planners dominate it). `--soak` prints a
-//! line every 10 s so memory can be watched over a long run.
+//! planners on loopback, each on its own zenoh session, in this process or
+//! (`--processes`) as `flatland serve` processes with `--workers` each:
+//! throughput, latency percentiles, errors by code, the plans each planner
+//! answered and the queries the planners say they computed (their
+//! published counters: with `--routing spread` one per query, with
+//! `shared` one per planner per query), and this process's peak memory.
+//! `--soak` prints a line every 10 s so memory can be watched over a long
+//! run.
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use flatland_client::{ClientConfig, Planner};
+use flatland_client::{ClientConfig, Planner, Routing};
 use flatland_core::plan::benchset;
 use flatland_proto as pb;
 use serde::Serialize;
@@ -21,6 +25,17 @@ use crate::zargs::loopback_many;
 pub struct LoadReport {
     /// Planners serving.
     pub planners: usize,
+    /// Each planner a process of its own.
+    pub processes: bool,
+    /// Query workers per planner.
+    pub workers: usize,
+    /// "spread" or "shared".
+    pub routing: String,
+    /// Plans answered, by the planner that answered.
+    pub per_planner: BTreeMap<String, u64>,
+    /// Queries the planners computed during the run, by their own
+    /// counters (PlannerLoad.computed).
+    pub computed: u64,
     /// Concurrent clients.
     pub clients: usize,
     /// Seconds run.
@@ -112,35 +127,54 @@ fn request(z: [f64; 6], goal: [f64; 6], bats: u32, stream: &str, stamp: f64) -> 
     }
 }
 
+/// What `flatland bench load` runs.
+#[derive(Debug, Clone)]
+pub struct LoadArgs {
+    /// Planners.
+    pub planners: usize,
+    /// As processes.
+    pub processes: bool,
+    /// Workers each.
+    pub workers: usize,
+    /// The clients' routing.
+    pub routing: Routing,
+    /// Concurrent clients.
+    pub clients: usize,
+    /// Seconds.
+    pub seconds: f64,
+    /// Three-bat plans.
+    pub three: bool,
+    /// Progress lines.
+    pub soak: bool,
+    /// JSON output.
+    pub json: bool,
+}
+
 /// Run `flatland bench load`.
-pub fn run(
-    planners: usize,
-    clients: usize,
-    seconds: f64,
-    three: bool,
-    soak: bool,
-    json: bool,
-) -> Result<(), Failure> {
-    if planners == 0 || clients == 0 || !(seconds > 0.0) {
+pub fn run(a: &LoadArgs) -> Result<(), Failure> {
+    if a.planners == 0 || a.clients == 0 || a.workers == 0 || !(a.seconds > 0.0) {
         return Err(Failure::Input(
-            "--planners, --clients and --seconds must be > 0".into(),
+            "--planners, --workers, --clients and --seconds must be > 0".into(),
         ));
     }
     let rt = crate::runtime()?;
-    let r = rt
-        .block_on(load(planners, clients, seconds, three, soak))
-        .map_err(Failure::Other)?;
-    if json {
+    let r = rt.block_on(load(a)).map_err(Failure::Other)?;
+    if a.json {
         return crate::print_json(&r);
     }
     println!(
-        "{} planners, {} clients, {:.0} s, {}-bat: {} answered, {:.0} plans/s; latency p50 {:.0} us, p99 {:.0} us, max {:.0} us; errors {:?}; peak RSS {} KiB (start {} KiB, end {} KiB)",
+        "{} planners{} x {} workers, {} routing, {} clients, {:.0} s, {}-bat: {} answered, {:.0} plans/s; per planner {:?}; computed by the planners {}; latency p50 {:.0} us, p99 {:.0} us, max {:.0} us; errors {:?}; peak RSS {} KiB (start {} KiB, end {} KiB)",
         r.planners,
+        if r.processes { " (processes)" } else { "" },
+        r.workers,
+        r.routing,
         r.clients,
         r.seconds,
         r.bats,
         r.answered,
         r.per_second,
+        r.per_planner,
+        r.computed,
         r.p50_us,
         r.p99_us,
         r.max_us,
@@ -152,13 +186,22 @@ pub fn run(
     Ok(())
 }
 
-async fn load(
-    planners: usize,
-    clients: usize,
-    seconds: f64,
-    three: bool,
-    soak: bool,
-) -> anyhow::Result<LoadReport> {
+/// A `flatland serve` child, killed when dropped.
+struct Child(std::process::Child);
+
+impl Drop for Child {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// The planners' published counters, by planner.
+type Counters = Arc<Mutex<BTreeMap<String, u64>>>;
+
+async fn load(a: &LoadArgs) -> anyhow::Result<LoadReport> {
+    let (planners, clients, seconds, three, soak) =
+        (a.planners, a.clients, a.seconds, a.three, a.soak);
     let zerr = |e: zenoh::Error| anyhow::anyhow!("{e}");
     let mut ports = Vec::new();
     for _ in 0..planners {
@@ -170,11 +213,25 @@ async fn load(
     }
     let mut stops = Vec::new();
     let mut serving = Vec::new();
-    for &p in &ports {
+    let mut children = Vec::new();
+    for (i, &p) in ports.iter().enumerate() {
+        let id = format!("p{i}");
+        if a.processes {
+            let exe = std::env::current_exe()?;
+            let child = std::process::Command::new(exe)
+                .args(["serve", "--listen", &format!("tcp/127.0.0.1:{p}")])
+                .args(["--workers", &a.workers.to_string(), "--id", &id])
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .spawn()?;
+            children.push(Child(child));
+            continue;
+        }
         let s = zenoh::open(loopback_many(&[p], &[])?).await.map_err(zerr)?;
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
         let cfg = flatland_server::ServerConfig {
-            workers: 1,
+            workers: a.workers,
+            planner_id: id,
             ..flatland_server::ServerConfig::default()
         };
         serving.push((
@@ -185,9 +242,31 @@ async fn load(
         ));
         stops.push(tx);
     }
+    // The planners' own counters.
+    let watcher = zenoh::open(loopback_many(&[], &ports)?)
+        .await
+        .map_err(zerr)?;
+    let counters: Counters = Arc::default();
+    let w = Arc::clone(&counters);
+    let _loads = watcher
+        .declare_subscriber("flatland/planner/*/load")
+        .callback(move |s| {
+            if let Ok(l) = pb::decode::<pb::PlannerLoad>(&s.payload().to_bytes()) {
+                if let Ok(mut m) = w.lock() {
+                    m.insert(l.planner_id, l.computed);
+                }
+            }
+        })
+        .await
+        .map_err(zerr)?;
+    let per_planner: Counters = Arc::default();
     let bats = if three { 3 } else { 1 };
     let cases = benchset::reachable(64, bats as usize, 11);
     let rss_start = proc_kib("VmRSS:");
+    // Counters before the run (the planners publish every 100 ms).
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let counted = |c: &Counters| c.lock().map_or(0, |m| m.values().sum::<u64>());
+    let computed_before = counted(&counters);
     let lat = Arc::new(Mutex::new(Histogram::new()));
     let errors: Arc<Mutex<BTreeMap<String, u64>>> = Arc::default();
     let start = Instant::now();
@@ -199,9 +278,22 @@ async fn load(
             .await
             .map_err(zerr)?;
         sessions.push(s.clone());
-        let planner = Planner::connect(s, ClientConfig::default());
-        planner.wait_for_planner(Duration::from_secs(10)).await?;
+        let planner = Planner::connect(
+            s,
+            ClientConfig {
+                routing: a.routing,
+                ..ClientConfig::default()
+            },
+        );
+        let t0 = Instant::now();
+        while planner.planners().await?.len() < planners {
+            if t0.elapsed() > Duration::from_secs(20) {
+                anyhow::bail!("the planners did not come up within 20 s");
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
         let (lat, errors, cases) = (Arc::clone(&lat), Arc::clone(&errors), cases.clone());
+        let per = Arc::clone(&per_planner);
         tasks.push(tokio::spawn(async move {
             let mut k = c;
             while Instant::now() < end {
@@ -216,9 +308,12 @@ async fn load(
                 );
                 let t = Instant::now();
                 match planner.plan(&req, Duration::from_secs(2)).await {
-                    Ok(_) => {
+                    Ok(p) => {
                         if let Ok(mut l) = lat.lock() {
                             l.add(t.elapsed().as_secs_f64() * 1e6);
+                        }
+                        if let Ok(mut m) = per.lock() {
+                            *m.entry(p.planner_id).or_default() += 1;
                         }
                     }
                     Err(e) => {
@@ -250,6 +345,18 @@ async fn load(
         let _ = t.await;
     }
     let elapsed = start.elapsed().as_secs_f64();
+    // The counters' last word: until two readings agree.
+    let mut computed = counted(&counters);
+    for _ in 0..20 {
+        tokio::time::sleep(Duration::from_millis(250)).await;
+        let now = counted(&counters);
+        if now == computed {
+            break;
+        }
+        computed = now;
+    }
+    let _ = watcher.close().await;
+    drop(children);
     for tx in stops {
         let _ = tx.send(());
     }
@@ -261,8 +368,20 @@ async fn load(
         let _ = s.close().await;
     }
     let h = lat.lock().map_err(|_| anyhow::anyhow!("poisoned"))?;
+    let per_planner = per_planner
+        .lock()
+        .map_err(|_| anyhow::anyhow!("poisoned"))?
+        .clone();
     Ok(LoadReport {
         planners,
+        processes: a.processes,
+        workers: a.workers,
+        routing: match a.routing {
+            Routing::Spread => "spread".into(),
+            Routing::Shared => "shared".into(),
+        },
+        per_planner,
+        computed: computed.saturating_sub(computed_before),
         clients,
         seconds: elapsed,
         bats,

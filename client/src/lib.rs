@@ -14,8 +14,8 @@
 //! default): the client watches the planners' liveliness tokens and their
 //! published loads, sends a request that names a stream to the stream's
 //! rendezvous planner ([`flatland_proto::route`], so its warm start is
-//! where its next request goes) and a streamless one to the least loaded
-//! planner, on the planner's own key `<prefix>/planner/<id>/plan`. A planner
+//! where its next request goes) and a streamless one to a planner drawn at
+//! random by its workers, on the planner's own key `<prefix>/planner/<id>/plan`. A planner
 //! that answers OVERLOADED, or not at all, is skipped for that request and
 //! the next one is asked within the deadline. [`Routing::Shared`] sends to
 //! the shared key, which every planner serves and computes.
@@ -51,7 +51,8 @@ pub struct ClientConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Routing {
     /// One planner per query, on its own key: a stream's rendezvous
-    /// planner, else the least loaded; the next on OVERLOADED or silence.
+    /// planner, else one drawn at random by its workers; the next on
+    /// OVERLOADED or silence.
     #[default]
     Spread,
     /// The shared key: every planner computes the query, the first reply
@@ -139,8 +140,10 @@ pub struct Planner {
     ready: Arc<AtomicBool>,
     view: Arc<Mutex<View>>,
     watch: Arc<tokio::sync::OnceCell<Watch>>,
-    /// Spreads ties between equally loaded planners.
+    /// With `salt`, the random draw of each streamless request's planner.
     counter: Arc<AtomicU64>,
+    /// Differs between clients, so that two clients do not draw alike.
+    salt: u64,
     /// Queries on the planners' own keys were closed at once, empty, while
     /// they are alive (access control that allows only the shared key):
     /// this client uses the shared key from then on.
@@ -174,6 +177,12 @@ impl Planner {
             view: Arc::default(),
             watch: Arc::default(),
             counter: Arc::default(),
+            salt: {
+                use std::hash::{BuildHasher, Hasher};
+                let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+                h.write_u32(std::process::id());
+                h.finish()
+            },
             own_keys_denied: Arc::default(),
         }
     }
@@ -229,7 +238,7 @@ impl Planner {
     }
 
     /// The live planners in the order this request should ask them:
-    /// a stream's rendezvous order, or the least loaded first.
+    /// a stream's rendezvous order, or a random order weighted by workers.
     fn order(&self, request: &PlanRequest, skip: &HashSet<String>) -> Vec<String> {
         let Ok(v) = self.view.lock() else {
             return Vec::new();
@@ -245,19 +254,32 @@ impl Planner {
                 .map(str::to_string)
                 .collect();
         }
-        let tie = self.counter.fetch_add(1, Ordering::Relaxed).to_string();
-        let mut scored: Vec<(f64, u64, &str)> = live
+        // A weighted random order: planner p weighs its workers / (1 +
+        // this client's queries in flight to it). Not by the published
+        // queues: they are up to a tenth of a second old, and choosing by
+        // them sends every client to the planner that looked idle until the
+        // next load message (measured with `bench load`, two planners of
+        // one worker, 8 clients, three-bats: 888 to 1,009 plans/s by the
+        // queues, 1,121 to 1,194 at random). A backed-up planner answers
+        // OVERLOADED and the next one is asked.
+        let key = format!(
+            "{}:{}",
+            self.counter.fetch_add(1, Ordering::Relaxed),
+            self.salt
+        );
+        let mut keyed: Vec<(f64, &str)> = live
             .map(|p| {
                 let mine = f64::from(v.in_flight.get(p).copied().unwrap_or(0));
-                let (theirs, workers) = v.loads.get(p).map_or((0.0, 1.0), |l| {
-                    (f64::from(l.queued + l.busy), f64::from(l.workers.max(1)))
-                });
-                let load = (theirs.max(mine) + 1.0) / workers;
-                (load, flatland_proto::route::weight(&tie, p), p)
+                let workers = v.loads.get(p).map_or(1.0, |l| f64::from(l.workers.max(1)));
+                let w = workers / (1.0 + mine);
+                // Efraimidis-Spirakis: u^(1/w) for u uniform in (0, 1),
+                // largest first, is a weighted random order.
+                let u = (flatland_proto::route::weight(&key, p) >> 11) as f64 / (1u64 << 53) as f64;
+                (u.max(f64::MIN_POSITIVE).powf(1.0 / w), p)
             })
             .collect();
-        scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
-        scored.into_iter().map(|(_, _, p)| p.to_string()).collect()
+        keyed.sort_by(|a, b| b.0.total_cmp(&a.0));
+        keyed.into_iter().map(|(_, p)| p.to_string()).collect()
     }
 
     /// Ids of the planners whose liveliness tokens are visible now.
