@@ -412,8 +412,9 @@ async fn streams_stay_warm_on_one_planner_and_move_when_it_is_killed() {
 }
 
 /// Two planners (linked, as behind a router) and a simulated rig connected
-/// to both: one planner runs the rig's loop, never both; kill -9 of it and
-/// the other takes the rig over within 1 s, and the juggle goes on.
+/// to both: one planner runs the rig's loop, never both; kill -9 of it
+/// while clients query both, and the other takes the rig over within 1 s,
+/// the juggle goes on, and no query is lost.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_killed_planners_rig_is_taken_over_within_a_second() {
     use prost::Message;
@@ -441,8 +442,8 @@ async fn a_killed_planners_rig_is_taken_over_within_a_second() {
             .spawn()
             .unwrap(),
     );
-    let (session, _planner) = client_of(&[ports[0], ports[1], bport], None, 2).await;
-    type Seen = Arc<std::sync::Mutex<Vec<(Instant, String)>>>;
+    let (session, planner) = client_of(&[ports[0], ports[1], bport], None, 2).await;
+    type Seen = Arc<std::sync::Mutex<Vec<(Instant, String, u64)>>>;
     let plans: Seen = Arc::default();
     let w = Arc::clone(&plans);
     let _plans_sub = tokio::time::timeout(
@@ -452,22 +453,24 @@ async fn a_killed_planners_rig_is_taken_over_within_a_second() {
             .callback(move |s| {
                 let p = pb::RigPlan::decode(&*s.payload().to_bytes()).unwrap();
                 let id = p.plan.map(|p| p.planner_id).unwrap_or_default();
-                w.lock().unwrap().push((Instant::now(), id));
+                w.lock()
+                    .unwrap()
+                    .push((Instant::now(), id, p.estimate_sequence));
             }),
     )
     .await
     .unwrap()
     .unwrap();
-    let statuses: Arc<std::sync::Mutex<Vec<pb::RigStatus>>> = Arc::default();
+    type Statuses = Arc<std::sync::Mutex<Vec<(Instant, pb::RigStatus)>>>;
+    let statuses: Statuses = Arc::default();
     let w = Arc::clone(&statuses);
     let _status_sub = tokio::time::timeout(
         Duration::from_secs(10),
         session
             .declare_subscriber("flatland/rig/sim/status")
             .callback(move |s| {
-                w.lock()
-                    .unwrap()
-                    .push(pb::RigStatus::decode(&*s.payload().to_bytes()).unwrap());
+                let st = pb::RigStatus::decode(&*s.payload().to_bytes()).unwrap();
+                w.lock().unwrap().push((Instant::now(), st));
             }),
     )
     .await
@@ -489,19 +492,37 @@ async fn a_killed_planners_rig_is_taken_over_within_a_second() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    // Juggle for 4 s; in the last 2 s one planner alone plans.
+    // Juggle for 4 s, then kill the planner of the latest plan.
     tokio::time::sleep(Duration::from_secs(4)).await;
-    let settled = Instant::now() - Duration::from_secs(2);
-    let who: std::collections::BTreeSet<String> = plans
-        .lock()
-        .unwrap()
-        .iter()
-        .filter(|(t, _)| *t > settled)
-        .map(|(_, p)| p.clone())
-        .collect();
-    assert_eq!(who.len(), 1, "planners of the last 2 s: {who:?}");
-    let incumbent = who.into_iter().next().unwrap();
-    let bats_before = statuses.lock().unwrap().last().map_or(0, |s| s.bats);
+    let incumbent = plans.lock().unwrap().last().unwrap().1.clone();
+    let bats_before = statuses.lock().unwrap().last().map_or(0, |s| s.1.bats);
+    // Queries keep coming through the kill: none may be lost.
+    let querying = Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let (answered, failed) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
+    let mut load = Vec::new();
+    for k in 0..2 {
+        let (p, go, a, f) = (
+            planner.clone(),
+            Arc::clone(&querying),
+            Arc::clone(&answered),
+            Arc::clone(&failed),
+        );
+        load.push(tokio::spawn(async move {
+            let mut i = 0;
+            while go.load(Ordering::Relaxed) {
+                i += 1;
+                let x = 10.0 + f64::from((i + k) % 50);
+                match p.plan(&request(x), Duration::from_secs(2)).await {
+                    Ok(_) => a.fetch_add(1, Ordering::Relaxed),
+                    Err(e) => {
+                        eprintln!("query failed: {e}");
+                        f.fetch_add(1, Ordering::Relaxed)
+                    }
+                };
+            }
+        }));
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
     let i: usize = incumbent[1..].parse().unwrap();
     let killed = Instant::now();
     planners[i].0.kill().unwrap();
@@ -509,11 +530,11 @@ async fn a_killed_planners_rig_is_taken_over_within_a_second() {
     let other = format!("p{}", 1 - i);
     let mut took = None;
     while killed.elapsed() < Duration::from_secs(5) {
-        if let Some((t, _)) = plans
+        if let Some((t, _, _)) = plans
             .lock()
             .unwrap()
             .iter()
-            .find(|(t, p)| *t > killed && *p == other)
+            .find(|(t, p, _)| *t > killed && *p == other)
         {
             took = Some(t.duration_since(killed));
             break;
@@ -523,23 +544,67 @@ async fn a_killed_planners_rig_is_taken_over_within_a_second() {
     // The juggle goes on: three more bats (one every 1.3 to 1.8 s).
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(10)
-        && statuses.lock().unwrap().last().map_or(0, |s| s.bats) < bats_before + 3
+        && statuses.lock().unwrap().last().map_or(0, |s| s.1.bats) < bats_before + 3
     {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
+    querying.store(false, Ordering::Relaxed);
+    for t in load {
+        tokio::time::timeout(Duration::from_secs(10), t)
+            .await
+            .unwrap()
+            .unwrap();
+    }
+    let (answered, failed) = (
+        answered.load(Ordering::Relaxed),
+        failed.load(Ordering::Relaxed),
+    );
     let after = statuses.lock().unwrap().clone();
     let _ = session.close().await;
-    let bats_after = after.last().map_or(0, |s| s.bats);
+    let bats_after = after.last().map_or(0, |s| s.1.bats);
     let lost = after
         .iter()
-        .any(|s| s.faults.iter().any(|f| f.contains("lost")));
-    let held = after
+        .any(|s| s.1.faults.iter().any(|f| f.contains("lost")));
+    // Statuses showing a hold for want of a plan, s from the kill.
+    let held: Vec<f64> = after
         .iter()
-        .filter(|s| s.faults.iter().any(|f| f.contains("no plan")))
+        .filter(|s| s.1.faults.iter().any(|f| f.contains("no plan")))
+        .map(|s| {
+            s.0.duration_since(killed).as_secs_f64() - killed.duration_since(s.0).as_secs_f64()
+        })
+        .collect();
+    eprintln!(
+        "killed {incumbent}: {other} planned after {took:?}; bats {bats_before} -> {bats_after}; statuses with a hold for want of a plan at {held:.3?} s from the kill; queries meanwhile {answered} answered, {failed} failed"
+    );
+    // Never two at once: after the bridge's first plan, no estimate is
+    // answered by two planners.
+    let mut by_estimate =
+        std::collections::BTreeMap::<u64, std::collections::BTreeSet<String>>::new();
+    for (_, p, e) in plans.lock().unwrap().iter() {
+        by_estimate.entry(*e).or_default().insert(p.clone());
+    }
+    let twice: Vec<u64> = by_estimate
+        .iter()
+        .skip(3)
+        .filter(|(_, ps)| ps.len() > 1)
+        .map(|(e, _)| *e)
+        .collect();
+    let switches = plans
+        .lock()
+        .unwrap()
+        .windows(2)
+        .filter(|w| w[0].1 != w[1].1)
         .count();
     eprintln!(
-        "killed {incumbent}: {other} planned after {took:?}; bats {bats_before} -> {bats_after}; statuses with a hold for want of a plan: {held}"
+        "estimates answered: {}, by two planners: {twice:?}; changes of planner: {switches}",
+        by_estimate.len()
     );
+    assert!(
+        twice.is_empty(),
+        "two planners answered estimates {twice:?}"
+    );
+    assert_eq!(failed, 0, "queries lost");
+    assert!(answered > 0);
     assert!(took.is_some_and(|d| d < Duration::from_secs(1)), "{took:?}");
     assert!(!lost, "the disk was lost");
     assert!(
