@@ -443,8 +443,13 @@ impl BridgeCore {
         let f = self.controller.faults();
         let mut faults = Vec::new();
         if f.planner_silent {
+            let doing = if self.controller.phase() == crate::control::Phase::Hold {
+                "holding"
+            } else {
+                "making the bat in hand, then holding"
+            };
             faults.push(format!(
-                "no plan for more than {:.0} ms: holding",
+                "no plan for more than {:.0} ms: {doing}",
                 self.cfg.controller.plan_timeout * 1e3
             ));
         }

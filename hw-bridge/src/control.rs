@@ -21,8 +21,18 @@
 //! - After the last planned bat the batter brakes to rest (RECOVER) and
 //!   waits for the next plan, which the planner sends once it sees the bat.
 //! - The watchdog: no plan message for `plan_timeout` while a goal wants
-//!   plans puts the batter into a controlled HOLD (brake to rest, stay) and
-//!   raises a fault; the next acceptable plan resumes tracking. The silence
+//!   plans raises a fault (planner silent). The plan in hand was checked
+//!   against the motor when accepted and is valid to its next bat (the
+//!   planner's `valid_until`: later bats depend on impacts not yet seen), so
+//!   a batter tracking it still makes that bat if it is at most
+//!   `finish_within` ahead, then brakes to rest and holds (RECOVER, then a
+//!   controlled HOLD); otherwise it holds at once. The next acceptable plan
+//!   resumes tracking. An outage shorter than the flight to the next bat
+//!   (a stall, a router restart) then costs the juggle nothing; holding at
+//!   once dropped the disk onto a still batter, which can bat it off the
+//!   table (seen with a 0.5 s router restart: the disk left at x = 120 cm).
+//!   This is DESIGN.md's "runs the last valid plan and holds safely when
+//!   plans go stale". The silence
 //!   is counted from the first estimate the bridge published that no plan
 //!   message has followed ([`Controller::estimate_published`]), or from the
 //!   moment plans are wanted, not from the last plan message, and it is
@@ -74,8 +84,13 @@ pub struct ControllerConfig {
     pub kd: f64,
     /// Start a new cubic from the encoder when this far off the reference, rad.
     pub resync_error: f64,
-    /// No plan for this long after an estimate asked for one: hold, s.
+    /// No plan for this long after an estimate asked for one: the
+    /// planner is silent (a fault), s.
     pub plan_timeout: f64,
+    /// With the planner silent, the batter still makes the next bat of the
+    /// plan it runs if that bat is at most this far ahead, then brakes
+    /// and holds; 0: hold at once, s (see the module docs).
+    pub finish_within: f64,
     /// A plan whose first bat is sooner than this is refused as past, s.
     pub min_lead: f64,
     /// The batter moves at the bat's velocity for this long before and
@@ -98,6 +113,7 @@ impl Default for ControllerConfig {
             kd: 100.0,
             resync_error: 0.05,
             plan_timeout: 0.06,
+            finish_within: 2.0,
             min_lead: 0.005,
             dwell: 0.02,
         }
@@ -121,6 +137,8 @@ impl ControllerConfig {
         let ok = pos.iter().all(|v| v.is_finite() && *v > 0.0)
             && self.damping >= 0.0
             && self.min_lead >= 0.0
+            && self.finish_within.is_finite()
+            && self.finish_within >= 0.0
             && self.dwell >= 0.0
             && self.usable > 0.0
             && self.usable <= 1.0;
@@ -591,17 +609,31 @@ impl Controller {
                 }
             }
         }
-        // Watchdog.
+        // Watchdog: the plan in hand is valid to its next bat (the
+        // planner's valid_until), so that bat is made if it is near
+        // enough; later ones are dropped, and then the batter holds.
         if self.wants_plans && self.silence.is_some_and(|s| s > self.cfg.plan_timeout) {
+            let finishing = self.phase == Phase::Tracking
+                && self
+                    .ahead
+                    .first()
+                    .is_some_and(|b| b.time - now <= self.cfg.finish_within);
             if !self.faults.planner_silent {
                 tracing::warn!(
                     now,
-                    "no plan for {:.0} ms: hold",
-                    self.cfg.plan_timeout * 1e3
+                    "no plan for {:.0} ms: {}",
+                    self.cfg.plan_timeout * 1e3,
+                    if finishing {
+                        "making the bat in hand, then hold"
+                    } else {
+                        "hold"
+                    }
                 );
             }
             self.faults.planner_silent = true;
-            if self.phase != Phase::Hold {
+            if finishing {
+                self.ahead.truncate(1);
+            } else if self.phase != Phase::Hold {
                 self.last_reference = self.segment.at(now);
                 self.hold(now);
             }
@@ -729,35 +761,63 @@ mod tests {
         assert_eq!(ctl.plan_estimate(), Some(5));
     }
 
+    /// The planner goes silent with two bats planned, the next 0.8 s
+    /// ahead: the fault is raised after the timeout, the batter still makes
+    /// the next bat (valid to there), drops the later one, brakes and holds
+    /// still; a new plan resumes tracking. With `finish_within` 0 it holds
+    /// at once.
     #[test]
-    fn silent_planner_holds_and_a_new_plan_resumes() {
-        let cfg = ControllerConfig::default();
-        let timeout = cfg.plan_timeout;
-        let mut ctl = Controller::new(cfg, 0.0, Joint::default());
-        ctl.set_wants_plans(true, 0.0);
-        let mut j = Joint::default();
-        ctl.offer(&plan(1, &[(0.8, 0.3, 2.0)]), 0.0, j).unwrap();
-        // An estimate goes out at 5 ms and nothing answers it.
-        drive(&mut ctl, &mut j, 0.0, 0.005);
-        ctl.estimate_published();
-        drive(&mut ctl, &mut j, 0.005, 0.005 + timeout - 0.002);
-        assert_eq!(ctl.phase(), Phase::Tracking, "not silent yet");
-        drive(
-            &mut ctl,
-            &mut j,
-            0.005 + timeout - 0.002,
-            0.005 + timeout + 0.002,
+    fn a_silent_planners_bat_in_hand_is_made_then_the_batter_holds() {
+        let silent_from = |finish_within: f64| {
+            let cfg = ControllerConfig {
+                finish_within,
+                ..ControllerConfig::default()
+            };
+            let timeout = cfg.plan_timeout;
+            let mut ctl = Controller::new(cfg, 0.0, Joint::default());
+            ctl.set_wants_plans(true, 0.0);
+            let mut j = Joint::default();
+            ctl.offer(&plan(1, &[(0.8, 0.3, 2.0), (1.6, 0.2, 2.0)]), 0.0, j)
+                .unwrap();
+            // An estimate goes out at 5 ms and nothing answers it.
+            drive(&mut ctl, &mut j, 0.0, 0.005);
+            ctl.estimate_published();
+            drive(&mut ctl, &mut j, 0.005, 0.005 + timeout - 0.002);
+            assert!(!ctl.faults().planner_silent, "not silent yet");
+            drive(
+                &mut ctl,
+                &mut j,
+                0.005 + timeout - 0.002,
+                0.005 + timeout + 0.002,
+            );
+            assert!(ctl.faults().planner_silent);
+            (ctl, j, 0.005 + timeout + 0.002)
+        };
+        let (mut ctl, mut j, t) = silent_from(2.0);
+        assert_eq!(ctl.phase(), Phase::Tracking, "the bat in hand is made");
+        let worst = drive(&mut ctl, &mut j, t, 0.8);
+        assert!(worst <= 12.0);
+        assert!(
+            (j.theta - 0.3).abs() < 0.02 && (j.theta_dot - 2.0).abs() < 0.2,
+            "at the bat: {j:?}"
         );
-        assert_eq!(ctl.phase(), Phase::Hold);
-        assert!(ctl.faults().planner_silent);
-        let worst = drive(&mut ctl, &mut j, timeout + 0.002, 0.4);
+        let worst = drive(&mut ctl, &mut j, 0.8, 1.4);
+        assert_eq!(ctl.phase(), Phase::Hold, "held after the bat, not the next");
         assert!(
             worst <= 12.0 && j.theta_dot.abs() < 1e-3,
             "held still: {j:?}"
         );
-        ctl.offer(&plan(2, &[(0.9, 0.3, 2.0)]), 0.4, j).unwrap();
+        ctl.offer(&plan(2, &[(2.0, 0.3, 2.0)]), 1.4, j).unwrap();
         assert_eq!(ctl.phase(), Phase::Tracking);
         assert!(!ctl.faults().planner_silent);
+        // Holding at once.
+        let (mut ctl, mut j, t) = silent_from(0.0);
+        assert_eq!(ctl.phase(), Phase::Hold);
+        let worst = drive(&mut ctl, &mut j, t, 0.4);
+        assert!(
+            worst <= 12.0 && j.theta_dot.abs() < 1e-3,
+            "held still: {j:?}"
+        );
     }
 
     /// The bridge's own loop stalls for longer than the timeout (no tick,
@@ -785,11 +845,12 @@ mod tests {
         ctl.tick(woke2, Some(j));
         assert_eq!(ctl.phase(), Phase::Tracking, "the stall is not silence");
         ctl.offer(&plan(2, &[(0.9, 0.3, 2.0)]), woke2, j).unwrap();
-        // A planner that stops answering while the loop runs: held.
+        // A planner that stops answering while the loop runs: silent.
         ctl.estimate_published();
         let woke = woke2;
         drive(&mut ctl, &mut j, woke, woke + timeout + 0.002);
-        assert_eq!(ctl.phase(), Phase::Hold);
+        // (It still makes the bat in hand, 0.9 s ahead.)
+        assert_eq!(ctl.phase(), Phase::Tracking);
         assert!(ctl.faults().planner_silent);
     }
 
@@ -823,7 +884,7 @@ mod tests {
         );
         assert!(!burst.faults().planner_silent);
         let live = run(0.001);
-        assert_eq!(live.phase(), Phase::Hold);
+        assert_eq!(live.phase(), Phase::Tracking, "making the bat in hand");
         assert!(live.faults().planner_silent);
         assert!(live.longest_silence() > timeout);
     }

@@ -736,7 +736,10 @@ impl RigLoops {
                     }
                     slot
                 });
-                if !was {
+                // Another planner held the rig since: what this one knew
+                // of it is stale. (Back after its own silence, a network
+                // outage, it keeps its committed plan and warm start.)
+                if !was && est.planner_id != id2 {
                     slot.fresh.store(true, Ordering::Relaxed);
                 }
                 if let Ok(mut l) = slot.latest.lock() {

@@ -7,27 +7,11 @@ use crate::common::shared_turn_blocking;
 use flatland_bridge::{BridgeConfig, BridgeCore, Rig, SimConfig, SimLog, SimRig};
 use flatland_core::{DiskState, wrap_angle};
 use flatland_proto::rig::{decode_estimate, decode_goal, decode_rig_plan};
-use flatland_proto::{self as pb, RigGoal, RigMode};
+use flatland_proto::{RigGoal, RigMode};
 use flatland_server::{RigLoopConfig, RigPlanner, Step};
 use prost::Message;
 
-/// A goal message.
-pub fn goal(mode: RigMode, z: [f64; 6]) -> RigGoal {
-    RigGoal {
-        sequence: 1,
-        mode: mode as i32,
-        goal: Some(pb::DiskState {
-            x: z[0],
-            y: z[1],
-            phi: z[2],
-            xd: z[3],
-            yd: z[4],
-            phid: z[5],
-        }),
-        weights: vec![],
-        ..RigGoal::default()
-    }
-}
+pub use crate::sim_bridge::goal;
 
 /// Run rig + bridge + planner for `seconds` of rig time.
 pub fn run_offline(sim: SimConfig, goal: &RigGoal, seconds: f64) -> (SimLog, u64) {

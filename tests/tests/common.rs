@@ -75,7 +75,12 @@ pub struct Server {
 
 impl Server {
     pub async fn start(listen: u16, connect: &[u16], config: ServerConfig) -> Self {
-        let session = ztimeout!(zenoh::open(zconfig(&[listen], connect))).unwrap();
+        Self::start_on(zconfig(&[listen], connect), config).await
+    }
+
+    /// On a session of `zc`.
+    pub async fn start_on(zc: zenoh::Config, config: ServerConfig) -> Self {
+        let session = ztimeout!(zenoh::open(zc)).unwrap();
         let (tx, rx) = oneshot::channel::<()>();
         let s = session.clone();
         let task = tokio::spawn(async move {

@@ -15,3 +15,5 @@ mod hopper;
 mod rally;
 mod rig;
 mod service;
+#[allow(dead_code)] // the fault tests use the rest
+mod sim_bridge;

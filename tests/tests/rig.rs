@@ -5,122 +5,15 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use flatland_bridge::{BridgeConfig, LoopReport, SimConfig, SimLog, SimRig};
+use flatland_bridge::{BridgeConfig, SimConfig, SimLog, SimRig};
 use flatland_core::DiskState;
-use flatland_proto::{BatterState, RigGoal, RigMode, RigStatus};
+use flatland_proto::{BatterState, RigMode};
 use flatland_server::ServerConfig;
 use prost::Message;
 use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
 
-use crate::closed_loop::goal;
 use crate::common::{Server, free_port, real_time_turn, zconfig};
-
-/// A simulated bridge running in this process.
-struct Bridge {
-    stop: oneshot::Sender<()>,
-    task: JoinHandle<LoopReport>,
-    session: zenoh::Session,
-    log: Arc<Mutex<SimLog>>,
-    statuses: Arc<Mutex<Vec<RigStatus>>>,
-    _sub: zenoh::pubsub::Subscriber<()>,
-}
-
-impl Bridge {
-    async fn start(connect: &[u16], sim: SimConfig) -> Self {
-        let session = ztimeout!(zenoh::open(zconfig(&[], connect))).unwrap();
-        let rig = SimRig::new(sim).unwrap();
-        let log = rig.log();
-        let cfg = BridgeConfig::default();
-        let statuses: Arc<Mutex<Vec<RigStatus>>> = Arc::default();
-        let st = Arc::clone(&statuses);
-        let sub = ztimeout!(
-            session
-                .declare_subscriber(cfg.key("status"))
-                .callback(move |s| {
-                    if let Ok(m) = RigStatus::decode(&*s.payload().to_bytes()) {
-                        st.lock().unwrap().push(m);
-                    }
-                })
-        )
-        .unwrap();
-        let (stop, rx) = oneshot::channel::<()>();
-        let s = session.clone();
-        let task = tokio::spawn(async move {
-            flatland_bridge::run(s, cfg, rig, async {
-                let _ = rx.await;
-            })
-            .await
-            .unwrap()
-        });
-        // Let the subscribers meet the planner before the first estimate.
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        Self {
-            stop,
-            task,
-            session,
-            log,
-            statuses,
-            _sub: sub,
-        }
-    }
-
-    async fn goal(&self, g: RigGoal) {
-        ztimeout!(self.session.put("flatland/rig/sim/goal", g.encode_to_vec())).unwrap();
-    }
-
-    fn log(&self) -> SimLog {
-        self.log.lock().unwrap().clone()
-    }
-
-    /// Wait (rig time runs at wall-clock speed) until `done` holds of the log.
-    async fn until(&self, seconds: f64, done: impl Fn(&SimLog) -> bool) -> SimLog {
-        let t0 = tokio::time::Instant::now();
-        loop {
-            {
-                // Judge under the lock; copy the log only once, at the end.
-                let l = self.log.lock().unwrap();
-                if done(&l) || l.lost_at.is_some() || t0.elapsed().as_secs_f64() > seconds {
-                    return l.clone();
-                }
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-    }
-
-    async fn stop(self) -> LoopReport {
-        let _ = self.stop.send(());
-        let r = ztimeout!(self.task).unwrap();
-        let _ = self.session.close().await;
-        r
-    }
-}
-
-/// A planner on a free port and a simulated bridge connected to it.
-async fn planner_and_bridge(sim: SimConfig) -> (u16, Server, Bridge) {
-    let port = free_port();
-    let server = Server::start(port, &[], ServerConfig::default()).await;
-    let bridge = Bridge::start(&[port], sim).await;
-    (port, server, bridge)
-}
-
-fn within_limits(l: &SimLog) {
-    let m = SimConfig::default().motor;
-    assert!(
-        l.max_torque_asked <= m.torque_max,
-        "asked {} N m",
-        l.max_torque_asked
-    );
-    assert!(
-        l.max_speed < m.speed_max && l.max_theta < m.theta_max,
-        "{l:?}"
-    );
-    assert_eq!(l.limit_hits, 0);
-}
-
-fn juggle_goal() -> RigGoal {
-    goal(RigMode::Juggle, [35.0, 35.0, 0.0, 0.0, 0.0, 0.0])
-}
+use crate::sim_bridge::{Bridge, goal, juggle_goal, planner_and_bridge, within_limits};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_drop_settles_into_a_juggle_within_20_bats() {
@@ -172,7 +65,7 @@ async fn from_figure_9_start_the_disk_reaches_the_goal() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn planner_loss_holds_within_100_ms_and_a_new_planner_resumes() {
+async fn planner_loss_is_seen_within_100_ms_the_bat_in_hand_made_and_a_new_planner_resumes() {
     let _turn = real_time_turn().await;
     let (port, server, bridge) = planner_and_bridge(SimConfig {
         seed: 13,
@@ -186,22 +79,35 @@ async fn planner_loss_holds_within_100_ms_and_a_new_planner_resumes() {
     assert!(before.lost_at.is_none(), "{:?}", before.lost_why);
     let stopped_at = before.time;
     server.stop().await;
-    let l = bridge.until(1.0, |_| false).await;
+    let l = bridge.until(2.5, |_| false).await;
     let statuses = bridge.statuses.lock().unwrap().clone();
+    let silent = |s: &&flatland_proto::RigStatus| {
+        s.stamp > stopped_at && s.faults.iter().any(|f| f.contains("no plan"))
+    };
+    let fault = statuses
+        .iter()
+        .find(silent)
+        .unwrap_or_else(|| panic!("no fault after {stopped_at}: {:?}", statuses.last()));
+    // The batter makes the bat in hand (valid to there), then holds.
     let hold = statuses
         .iter()
-        .find(|s| {
-            s.stamp > stopped_at && s.batter == BatterState::Hold as i32 && !s.faults.is_empty()
-        })
+        .find(|s| silent(s) && s.batter == BatterState::Hold as i32)
         .unwrap_or_else(|| panic!("no hold after {stopped_at}: {:?}", statuses.last()));
+    let bats_after = l.impacts.iter().filter(|i| i.time > stopped_at).count();
     eprintln!(
-        "hold {:.0} ms after the planner stopped: {:?}",
+        "planner silent {:.0} ms after it stopped ({:?}); held {:.0} ms after, {bats_after} bat(s) made meanwhile",
+        (fault.stamp - stopped_at) * 1e3,
+        fault.faults,
         (hold.stamp - stopped_at) * 1e3,
-        hold.faults
     );
     assert!(
-        hold.stamp - stopped_at <= 0.1,
-        "hold after {} s",
+        fault.stamp - stopped_at <= 0.1,
+        "silence seen after {} s",
+        fault.stamp - stopped_at
+    );
+    assert!(
+        hold.stamp - stopped_at <= 2.5,
+        "held after {} s",
         hold.stamp - stopped_at
     );
     within_limits(&l);
