@@ -435,6 +435,11 @@ pub fn read(path: &Path) -> Result<Vec<Recorded>, RecordError> {
 /// published (not a simulation's truth), and of those only the ones that
 /// `keys` (key expressions) select, when given. Returns the messages
 /// published.
+///
+/// Estimates go out without the recorded rig's incumbent planner
+/// (`planner_id`, `planner_silent` cleared): that planner is not on this
+/// network, and planners leave a rig to a working incumbent, so a
+/// recording's estimates would otherwise be planned by nobody.
 pub async fn replay(
     session: &Session,
     msgs: &[Recorded],
@@ -464,15 +469,31 @@ pub async fn replay(
     let Some(first) = chosen.iter().map(|m| m.log_time).min() else {
         return Ok(0);
     };
+    let payloads: Vec<Vec<u8>> = chosen
+        .iter()
+        .map(|m| {
+            if message_for_key(&m.topic) != Some("flatland.v1.Estimate") {
+                return m.data.clone();
+            }
+            flatland_proto::decode::<flatland_proto::Estimate>(&m.data).map_or_else(
+                |_| m.data.clone(),
+                |mut e| {
+                    e.planner_id.clear();
+                    e.planner_silent = false;
+                    prost::Message::encode_to_vec(&e)
+                },
+            )
+        })
+        .collect();
     let mut sent = 0u64;
     let run = async {
         loop {
             let start = tokio::time::Instant::now();
-            for m in &chosen {
+            for (m, data) in chosen.iter().zip(&payloads) {
                 let after = (m.log_time.saturating_sub(first)) as f64 * 1e-9 / rate;
                 tokio::time::sleep_until(start + Duration::from_secs_f64(after)).await;
                 session
-                    .put(m.topic.as_str(), m.data.clone())
+                    .put(m.topic.as_str(), data.clone())
                     .await
                     .map_err(|e| bad(format!("put {}: {e}", m.topic)))?;
                 sent += 1;
