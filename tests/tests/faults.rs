@@ -31,6 +31,15 @@ use common::{Server, free_port, real_time_turn, zconfig};
 use proxy::Proxy;
 use sim_bridge::{Bridge, goal, juggle_goal, within_limits};
 
+/// The simulation's seed: `default`, or `FLATLAND_FAULT_SEED` to measure
+/// the same faults over other runs.
+fn seed(default: u64) -> u64 {
+    std::env::var("FLATLAND_FAULT_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
 /// A session config with the product's link settings: `flatland`'s 500 ms
 /// lease (4 keep-alives) and a reconnection retried every 250 ms to 1 s.
 fn link_config(listen: &[u16], connect: &[u16]) -> zenoh::Config {
@@ -121,7 +130,7 @@ async fn the_juggle_under_delay_and_jitter() {
     let mut failures = Vec::new();
     for (delay, jitter) in cases {
         let rig = Rig::start(SimConfig {
-            seed: 21,
+            seed: seed(21),
             ..SimConfig::default()
         })
         .await;
@@ -245,7 +254,7 @@ async fn the_figure_9_reach_at_0_and_20_ms() {
 async fn stalls_hold_the_batter_and_the_rig_recovers() {
     let _turn = real_time_turn().await;
     let rig = Rig::start(SimConfig {
-        seed: 22,
+        seed: seed(22),
         ..SimConfig::default()
     })
     .await;
@@ -304,7 +313,7 @@ async fn a_cut_fails_queries_in_time_and_the_link_comes_back() {
     use flatland_proto as pb;
     let _turn = real_time_turn().await;
     let rig = Rig::start(SimConfig {
-        seed: 23,
+        seed: seed(23),
         ..SimConfig::default()
     })
     .await;
@@ -441,7 +450,7 @@ async fn a_restarted_router_is_found_again() {
     let bridge = Bridge::start_on(
         client_config(),
         SimConfig {
-            seed: 24,
+            seed: seed(24),
             ..SimConfig::default()
         },
         BridgeConfig::default(),
