@@ -284,11 +284,16 @@ impl Planner {
 
     /// Ids of the planners whose liveliness tokens are visible now.
     pub async fn planners(&self) -> Result<Vec<String>, ClientError> {
+        self.planners_within(Duration::from_millis(200)).await
+    }
+
+    /// [`Planner::planners`], answered within `limit` (at least 1 ms).
+    async fn planners_within(&self, limit: Duration) -> Result<Vec<String>, ClientError> {
         let replies = self
             .session
             .liveliness()
             .get(&self.alive_key)
-            .timeout(Duration::from_millis(200))
+            .timeout(limit.max(Duration::from_millis(1)))
             .await
             .map_err(|e| ClientError::Zenoh(e.to_string()))?;
         let mut out = Vec::new();
@@ -307,17 +312,24 @@ impl Planner {
         Ok(out)
     }
 
-    /// Wait until a planner is visible, or `timeout`.
+    /// Wait until a planner is visible, or `timeout` (never past it: each
+    /// liveliness query gets at most the time left).
     pub async fn wait_for_planner(&self, timeout: Duration) -> Result<(), ClientError> {
         let end = Instant::now() + timeout;
         loop {
-            if !self.planners().await?.is_empty() {
+            let left = end.saturating_duration_since(Instant::now());
+            if !self
+                .planners_within(left.min(Duration::from_millis(200)))
+                .await?
+                .is_empty()
+            {
                 return Ok(());
             }
-            if Instant::now() >= end {
+            let left = end.saturating_duration_since(Instant::now());
+            if left.is_zero() {
                 return Err(ClientError::NoPlanner(self.alive_key.clone()));
             }
-            tokio::time::sleep(Duration::from_millis(20)).await;
+            tokio::time::sleep(left.min(Duration::from_millis(20))).await;
         }
     }
 
@@ -429,7 +441,13 @@ impl Planner {
             // left, checking first that some planner is still alive; a
             // query closed at once, again and again, while planners are
             // visible is a denial, said so now rather than at the deadline.
-            if sent.elapsed() < PROMPT_EMPTY && !self.planners().await?.is_empty() {
+            let left = end.saturating_duration_since(Instant::now());
+            if sent.elapsed() < PROMPT_EMPTY
+                && !self
+                    .planners_within(left.min(Duration::from_millis(200)))
+                    .await?
+                    .is_empty()
+            {
                 prompt_empties += 1;
                 if prompt_empties >= DENIED_AFTER {
                     return Err(ClientError::Denied(self.plan_key.clone()));

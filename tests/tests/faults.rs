@@ -293,7 +293,9 @@ async fn stalls_hold_the_batter_and_the_rig_recovers() {
     within_limits(&l);
     for (stall, hold, back) in report {
         assert!(
-            hold.is_some_and(|d| d < Duration::from_millis(100)),
+            // plan_timeout (60 ms) plus an estimate period, with room for
+            // a loaded machine's scheduling.
+            hold.is_some_and(|d| d < Duration::from_millis(200)),
             "stall {stall}: hold {hold:?}"
         );
         assert!(
@@ -403,10 +405,10 @@ async fn a_cut_fails_queries_in_time_and_the_link_comes_back() {
             matches!(r, Err(ClientError::Timeout | ClientError::NoPlanner(_))),
             "{r:?}"
         );
-        assert!(*took < deadline + Duration::from_millis(100), "{took:?}");
+        assert!(*took < deadline + Duration::from_millis(50), "{took:?}");
     }
     assert!(
-        hold.is_some_and(|d| d < Duration::from_millis(100)),
+        hold.is_some_and(|d| d < Duration::from_millis(200)),
         "{hold:?}"
     );
     assert!(back.is_some_and(|d| d < Duration::from_secs(5)), "{back:?}");
