@@ -201,6 +201,19 @@ fn tracking(s: &RigStatus) -> bool {
     s.batter == BatterState::Tracking as i32 && !holding(s)
 }
 
+/// Wait up to `limit` for the bridge to track plans after `t`; how long
+/// after `t` it did.
+async fn tracking_again(bridge: &Bridge, t: Instant, limit: Duration) -> Option<Duration> {
+    let t1 = tokio::time::Instant::now();
+    loop {
+        let back = first_after(&bridge.statuses_timed(), t, tracking);
+        if back.is_some() || t1.elapsed() >= limit {
+            return back;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
 /// Figure 9's reach from its start state with 0 and 20 ms one way.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_figure_9_reach_at_0_and_20_ms() {
@@ -270,14 +283,7 @@ async fn stalls_hold_the_batter_and_the_rig_recovers() {
         tokio::time::sleep(Duration::from_secs_f64(stall)).await;
         rig.proxy.set(|f| f.stalled = false);
         let ended = Instant::now();
-        let t1 = tokio::time::Instant::now();
-        while t1.elapsed() < Duration::from_secs(10) {
-            let s = rig.bridge.statuses_timed();
-            if first_after(&s, ended, tracking).is_some() {
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
+        tracking_again(&rig.bridge, ended, Duration::from_secs(10)).await;
         let s = rig.bridge.statuses_timed();
         let hold = first_after(&s, t0, holding);
         let still = first_after(&s, t0, |s| s.batter == BatterState::Hold as i32);
@@ -352,16 +358,7 @@ async fn a_cut_fails_queries_in_time_and_the_link_comes_back() {
     }
     rig.proxy.cut(false);
     let ended = Instant::now();
-    let t1 = tokio::time::Instant::now();
-    let mut back = None;
-    while t1.elapsed() < Duration::from_secs(15) {
-        let s = rig.bridge.statuses_timed();
-        back = first_after(&s, ended, tracking);
-        if back.is_some() {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    let back = tracking_again(&rig.bridge, ended, Duration::from_secs(15)).await;
     let answered_after = planner.plan(&req, Duration::from_secs(5)).await.is_ok();
     // The juggle takes the disk up again from its bounces on the held
     // batter: five apexes in a row within 1.5 cm of the goal.
@@ -465,16 +462,7 @@ async fn a_restarted_router_is_found_again() {
     tokio::time::sleep(Duration::from_millis(500)).await;
     let up = Instant::now();
     let router = ztimeout!(zenoh::open(router_config())).unwrap();
-    let t1 = tokio::time::Instant::now();
-    let mut back = None;
-    while t1.elapsed() < Duration::from_secs(15) {
-        let s = bridge.statuses_timed();
-        back = first_after(&s, up, tracking);
-        if back.is_some() {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    let back = tracking_again(&bridge, up, Duration::from_secs(15)).await;
     let at = bridge.log().apexes.len();
     let l = bridge.until(15.0, |l| l.apexes.len() >= at + 3).await;
     let statuses = bridge.statuses_timed();

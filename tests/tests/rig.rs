@@ -13,7 +13,9 @@ use prost::Message;
 use tokio::sync::oneshot;
 
 use crate::common::{Server, free_port, real_time_turn, zconfig};
-use crate::sim_bridge::{Bridge, goal, juggle_goal, planner_and_bridge, within_limits};
+use crate::sim_bridge::{
+    Bridge, goal, juggle_goal, never_starved, planner_and_bridge, within_limits,
+};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_drop_settles_into_a_juggle_within_20_bats() {
@@ -223,16 +225,7 @@ async fn a_client_flooding_the_planner_does_not_starve_the_rig_loop() {
     assert!(e.len() >= 20, "{} apexes", e.len());
     let settled = e[..20].windows(5).position(|w| w.iter().all(|d| *d < 1.5));
     assert!(settled.is_some(), "{e:?}");
-    let starved: Vec<f64> = statuses
-        .iter()
-        .filter(|s| s.faults.iter().any(|f| f.contains("no plan")))
-        .map(|s| s.stamp)
-        .collect();
-    assert!(
-        starved.is_empty(),
-        "the bridge held for want of a plan: statuses at {starved:.3?} s (goal at {:.3} s)",
-        statuses.first().map_or(f64::NAN, |s| s.stamp)
-    );
+    never_starved(&statuses);
     within_limits(&l);
 }
 
@@ -528,16 +521,7 @@ async fn one_planner_serves_a_batting_rig_and_a_hopper_at_once() {
     assert!(l.lost_at.is_none(), "{:?}", l.lost_why);
     let settled = e[..20].windows(5).position(|w| w.iter().all(|d| *d < 1.5));
     assert!(settled.is_some(), "{e:?}");
-    let starved: Vec<f64> = statuses
-        .iter()
-        .filter(|s| s.faults.iter().any(|f| f.contains("no plan")))
-        .map(|s| s.stamp)
-        .collect();
-    assert!(
-        starved.is_empty(),
-        "the bridge held for want of a plan: statuses at {starved:.3?} s (goal at {:.3} s)",
-        statuses.first().map_or(f64::NAN, |s| s.stamp)
-    );
+    never_starved(&statuses);
     assert!(r.falls.is_empty() && r.finished, "{r:?}");
     assert!(r.footholds.iter().all(|f| f.on_stone));
     assert_eq!(r.controller.fallbacks, 0, "the hopper went without plans");

@@ -151,6 +151,20 @@ pub fn within_limits(l: &SimLog) {
     assert_eq!(l.limit_hits, 0);
 }
 
+/// No status showed a hold for want of a plan.
+pub fn never_starved(statuses: &[RigStatus]) {
+    let starved: Vec<f64> = statuses
+        .iter()
+        .filter(|s| s.faults.iter().any(|f| f.contains("no plan")))
+        .map(|s| s.stamp)
+        .collect();
+    assert!(
+        starved.is_empty(),
+        "the bridge held for want of a plan: statuses at {starved:.3?} s (goal at {:.3} s)",
+        statuses.first().map_or(f64::NAN, |s| s.stamp)
+    );
+}
+
 pub fn juggle_goal() -> RigGoal {
     goal(RigMode::Juggle, [35.0, 35.0, 0.0, 0.0, 0.0, 0.0])
 }
