@@ -24,6 +24,7 @@ mod remote;
 mod rig;
 mod serve;
 mod simulate;
+mod view;
 mod zargs;
 
 /// Planning and control for batting a disk on a tilted air table.
@@ -74,6 +75,10 @@ enum Command {
     /// The planner, a simulated bow-leg hopper and its controller in one
     /// process over zenoh: across a course of stepping stones.
     Hop(hop::HopCourseArgs),
+    /// The live view in the browser: the table, disk, batter, plan, goal,
+    /// faults of every rig (and hopper) heard; --demo runs its own planner
+    /// and simulated rig.
+    View(view::ViewArgs),
 }
 
 /// How a subcommand failed: bad input (exit 2) or anything else (exit 1).
@@ -132,6 +137,7 @@ fn main() -> ExitCode {
         Command::Record(a) => record::run(a),
         Command::Replay(a) => record::run_replay(a),
         Command::Hop(a) => hop::run_course(a),
+        Command::View(a) => view::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

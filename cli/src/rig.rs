@@ -185,52 +185,39 @@ pub struct GoalArgs {
     pub zenoh: ZenohArgs,
 }
 
-/// The goal message for a mode and numbers.
+/// The goal message for a mode and numbers (`flatland_proto::rig::
+/// goal_from_numbers`, and RALLY's mode here: its own fields come from
+/// `rally_fields`).
 pub fn goal_message(
     mode: &str,
     goal: Option<&str>,
     weights: Option<&str>,
     sequence: u64,
 ) -> Result<RigGoal, Failure> {
-    let (mode, need) = match mode {
-        "juggle" => (RigMode::Juggle, 2),
-        "reach" => (RigMode::Reach, 6),
-        "rally" => (RigMode::Rally, 2),
-        "stop" => (RigMode::Stop, 0),
-        m => {
-            return Err(Failure::Input(format!(
-                "--mode must be juggle, reach, rally or stop, got {m:?}"
-            )));
-        }
-    };
     let z = match goal {
         Some(g) => crate::args::numbers(g, "--goal").map_err(Failure::input)?,
         None => vec![],
     };
-    if need > 0 && !(z.len() == need || z.len() == 6) {
-        return Err(Failure::Input(format!(
-            "--goal needs {need} numbers for this mode"
-        )));
-    }
-    let mut a = [0.0; 6];
-    a[..z.len().min(6)].copy_from_slice(&z[..z.len().min(6)]);
     let weights = match weights {
         Some(w) => crate::args::numbers(w, "--weights").map_err(Failure::input)?,
         None => vec![],
     };
-    let m = RigGoal {
-        sequence,
-        mode: mode as i32,
-        goal: (need > 0).then(|| pb::state_to_wire(&DiskState::from_array(a))),
-        weights,
-        ..RigGoal::default()
-    };
-    if mode == RigMode::Rally {
-        // The rally's own fields come from rally_fields; checked there.
-        return Ok(m);
+    if mode == "rally" {
+        let [x, y, ..] = z[..] else {
+            return Err(Failure::Input("--goal needs 2 numbers for rally".into()));
+        };
+        return Ok(RigGoal {
+            sequence,
+            mode: RigMode::Rally as i32,
+            goal: Some(pb::state_to_wire(&DiskState::from_array([
+                x, y, 0.0, 0.0, 0.0, 0.0,
+            ]))),
+            weights,
+            ..RigGoal::default()
+        });
     }
-    flatland_proto::rig::validate_goal(&m).map_err(|e| Failure::Input(e.message))?;
-    Ok(m)
+    flatland_proto::rig::goal_from_numbers(mode, &z, &weights, sequence)
+        .map_err(|e| Failure::Input(format!("--goal: {}", e.message)))
 }
 
 /// A rally goal's partner, its pose and the pass's place, from the flags.

@@ -318,6 +318,9 @@ impl HopController {
             } else {
                 Vec::new()
             },
+            terrain: flatland_proto::stones_to_wire(self.terrain.stones()),
+            leg_length: Some(self.params.leg_length()),
+            hip_offset: Some(self.params.hip_offset()),
         }
     }
 

@@ -159,6 +159,13 @@ pub async fn run_hopper<R: HopperRobot>(
             ..ClientConfig::default()
         },
     ));
+    // Presence for viewers, as the rig bridge's (`node::run`).
+    let token = session
+        .liveliness()
+        .declare_token(key("alive"))
+        .await
+        .map_err(|e| tracing::warn!("no liveliness token {}: {e}", key("alive")))
+        .ok();
     let (out_tx, sender) = spawn_publishing(estimate_pub, status_pub);
     let (ask_tx, mut ask_rx) = tokio::sync::mpsc::channel::<(u64, f64, pb::PlanRequest, f64)>(16);
     let (answer_tx, answer_rx) = mpsc::channel::<Answer>();
@@ -198,6 +205,9 @@ pub async fn run_hopper<R: HopperRobot>(
         .and_then(Result::ok)
         .unwrap_or_default();
     asker.abort();
+    if let Some(t) = token {
+        let _ = t.undeclare().await;
+    }
     let _ = sender.await;
     Ok(report)
 }

@@ -174,6 +174,15 @@ pub async fn run<R: Rig + 'static>(
         .congestion_control(CongestionControl::Drop)
         .await
         .map_err(zerr)?;
+    // Presence for viewers (`flatland view`'s rig selector): up while the
+    // bridge runs, gone when it stops or its link is lost. Access control
+    // may refuse it; the bridge runs without it.
+    let token = session
+        .liveliness()
+        .declare_token(cfg.key("alive"))
+        .await
+        .map_err(|e| tracing::warn!("no liveliness token {}: {e}", cfg.key("alive")))
+        .ok();
     let (out_tx, sender) = spawn_publishing(estimate_pub, status_pub);
     let stop = Arc::new(AtomicBool::new(false));
     let stop_loop = Arc::clone(&stop);
@@ -195,6 +204,9 @@ pub async fn run<R: Rig + 'static>(
     report.bad_messages = bad.load(Ordering::Relaxed);
     let _ = plans.undeclare().await;
     let _ = goals.undeclare().await;
+    if let Some(t) = token {
+        let _ = t.undeclare().await;
+    }
     let _ = sender.await;
     tracing::info!(rig = %cfg.rig, "bridge stopped");
     Ok(report)

@@ -246,6 +246,8 @@ pub struct SimLog {
     pub samples: Vec<SimSample>,
     /// The disk's true state now.
     pub disk: Option<DiskState>,
+    /// The (first) batter's true angle now, rad, its own frame.
+    pub theta: f64,
     /// Rig time now, s.
     pub time: f64,
 }
@@ -434,6 +436,7 @@ impl World {
         shared.frames = o.frames;
         shared.frames_lost = o.frames_lost;
         shared.disk = o.disk;
+        shared.theta = o.theta;
         shared.time = o.time;
     }
 
@@ -592,6 +595,7 @@ impl World {
             }
         }
         l.disk = disk;
+        l.theta = self.batters[0].theta;
         l.time = t;
     }
 

@@ -113,6 +113,61 @@ pub fn validate_goal(g: &RigGoal) -> Result<ValidGoal, WireError> {
     })
 }
 
+/// A JUGGLE, REACH or STOP goal from a mode's name and its numbers, as
+/// `flatland goal` and `flatland view` send it: juggle takes the apex
+/// (x, y) (or six numbers, of which x and y count), reach the full state
+/// (x, y, phi, xd, yd, phid), stop none; `weights` empty for the mode's
+/// default, else six. RALLY needs more than numbers: see [`RigGoal`]'s
+/// fields. Checked as a bridge would check it.
+///
+/// ```
+/// use flatland_proto::rig::goal_from_numbers;
+/// let g = goal_from_numbers("reach", &[35.0, 35.0, 0.0, 0.0, 0.0, 2.0], &[], 7).unwrap();
+/// assert_eq!(g.sequence, 7);
+/// assert!(goal_from_numbers("juggle", &[f64::NAN, 35.0], &[], 1).is_err());
+/// assert!(goal_from_numbers("reach", &[35.0, 35.0], &[], 1).is_err());
+/// assert!(goal_from_numbers("dance", &[], &[], 1).is_err());
+/// ```
+pub fn goal_from_numbers(
+    mode: &str,
+    numbers: &[f64],
+    weights: &[f64],
+    sequence: u64,
+) -> Result<RigGoal, WireError> {
+    let (mode, need) = match mode {
+        "juggle" => (RigMode::Juggle, 2),
+        "reach" => (RigMode::Reach, 6),
+        "stop" => (RigMode::Stop, 0),
+        m => {
+            return Err(WireError::new(
+                Code::InvalidGoal,
+                format!("the mode must be juggle, reach or stop, got {m:?}"),
+            ));
+        }
+    };
+    if need > 0 && !(numbers.len() == need || numbers.len() == 6) {
+        return Err(WireError::new(
+            Code::InvalidGoal,
+            format!(
+                "the goal needs {need} numbers for this mode, got {}",
+                numbers.len()
+            ),
+        ));
+    }
+    let mut a = [0.0; 6];
+    let n = numbers.len().min(6);
+    a[..n].copy_from_slice(&numbers[..n]);
+    let g = RigGoal {
+        sequence,
+        mode: mode as i32,
+        goal: (need > 0).then(|| crate::state_to_wire(&CoreState::from_array(a))),
+        weights: weights.to_vec(),
+        ..RigGoal::default()
+    };
+    validate_goal(&g)?;
+    Ok(g)
+}
+
 /// Decode and check a RigGoal.
 pub fn decode_goal(bytes: &[u8]) -> Result<ValidGoal, WireError> {
     validate_goal(&decode::<RigGoal>(bytes)?)
