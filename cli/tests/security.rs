@@ -796,3 +796,177 @@ async fn two_rigs_rally_through_the_secure_router() {
     assert!(r.apex_errors_cm.iter().all(|e| *e < 3.0));
     site.close(vec![rig1, rig2, operator]).await;
 }
+
+/// A live view on a node's session, with its page's socket.
+struct LiveView {
+    page: tokio_tungstenite::WebSocketStream<
+        tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>,
+    >,
+    stop: tokio::sync::oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<Result<flatland_view::ViewStats, flatland_view::ViewError>>,
+}
+
+impl LiveView {
+    /// `flatland view --control --rig rig1` as `node` would run it.
+    async fn start(session: &Session) -> Self {
+        let (bound_tx, bound_rx) = tokio::sync::oneshot::channel();
+        let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+        let cfg = flatland_view::ViewConfig {
+            http: "127.0.0.1:0".parse().unwrap(),
+            rigs: vec!["rig1".into()],
+            control: true,
+            ..Default::default()
+        };
+        let task = tokio::spawn(flatland_view::run(
+            session.clone(),
+            cfg,
+            None,
+            Some(bound_tx),
+            async {
+                let _ = rx.await;
+            },
+        ));
+        let addr = tokio::time::timeout(Duration::from_secs(10), bound_rx)
+            .await
+            .unwrap()
+            .unwrap();
+        let (page, _) = tokio::time::timeout(
+            Duration::from_secs(10),
+            tokio_tungstenite::connect_async(format!("ws://{addr}/ws")),
+        )
+        .await
+        .unwrap()
+        .unwrap();
+        Self { page, stop, task }
+    }
+
+    /// The first frame (or reply) `want` accepts, within 10 s.
+    async fn until(
+        &mut self,
+        what: &str,
+        want: impl Fn(&serde_json::Value) -> bool,
+    ) -> serde_json::Value {
+        use futures_util::StreamExt;
+        tokio::time::timeout(Duration::from_secs(10), async {
+            loop {
+                if let Some(Ok(tokio_tungstenite::tungstenite::Message::Text(t))) =
+                    self.page.next().await
+                {
+                    let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                    if want(&v) {
+                        return v;
+                    }
+                }
+            }
+        })
+        .await
+        .unwrap_or_else(|_| panic!("{what}: not within 10 s"))
+    }
+
+    async fn send(&mut self, text: &str) {
+        use futures_util::SinkExt;
+        tokio::time::timeout(
+            Duration::from_secs(5),
+            self.page
+                .send(tokio_tungstenite::tungstenite::Message::text(
+                    text.to_string(),
+                )),
+        )
+        .await
+        .unwrap()
+        .unwrap();
+    }
+
+    async fn stop(self) {
+        drop(self.page);
+        let _ = self.stop.send(());
+        let _ = tokio::time::timeout(Duration::from_secs(10), self.task).await;
+    }
+}
+
+fn rig1(frame: &serde_json::Value) -> Option<&serde_json::Value> {
+    frame["rigs"]
+        .as_array()?
+        .iter()
+        .find(|r| r["name"] == "rig1")
+}
+
+/// `flatland view` through layout 2's router as shipped: the viewer's and
+/// the operator's views both draw rig1 (its token, estimates, status and
+/// plans arrive), and both show goal buttons, but the router passes only
+/// the operator's goal: the viewer's page reports its goal not taken.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_viewer_watches_rig1_and_only_the_operators_view_sets_its_goal() {
+    use flatland_bridge::{BridgeConfig, SimConfig, SimRig};
+
+    let site = Site::start("view").await;
+    let (rig1_node, viewer, operator) = (
+        site.node("rig1").await,
+        site.node("viewer").await,
+        site.node("operator").await,
+    );
+    let sim = SimRig::new(SimConfig {
+        seed: 12,
+        ..SimConfig::default()
+    })
+    .unwrap();
+    let cfg = BridgeConfig {
+        rig: "rig1".into(),
+        ..BridgeConfig::default()
+    };
+    let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+    let s = rig1_node.clone();
+    let bridge = tokio::spawn(async move {
+        flatland_bridge::run(s, cfg, sim, async {
+            let _ = rx.await;
+        })
+        .await
+        .unwrap()
+    });
+    let mut seen_by_viewer = LiveView::start(&viewer).await;
+    let mut seen_by_operator = LiveView::start(&operator).await;
+    for v in [&mut seen_by_viewer, &mut seen_by_operator] {
+        let f = v
+            .until("rig1's token and estimate", |f| {
+                rig1(f).is_some_and(|r| r["token"] == true && !r["estimate"].is_null())
+            })
+            .await;
+        assert_eq!(
+            f["planners"].as_array().unwrap().len(),
+            1,
+            "{}",
+            f["planners"]
+        );
+    }
+    // The viewer's goal: sent by its view, dropped by the router.
+    seen_by_viewer
+        .send(r#"{"type":"goal","rig":"rig1","mode":"juggle","goal":[35,35]}"#)
+        .await;
+    let f = seen_by_viewer
+        .until("the viewer's goal reported", |f| {
+            rig1(f).is_some_and(|r| r["goal_sent"]["taken"].is_boolean())
+        })
+        .await;
+    assert_eq!(rig1(&f).unwrap()["goal_sent"]["taken"], false);
+    // The operator's goal is taken, and rig1 juggles on plans the view draws.
+    seen_by_operator
+        .send(r#"{"type":"goal","rig":"rig1","mode":"juggle","goal":[35,35]}"#)
+        .await;
+    let f = seen_by_operator
+        .until("the operator's goal taken and a plan drawn", |f| {
+            rig1(f).is_some_and(|r| r["goal_sent"]["taken"] == true && !r["plan"].is_null())
+        })
+        .await;
+    assert_eq!(rig1(&f).unwrap()["status"]["mode"], "JUGGLE");
+    // The viewer sees the plans too (rig1-plan-watch).
+    seen_by_viewer
+        .until("a plan in the viewer's view", |f| {
+            rig1(f).is_some_and(|r| !r["plan"].is_null())
+        })
+        .await;
+    seen_by_viewer.stop().await;
+    seen_by_operator.stop().await;
+    let _ = stop.send(());
+    let _ = tokio::time::timeout(Duration::from_secs(10), bridge).await;
+    site.close(vec![rig1_node, viewer, operator]).await;
+}
