@@ -386,6 +386,7 @@ function draw() {
     if (rig) drawRig(ctx, w, h, rig);
     else if (hop) drawHopper(ctx, w, h, hop);
     panel(f);
+    $("apex").parentElement.classList.toggle("hidden", !rig);
     apexPlot(rig);
   }
   state.frames += 1;

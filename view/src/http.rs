@@ -205,7 +205,9 @@ async fn page(socket: WebSocket, place: Place, mut closing: watch::Receiver<bool
                 }
             }
         }
-        let _ = sink.close().await;
+        // A close frame, if the socket takes it soon: a stuck one would
+        // hold this task (and the page's place) for ever.
+        let _ = tokio::time::timeout(Duration::from_millis(100), sink.close()).await;
     });
     let mut window = (Instant::now(), 0u32);
     loop {

@@ -47,6 +47,14 @@ struct Running {
 
 impl Running {
     async fn start(control: bool) -> Self {
+        Self::start_with(ViewConfig {
+            control,
+            ..ViewConfig::default()
+        })
+        .await
+    }
+
+    async fn start_with(cfg: ViewConfig) -> Self {
         let port = free_port();
         let view_session = zenoh::open(loopback(Some(port), None)).await.unwrap();
         let rigs = zenoh::open(loopback(None, Some(port))).await.unwrap();
@@ -54,8 +62,7 @@ impl Running {
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let cfg = ViewConfig {
             http: "127.0.0.1:0".parse().unwrap(),
-            control,
-            ..ViewConfig::default()
+            ..cfg
         };
         let task = tokio::spawn(run(view_session, cfg, None, Some(bound_tx), async {
             let _ = stop_rx.await;
@@ -464,5 +471,53 @@ async fn a_thousand_tabs_are_refused_past_the_limit_and_the_view_keeps_serving()
         a["frames_made"], b["frames_made"],
         "frames made with no page open"
     );
+    v.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_page_that_stops_reading_is_closed_and_the_others_go_on() {
+    let v = Running::start_with(ViewConfig {
+        send_timeout: Duration::from_millis(300),
+        rate_hz: 240.0,
+        ..ViewConfig::default()
+    })
+    .await;
+    // Big frames, fast: sixty rigs, 240 a second (about 8 MB/s), so the
+    // kernel's buffers fill within a second.
+    for k in 0..60 {
+        v.publish(
+            &format!("flatland/rig/r{k}/estimate"),
+            estimate(1, (0.0, 0.0, 1)),
+        )
+        .await;
+    }
+    // A page whose socket takes almost nothing: a 2 kB receive buffer, and
+    // it never reads.
+    let sock = tokio::net::TcpSocket::new_v4().unwrap();
+    sock.set_recv_buffer_size(2048).unwrap();
+    let stream = tokio::time::timeout(T, sock.connect(v.addr))
+        .await
+        .unwrap()
+        .unwrap();
+    let (_stuck, _) = tokio::time::timeout(
+        T,
+        tokio_tungstenite::client_async(format!("ws://{}/ws", v.addr), stream),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    let mut page = v.page().await;
+    let f = page
+        .until("the stuck page closed and its place given back", |f| {
+            f["dropped"]["slow_clients_closed"] == 1 && f["clients"] == 1
+        })
+        .await;
+    // The reading page goes on getting new frames.
+    let n = f["frame"].as_u64().unwrap();
+    page.until("newer frames", |f| {
+        f["frame"].as_u64().is_some_and(|m| m > n + 10)
+    })
+    .await;
+    drop(page);
     v.stop().await;
 }
