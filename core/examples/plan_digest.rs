@@ -1,0 +1,58 @@
+//! Plan a seeded set of three-bat goals (and Figure 9) and print a digest
+//! of every plan: its controls' bits, evaluations, objective. Two builds
+//! that print the same digests plan the same: what an optimisation that
+//! must not change the planner's answers is checked with. Deterministic,
+//! so `valgrind --tool=callgrind` on it gives repeatable instruction
+//! counts for a profile.
+//!
+//! `cargo run --release -p flatland-core --example plan_digest [N] [SEED]`
+//! (default: `flatland bench`'s set, 40 goals of seed 7).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use flatland_core::plan::{PlanRequest, benchset, plan};
+use flatland_core::{DiskState, Weights};
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let n: usize = args.next().map_or(40, |a| a.parse().expect("N"));
+    let seed: u64 = args.next().map_or(7, |a| a.parse().expect("SEED"));
+    let mut fig9 = PlanRequest::new(
+        DiskState::from_array([40.0, 40.0, 0.0, 5.0, 20.0, 10.0]),
+        DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]),
+        3,
+    );
+    fig9.weights = Some(Weights::THREE_BAT);
+    let mut all: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut evaluations = 0;
+    let cases = std::iter::once(("figure9".to_string(), fig9)).chain(
+        benchset::reachable(n, 3, seed)
+            .into_iter()
+            .enumerate()
+            .map(|(i, c)| (format!("case{i}"), c.request)),
+    );
+    for (name, req) in cases {
+        let (digest, line) = match plan(&req) {
+            Ok(p) => {
+                let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+                for v in p.controls.iter().chain(std::iter::once(&p.objective)) {
+                    for b in v.to_bits().to_le_bytes() {
+                        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+                    }
+                }
+                evaluations += p.evaluations;
+                (
+                    h,
+                    format!(
+                        "{name} {h:016x} evaluations {} objective {:.3e} exact {}",
+                        p.evaluations, p.objective, p.exact
+                    ),
+                )
+            }
+            Err(e) => (0, format!("{name} error {e}")),
+        };
+        all = (all ^ digest).wrapping_mul(0x0100_0000_01b3);
+        println!("{line}");
+    }
+    println!("all {all:016x} evaluations {evaluations}");
+}
