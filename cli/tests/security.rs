@@ -585,6 +585,36 @@ async fn goals_and_estimates_only_where_allowed() {
     while let Ok(got) = estimates.try_recv() {
         assert_ne!(got, b"posing", "rig1 published as rig2");
     }
+    // Watching rig1 is not speaking for it: an estimate or status from the
+    // viewer or the operator (a false disk for the planners to plan from)
+    // never arrives, while rig1's own, sent after, does.
+    // (Planners do not hear statuses: each watcher listens for the other,
+    // on a fresh subscription, since a node hears its own puts locally.)
+    for (node, watcher) in [(&viewer, &operator), (&operator, &viewer)] {
+        node.put("flatland/rig/rig1/estimate", b"forged".to_vec())
+            .await
+            .unwrap();
+        rig1.put("flatland/rig/rig1/estimate", b"own-2".to_vec())
+            .await
+            .unwrap();
+        expect_only(&mut estimates, b"own-2", b"forged").await;
+        let mut status = listen(watcher, "flatland/rig/rig1/status").await;
+        put_until_seen(
+            &rig1,
+            "flatland/rig/rig1/status",
+            b"ready",
+            &mut status,
+            b"forged",
+        )
+        .await;
+        node.put("flatland/rig/rig1/status", b"forged".to_vec())
+            .await
+            .unwrap();
+        rig1.put("flatland/rig/rig1/status", b"own".to_vec())
+            .await
+            .unwrap();
+        expect_only(&mut status, b"own", b"forged").await;
+    }
     site.close(vec![rig1, rig2, operator, viewer]).await;
 }
 
