@@ -695,6 +695,60 @@ async fn two_sites_carry_what_is_allowed_and_nothing_else() {
         .await
         .unwrap();
     expect_only(&mut plans, b"plan-2", b"forged").await;
+    // The viewer at site B watches rig1 as `flatland view --rig rig1` does:
+    // its presence token and its plans cross; the viewer may not declare
+    // rig1's token itself.
+    let _token = rig1
+        .liveliness()
+        .declare_token("flatland/rig/rig1/alive")
+        .await
+        .unwrap();
+    let _fake = viewer
+        .liveliness()
+        .declare_token("flatland/rig/rig2/alive")
+        .await
+        .unwrap();
+    // Tokens up, as another node at site B sees them (a node sees its own
+    // locally): rig1's, and not the one the viewer declared for rig2.
+    let tokens = |s: Session| async move {
+        let replies = s.liveliness().get("flatland/rig/*/alive").await.unwrap();
+        let mut keys = Vec::new();
+        while let Ok(r) = replies.recv_async().await {
+            if let Ok(s) = r.result() {
+                keys.push(s.key_expr().to_string());
+            }
+        }
+        keys
+    };
+    let end = Instant::now() + Duration::from_secs(5);
+    let (mut at_viewer, mut at_operator);
+    loop {
+        at_viewer = tokens(viewer.clone()).await;
+        at_operator = tokens(operator.clone()).await;
+        let rig1_up = |k: &Vec<String>| k.iter().any(|k| k == "flatland/rig/rig1/alive");
+        if (rig1_up(&at_viewer) && rig1_up(&at_operator)) || Instant::now() > end {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert!(
+        at_viewer.contains(&"flatland/rig/rig1/alive".to_string()),
+        "{at_viewer:?}"
+    );
+    assert_eq!(
+        at_operator,
+        ["flatland/rig/rig1/alive"],
+        "a viewer declared a rig's token"
+    );
+    let mut viewer_plans = listen(&viewer, "flatland/rig/rig1/plan").await;
+    put_until_seen(
+        &planner_b,
+        "flatland/rig/rig1/plan",
+        b"plan-3",
+        &mut viewer_plans,
+        b"-",
+    )
+    .await;
     // rig1 may not query the planner, across sites too, and is told so.
     let r = Planner::connect(rig1.clone(), ClientConfig::default())
         .plan(&request(), Duration::from_secs(5))
