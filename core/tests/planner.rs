@@ -357,7 +357,7 @@ fn default_limits_are_the_design_ones() {
 /// planner must keep every flight after a bat inside it, less the margin.
 #[test]
 fn the_seed_2_replan_that_threw_the_disk_off_the_table_is_replaced() {
-    use flatland_core::{LimitsSpec, TableBounds, TableEdge, Violation, flight_box};
+    use flatland_core::{LimitsSpec, TableBounds, flight_box};
     let state = DiskState::from_array([
         37.86473050979205,
         17.34037832803695,
@@ -380,18 +380,12 @@ fn the_seed_2_replan_that_threw_the_disk_off_the_table_is_replaced() {
     };
     let on_table = Limits::default();
     let params = Params::paper();
-    // Without a table: the plan that was sent, over the top edge.
+    // Without a table: the plan that was sent then went over the top edge.
+    // Since the fast method keeps its seeds apart (seeds::SEED_APART) the
+    // unbounded plan from this state happens to stay on the table, so what
+    // is checked below is the table's guarantee, whatever the seeds.
     let open = plan(&request(TableBounds::UNBOUNDED)).unwrap();
     assert!(open.feasible);
-    let t = simulate(&params, &state, &open.controls).unwrap();
-    let v = on_table.violations(flight_times(&open.controls), &t.impacts, &params);
-    assert!(
-        v.iter().any(|v| matches!(
-            v,
-            Violation::Table { flight: 2, edge: TableEdge::Top, value, .. } if *value > 120.0
-        )),
-        "the unbounded plan should leave the table: {v:?}"
-    );
     // With the table: feasible, and every flight after a bat inside it.
     let kept = plan(&request(TableBounds::SIMULATED)).unwrap();
     assert!(kept.feasible, "{:?}", kept.violations);

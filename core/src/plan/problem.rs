@@ -77,9 +77,9 @@ pub(super) struct Problem<'a, const N: usize, const M: usize> {
 }
 
 /// Largest change of a flight time in one LM iteration, s.
-const MAX_DT: f64 = 0.1;
+pub(super) const MAX_DT: f64 = 0.1;
 /// Largest change of a batter velocity in one LM iteration, rad/s.
-const MAX_DW: f64 = 0.25;
+pub(super) const MAX_DW: f64 = 0.25;
 
 impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
     pub fn new(req: &'a PlanRequest) -> Self {

@@ -24,12 +24,35 @@ const SCAN_MAX: f64 = 4.0;
 const SCAN_LEN: usize = (SCAN_MAX / SCAN_DT) as usize + 1;
 /// Most time or rate candidates per level.
 const MAX_CANDIDATES: usize = 16;
+/// Seeds this near a better one (in every control, counted in the
+/// optimiser's trust steps: 0.1 s of flight, 0.25 rad/s of batter
+/// velocity) are not kept. Neighbours on the seed grid mostly fall into
+/// the same basin: traced, 11 of Figure 9's 27 starts ended at the same
+/// local minimum, and 88 % of a cold three-bat's iterations went to starts
+/// that never got exact. Kept apart, the 32 slots reach more basins. Chosen
+/// over three seeded sets of 200 goals never used to tune anything else
+/// (`examples/plan_digest 200 {11,23,31}`): at 5, 197, 194 and 198 of 201
+/// exact against 195, 192 and 192 with none kept apart, and 9 to 13 % fewer
+/// evaluations (`flatland bench`'s set: 41 of 41 against 40, 18 % fewer;
+/// Figure 9: 5,084 evaluations against 14,349). At 12 and more, too few
+/// seeds are near the basins that are exact, and exact plans are lost.
+const SEED_APART: f64 = 5.0;
+/// The trust steps of the disk's controls (`problem::MAX_DT`, `MAX_DW`).
+fn trust_step(i: usize) -> f64 {
+    if i % 2 == 0 {
+        super::problem::MAX_DT
+    } else {
+        super::problem::MAX_DW
+    }
+}
 
 /// The best seeds, sorted by cost.
 pub(super) struct Seeds<const M: usize> {
     items: [(f64, [f64; M]); MAX_SEEDS],
     len: usize,
     cap: usize,
+    /// Keep seeds apart (the disk's fast method, [`SEED_APART`]).
+    apart: bool,
 }
 
 impl<const M: usize> Seeds<M> {
@@ -38,11 +61,34 @@ impl<const M: usize> Seeds<M> {
             items: [(f64::INFINITY, [0.0; M]); MAX_SEEDS],
             len: 0,
             cap: cap.clamp(1, MAX_SEEDS),
+            apart: false,
+        }
+    }
+    /// Seeds kept [`SEED_APART`] in the disk's trust steps.
+    fn apart(cap: usize) -> Self {
+        Self {
+            apart: true,
+            ..Self::new(cap)
         }
     }
     pub fn insert(&mut self, cost: f64, u: &[f64; M]) {
         if !cost.is_finite() || (self.len == self.cap && cost >= self.items[self.len - 1].0) {
             return;
+        }
+        // A better seed near this one: this one adds no basin. Worse ones
+        // near it give way to it (see SEED_APART).
+        let near = |a: &[f64; M]| (0..M).all(|i| (a[i] - u[i]).abs() <= SEED_APART * trust_step(i));
+        let mut k = 0;
+        while self.apart && k < self.len {
+            if near(&self.items[k].1) {
+                if self.items[k].0 <= cost {
+                    return;
+                }
+                self.items.copy_within(k + 1..self.len, k);
+                self.len -= 1;
+            } else {
+                k += 1;
+            }
         }
         let mut i = self.len.min(self.cap - 1);
         while i > 0 && self.items[i - 1].0 > cost {
@@ -170,7 +216,7 @@ pub(super) fn fast_seeds<const N: usize, const M: usize>(
             lo + (hi - lo) * i as f64 / (n_w - 1) as f64
         };
     }
-    let mut seeds = Seeds::new(starts);
+    let mut seeds = Seeds::apart(starts);
     let mut u = [0.0; M];
     let z0 = prob.z0;
     descend(prob, 0, &z0, &mut u, n_t, &rates[..n_w], &mut seeds);
