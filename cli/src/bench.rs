@@ -88,6 +88,8 @@ pub struct Stats {
     pub median_us: f64,
     /// 90th percentile, us.
     pub p90_us: f64,
+    /// 99th percentile, us (nearest rank: with 40 plans, the slowest).
+    pub p99_us: f64,
     /// Slowest, us.
     pub max_us: f64,
     /// Fraction of plans exact (g <= 1e-9).
@@ -168,6 +170,7 @@ fn stats_of(name: &str, runs: &[(f64, Run)]) -> Stats {
         count: runs.len(),
         median_us: q(&t, 0.5),
         p90_us: q(&t, 0.9),
+        p99_us: q(&t, 0.99),
         max_us: t.last().copied().unwrap_or(f64::NAN),
         exact_fraction: runs.iter().filter(|(_, p)| p.exact).count() as f64 / n,
         feasible_fraction: runs.iter().filter(|(_, p)| p.feasible).count() as f64 / n,
@@ -392,16 +395,17 @@ fn print_rows(a: &BenchArgs, rows: &[Stats]) -> Result<(), Failure> {
         return crate::print_json(&rows);
     }
     println!(
-        "{:<48} {:>5} {:>11} {:>11} {:>11} {:>7} {:>7} {:>6} {:>8}",
-        "case", "n", "median us", "p90 us", "max us", "exact", "feas", "warm", "evals"
+        "{:<48} {:>5} {:>11} {:>11} {:>11} {:>11} {:>7} {:>7} {:>6} {:>8}",
+        "case", "n", "median us", "p90 us", "p99 us", "max us", "exact", "feas", "warm", "evals"
     );
     for s in rows {
         println!(
-            "{:<48} {:>5} {:>11.1} {:>11.1} {:>11.1} {:>6.1}% {:>6.1}% {:>6} {:>8}",
+            "{:<48} {:>5} {:>11.1} {:>11.1} {:>11.1} {:>11.1} {:>6.1}% {:>6.1}% {:>6} {:>8}",
             s.name,
             s.count,
             s.median_us,
             s.p90_us,
+            s.p99_us,
             s.max_us,
             100.0 * s.exact_fraction,
             100.0 * s.feasible_fraction,
