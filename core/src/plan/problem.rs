@@ -325,6 +325,42 @@ impl<const N: usize, const M: usize> Task<M, ROWS> for Problem<'_, N, M> {
     }
 }
 
+/// Steps tried, in trust steps, to bring an infeasible warm seed back
+/// inside the limits.
+const REPAIR_STEPS: [f64; 4] = [-0.2, 0.2, -0.5, 0.5];
+
+/// The warm seed, or the best feasible control next to it. A replanned
+/// plan often sits on a limit's edge (an exact plan there is kept), and the
+/// new state pushes its shifted controls just over (traced on `flatland
+/// bench`'s perturbed three-bats: of the 22 % that missed, most had a seed
+/// over the reach, angle, approach or table limit, and the whole cold search
+/// ran). One control at a time is moved by a fifth or a half of its trust
+/// step, and the best feasible of those seeds the local search: 4 M
+/// evaluations, against a cold search's thousands. Unchanged when the seed
+/// is feasible, or when no neighbour is (the cold search then runs).
+fn repair_warm<const N: usize, const M: usize>(
+    p: &mut Problem<'_, N, M>,
+    u: SVector<f64, M>,
+) -> SVector<f64, M> {
+    if p.eval_feasible(&u).is_some() {
+        return u;
+    }
+    let mut best: Option<(f64, SVector<f64, M>)> = None;
+    for i in 0..M {
+        for f in REPAIR_STEPS {
+            let mut v = u;
+            v[i] += f * Task::max_step(p, i);
+            let v = p.project(&v);
+            if let Some((cost, _)) = p.eval_feasible(&v) {
+                if best.is_none_or(|(b, _)| cost < b) {
+                    best = Some((cost, v));
+                }
+            }
+        }
+    }
+    best.map_or(u, |(_, v)| v)
+}
+
 pub(super) fn solve<const N: usize, const M: usize>(
     req: &PlanRequest,
     stop: &mut dyn FnMut() -> bool,
@@ -349,7 +385,7 @@ pub(super) fn solve<const N: usize, const M: usize>(
             &mut prob,
             warm,
             |p, u| {
-                let u = p.project(&u);
+                let u = repair_warm(p, p.project(&u));
                 lm::run(p, u, opts.max_iterations, &mut { poll })
             },
             |p| {
