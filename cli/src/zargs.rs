@@ -147,24 +147,8 @@ pub fn loopback(listen: Option<u16>, connect: Option<u16>) -> anyhow::Result<zen
     loopback_many(listen.as_slice(), connect.as_slice())
 }
 
-/// [`loopback`] with several ports each way.
+/// [`loopback`] with several ports each way
+/// ([`flatland_client::loopback_config`]).
 pub fn loopback_many(listen: &[u16], connect: &[u16]) -> anyhow::Result<zenoh::Config> {
-    let mut c = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
-        c.insert_json5(k, v)
-            .map_err(|e| anyhow::anyhow!("{k}: {e}"))
-    };
-    set(&mut c, "mode", "\"peer\"")?;
-    set(&mut c, "scouting/multicast/enabled", "false")?;
-    set(&mut c, "scouting/gossip/enabled", "false")?;
-    let eps = |ports: &[u16]| {
-        let v: Vec<String> = ports
-            .iter()
-            .map(|p| format!("\"tcp/127.0.0.1:{p}\""))
-            .collect();
-        format!("[{}]", v.join(","))
-    };
-    set(&mut c, "listen/endpoints", &eps(listen))?;
-    set(&mut c, "connect/endpoints", &eps(connect))?;
-    Ok(c)
+    flatland_client::loopback_config(listen, connect).map_err(|e| anyhow::anyhow!(e))
 }

@@ -21,7 +21,9 @@
 //! the shared key, which every planner serves and computes.
 //!
 //! [`record`] writes what a zenoh session hears to MCAP with the protobuf
-//! schemas (`flatland record`).
+//! schemas (`flatland record`). [`loopback_config`] is the session that
+//! in-process planners, bridges and views (`flatland demo`, `flatland view
+//! --demo`) meet on.
 
 pub mod record;
 
@@ -34,6 +36,30 @@ use flatland_proto::{self as proto, Plan, PlanReply, PlanRequest, plan_error::Co
 use prost::Message;
 use zenoh::Session;
 use zenoh::query::QueryTarget;
+
+/// A peer session on 127.0.0.1 only, multicast scouting and gossip off,
+/// listening on the `listen` ports and connecting to the `connect` ones:
+/// what a planner and its clients, bridges or view in one process meet on.
+pub fn loopback_config(listen: &[u16], connect: &[u16]) -> Result<zenoh::Config, String> {
+    let mut c = zenoh::Config::default();
+    let eps = |ports: &[u16]| {
+        let v: Vec<String> = ports
+            .iter()
+            .map(|p| format!("\"tcp/127.0.0.1:{p}\""))
+            .collect();
+        format!("[{}]", v.join(","))
+    };
+    for (k, v) in [
+        ("mode", "\"peer\"".to_string()),
+        ("scouting/multicast/enabled", "false".into()),
+        ("scouting/gossip/enabled", "false".into()),
+        ("listen/endpoints", eps(listen)),
+        ("connect/endpoints", eps(connect)),
+    ] {
+        c.insert_json5(k, &v).map_err(|e| format!("{k}: {e}"))?;
+    }
+    Ok(c)
+}
 
 /// Client settings.
 #[derive(Debug, Clone, PartialEq)]

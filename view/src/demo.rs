@@ -69,22 +69,8 @@ pub fn rig_name(k: usize) -> String {
 const JUGGLE_AT: [f64; 2] = [35.0, 35.0];
 
 fn loopback(listen: Option<u16>, connect: Option<u16>) -> Result<zenoh::Config, ViewError> {
-    let mut c = zenoh::Config::default();
-    let eps = |p: Option<u16>| match p {
-        Some(p) => format!("[\"tcp/127.0.0.1:{p}\"]"),
-        None => "[]".into(),
-    };
-    for (k, v) in [
-        ("mode", "\"peer\"".to_string()),
-        ("scouting/multicast/enabled", "false".into()),
-        ("scouting/gossip/enabled", "false".into()),
-        ("listen/endpoints", eps(listen)),
-        ("connect/endpoints", eps(connect)),
-    ] {
-        c.insert_json5(k, &v)
-            .map_err(|e| ViewError::Config(format!("zenoh {k}: {e}")))?;
-    }
-    Ok(c)
+    flatland_client::loopback_config(listen.as_slice(), connect.as_slice())
+        .map_err(|e| ViewError::Config(format!("zenoh {e}")))
 }
 
 async fn open(c: zenoh::Config) -> Result<Session, ViewError> {

@@ -77,9 +77,15 @@ pub(super) struct Problem<'a, const N: usize, const M: usize> {
 }
 
 /// Largest change of a flight time in one LM iteration, s.
-pub(super) const MAX_DT: f64 = 0.1;
+const MAX_DT: f64 = 0.1;
 /// Largest change of a batter velocity in one LM iteration, rad/s.
-pub(super) const MAX_DW: f64 = 0.25;
+const MAX_DW: f64 = 0.25;
+
+/// The trust step of the disk's control `i`: a flight time (even) or a
+/// batter velocity (odd).
+pub(super) fn trust_step(i: usize) -> f64 {
+    if i % 2 == 0 { MAX_DT } else { MAX_DW }
+}
 
 impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
     pub fn new(req: &'a PlanRequest) -> Self {
@@ -321,7 +327,7 @@ impl<const N: usize, const M: usize> Task<M, ROWS> for Problem<'_, N, M> {
         Problem::exhausted(self)
     }
     fn max_step(&self, i: usize) -> f64 {
-        if i % 2 == 0 { MAX_DT } else { MAX_DW }
+        trust_step(i)
     }
 }
 

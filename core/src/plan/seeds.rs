@@ -10,7 +10,7 @@
 use nalgebra::SVector;
 
 use super::PlannerOptions;
-use super::problem::Problem;
+use super::problem::{Problem, trust_step};
 use crate::model::{bat, batter_pose, flight};
 use crate::objective::objective;
 use crate::state::DiskState;
@@ -37,14 +37,6 @@ const MAX_CANDIDATES: usize = 16;
 /// Figure 9: 5,084 evaluations against 14,349). At 12 and more, too few
 /// seeds are near the basins that are exact, and exact plans are lost.
 const SEED_APART: f64 = 5.0;
-/// The trust steps of the disk's controls (`problem::MAX_DT`, `MAX_DW`).
-fn trust_step(i: usize) -> f64 {
-    if i % 2 == 0 {
-        super::problem::MAX_DT
-    } else {
-        super::problem::MAX_DW
-    }
-}
 
 /// The best seeds, sorted by cost.
 pub(super) struct Seeds<const M: usize> {
