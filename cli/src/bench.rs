@@ -6,7 +6,9 @@ use std::time::Instant;
 use clap::Args;
 use flatland_core::DiskState;
 use flatland_core::plan::hop::{HopPlan, HopRequest, plan_hops};
-use flatland_core::plan::{Method, Plan, PlanRequest, PlannerOptions, WarmOutcome, benchset, plan};
+use flatland_core::plan::{
+    Method, Plan, PlanRequest, PlannerOptions, Pool, WarmOutcome, benchset, plan_with,
+};
 use serde::Serialize;
 
 use crate::Failure;
@@ -69,6 +71,11 @@ pub struct BenchArgs {
     /// Fast: Levenberg–Marquardt starts.
     #[arg(long)]
     pub starts: Option<usize>,
+    /// planner, hopper: threads a cold plan's starts run on, the caller's
+    /// included (default: one per core; 1: the caller's alone). The plans
+    /// are the same with any number.
+    #[arg(long)]
+    pub threads: Option<usize>,
     /// demo: runs of the demo (seeds 1..=N, in sequence).
     #[arg(long, default_value_t = 10)]
     pub runs: u64,
@@ -186,11 +193,11 @@ fn stats_of(name: &str, runs: &[(f64, Run)]) -> Stats {
 
 /// Solve time of one request, best of `repeats` (plans are deterministic,
 /// so repeats only remove scheduling noise).
-fn timed(req: &PlanRequest, repeats: usize) -> Option<(f64, Plan)> {
+fn timed(req: &PlanRequest, repeats: usize, pool: &Pool) -> Option<(f64, Plan)> {
     let mut best: Option<(f64, Plan)> = None;
     for _ in 0..repeats {
         let t = Instant::now();
-        let p = plan(req).ok()?;
+        let p = plan_with(req, &mut || false, pool).ok()?;
         let us = t.elapsed().as_secs_f64() * 1e6;
         if best.as_ref().is_none_or(|(b, _)| us < *b) {
             best = Some((us, p));
@@ -247,6 +254,12 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
     if let Some(v) = a.starts {
         opts.fast_starts = v;
     }
+    let pool = match a.threads {
+        Some(0) => return Err(Failure::Input("--threads must be >= 1".into())),
+        Some(n) => Pool::new(n - 1),
+        None => Pool::per_core(),
+    }
+    .map_err(|e| Failure::Input(format!("cannot start the planner's threads: {e}")))?;
     let mut rows = Vec::new();
     if a.what == "hopper" {
         hopper_rows(a, &mut rows);
@@ -281,12 +294,12 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
         for r in &one {
             let mut r = r.clone();
             r.method = method;
-            let Some((us, p)) = timed(&r, 3) else {
+            let Some((us, p)) = timed(&r, 3, &pool) else {
                 continue;
             };
             let next = benchset::perturbed(&r, &p.controls, p.objective, 0.001, 0.1, 1.0);
             cold.push((us, p));
-            if let Some(w) = timed(&next, 3) {
+            if let Some(w) = timed(&next, 3, &pool) {
                 warm.push(w);
             }
         }
@@ -310,12 +323,12 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
             let mut r = c.request.clone();
             r.method = method;
             r.options = opts;
-            let Some((us, p)) = timed(&r, if method == Method::Fast { 3 } else { 1 }) else {
+            let Some((us, p)) = timed(&r, if method == Method::Fast { 3 } else { 1 }, &pool) else {
                 continue;
             };
             let next = benchset::perturbed(&r, &p.controls, p.objective, 0.001, 0.1, 1.0);
             cold.push((us, p));
-            if let Some(w) = timed(&next, if method == Method::Fast { 3 } else { 1 }) {
+            if let Some(w) = timed(&next, if method == Method::Fast { 3 } else { 1 }, &pool) {
                 warm.push(w);
             }
         }

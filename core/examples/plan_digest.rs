@@ -5,18 +5,21 @@
 //! so `valgrind --tool=callgrind` on it gives repeatable instruction
 //! counts for a profile.
 //!
-//! `cargo run --release -p flatland-core --example plan_digest [N] [SEED]`
-//! (default: `flatland bench`'s set, 40 goals of seed 7).
+//! `cargo run --release -p flatland-core --example plan_digest [N] [SEED]
+//! [HELPERS]` (default: `flatland bench`'s set, 40 goals of seed 7, on one
+//! thread; HELPERS threads of a `Pool` besides it must print the same).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use flatland_core::plan::{PlanRequest, benchset, plan};
+use flatland_core::plan::{PlanRequest, Pool, benchset, plan_with};
 use flatland_core::{DiskState, Weights};
 
 fn main() {
     let mut args = std::env::args().skip(1);
     let n: usize = args.next().map_or(40, |a| a.parse().expect("N"));
     let seed: u64 = args.next().map_or(7, |a| a.parse().expect("SEED"));
+    let helpers: usize = args.next().map_or(0, |a| a.parse().expect("HELPERS"));
+    let pool = Pool::new(helpers).expect("helper threads");
     let mut fig9 = PlanRequest::new(
         DiskState::from_array([40.0, 40.0, 0.0, 5.0, 20.0, 10.0]),
         DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]),
@@ -32,7 +35,7 @@ fn main() {
             .map(|(i, c)| (format!("case{i}"), c.request)),
     );
     for (name, req) in cases {
-        let (digest, line) = match plan(&req) {
+        let (digest, line) = match plan_with(&req, &mut || false, &pool) {
             Ok(p) => {
                 let mut h: u64 = 0xcbf2_9ce4_8422_2325;
                 for v in p.controls.iter().chain(std::iter::once(&p.objective)) {

@@ -27,8 +27,11 @@
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
+use std::sync::Arc;
+
 use super::search::{
-    Candidate, Task, check_warm, clamp, dual_controls, multi_start, split_dual, warm_then_cold,
+    Candidate, StartFn, Task, check_warm, clamp, dual_controls, multi_start, multi_start_pooled,
+    split_dual, warm_then_cold,
 };
 use super::seeds::Seeds;
 use super::{Infeasibility, PlanError, PlannerOptions, Termination, WarmOutcome, WarmStart, lm};
@@ -185,6 +188,21 @@ pub struct HopInfeasibility {
     /// The leg could not swing between two hops clear of the stones.
     #[serde(default)]
     pub swing: u32,
+}
+
+impl HopInfeasibility {
+    /// Add another tally (a helper thread's starts) to this one.
+    pub(crate) fn add(&mut self, o: &Self) {
+        self.no_stone += o.no_stone;
+        self.leg_blocked += o.leg_blocked;
+        self.not_compressing += o.not_compressing;
+        self.no_apex += o.no_apex;
+        self.min_flight += o.min_flight;
+        self.edge += o.edge;
+        self.slip += o.slip;
+        self.foothold += o.foothold;
+        self.swing += o.swing;
+    }
 }
 
 impl HopInfeasibility {
@@ -917,9 +935,25 @@ pub(super) fn shift_warm<const M: usize>(w: &WarmStart) -> Option<SVector<f64, M
     Some(u)
 }
 
+/// One cold start as a pool's thread runs it, on a problem of its own built
+/// from a copy of the request (see `problem::start_fn`, the disk's).
+fn start_fn<const N: usize, const M: usize>(
+    req: &HopRequest,
+    max_iterations: usize,
+) -> Arc<StartFn<M, (u64, HopInfeasibility)>> {
+    let mut req = req.clone();
+    req.max_evaluations = None;
+    Arc::new(move |u, stop| {
+        let mut q = HopProblem::<N, M>::new(&req);
+        let c = lm::run(&mut q, u, max_iterations, stop);
+        (c, (q.evaluations, q.refused))
+    })
+}
+
 pub(super) fn solve<const N: usize, const M: usize>(
     req: &HopRequest,
     stop: &mut dyn FnMut() -> bool,
+    pool: &super::Pool,
 ) -> Result<HopPlan, PlanError> {
     let mut prob = HopProblem::<N, M>::new(req);
     let opts = &req.options;
@@ -935,7 +969,14 @@ pub(super) fn solve<const N: usize, const M: usize>(
         },
         |p| {
             let seeds = hop_seeds(p, opts.fast_starts.min(if N == 1 { 4 } else { 12 }));
-            multi_start(p, seeds.iter(), opts.max_iterations, &mut { poll })
+            if pool.helpers() == 0 || req.max_evaluations.is_some() {
+                return multi_start(p, seeds.iter(), opts.max_iterations, &mut { poll });
+            }
+            let run = start_fn::<N, M>(req, opts.max_iterations);
+            multi_start_pooled(seeds.iter(), run, &mut { poll }, pool, |(e, r)| {
+                p.evaluations += e;
+                p.refused.add(&r);
+            })
         },
     );
     match best {
@@ -1059,14 +1100,24 @@ pub fn plan_hops_until(
     req: &HopRequest,
     stop: &mut dyn FnMut() -> bool,
 ) -> Result<HopPlan, PlanError> {
+    plan_hops_with(req, stop, &super::Pool::sequential())
+}
+
+/// [`plan_hops_until`] with the cold starts also on `pool`'s helpers: the
+/// same plan, bit for bit (see [`super::plan_with`]).
+pub fn plan_hops_with(
+    req: &HopRequest,
+    stop: &mut dyn FnMut() -> bool,
+    pool: &super::Pool,
+) -> Result<HopPlan, PlanError> {
     validate(req)?;
     match req.hops {
-        1 => solve::<1, 2>(req, stop),
-        2 => solve::<2, 4>(req, stop),
-        3 => solve::<3, 6>(req, stop),
-        4 => solve::<4, 8>(req, stop),
-        5 => solve::<5, 10>(req, stop),
-        6 => solve::<6, 12>(req, stop),
+        1 => solve::<1, 2>(req, stop, pool),
+        2 => solve::<2, 4>(req, stop, pool),
+        3 => solve::<3, 6>(req, stop, pool),
+        4 => solve::<4, 8>(req, stop, pool),
+        5 => solve::<5, 10>(req, stop, pool),
+        6 => solve::<6, 12>(req, stop, pool),
         n => Err(PlanError::InvalidHops(n)),
     }
 }

@@ -29,6 +29,7 @@ mod bfgs;
 pub mod hop;
 mod juggle;
 mod lm;
+mod pool;
 mod problem;
 mod rally;
 mod search;
@@ -44,6 +45,7 @@ use crate::params::Params;
 use crate::state::DiskState;
 
 pub use juggle::{ApexRecord, DoaPoint, JuggleOptions, JuggleReport, JuggleStop, doa, juggle};
+pub use pool::Pool;
 pub use rally::{
     DEFAULT_POSES, DEFAULT_RECEPTION, PassRecord, RallyOptions, RallyReport, RallyStop, rally,
 };
@@ -258,6 +260,17 @@ pub struct Infeasibility {
 }
 
 impl Infeasibility {
+    /// Add another tally (a helper thread's starts) to this one.
+    pub(crate) fn add(&mut self, o: &Self) {
+        self.theta += o.theta;
+        self.reach += o.reach;
+        self.theta_dot += o.theta_dot;
+        self.min_flight += o.min_flight;
+        self.not_approaching += o.not_approaching;
+        self.inside_batter += o.inside_batter;
+        self.table += o.table;
+        self.hopper.add(&o.hopper);
+    }
     /// The limit that stopped the most candidates.
     pub fn dominant(&self) -> &'static str {
         let all = [
@@ -404,12 +417,27 @@ pub fn plan(req: &PlanRequest) -> Result<Plan, PlanError> {
 /// Plan, polling `stop` between iterations; when it returns true the best
 /// plan so far is returned with [`Termination::Stopped`].
 pub fn plan_until(req: &PlanRequest, stop: &mut dyn FnMut() -> bool) -> Result<Plan, PlanError> {
+    plan_with(req, stop, &Pool::sequential())
+}
+
+/// [`plan_until`] with the cold search's starts run on `pool`'s helper
+/// threads as well as the caller's. The plan is the same as with one
+/// thread, bit for bit, with the same evaluations, whatever the threads'
+/// timing; only `stop` (a deadline) makes it depend on time, as it does on
+/// one thread. A request with `max_evaluations` runs on the caller's thread
+/// alone, because a shared budget would be spent in an order that depends
+/// on timing.
+pub fn plan_with(
+    req: &PlanRequest,
+    stop: &mut dyn FnMut() -> bool,
+    pool: &Pool,
+) -> Result<Plan, PlanError> {
     validate(req)?;
     match req.bats {
-        1 => problem::solve::<1, 3>(req, stop),
-        2 => problem::solve::<2, 5>(req, stop),
-        3 => problem::solve::<3, 7>(req, stop),
-        4 => problem::solve::<4, 9>(req, stop),
+        1 => problem::solve::<1, 3>(req, stop, pool),
+        2 => problem::solve::<2, 5>(req, stop, pool),
+        3 => problem::solve::<3, 7>(req, stop, pool),
+        4 => problem::solve::<4, 9>(req, stop, pool),
         n => Err(PlanError::InvalidBats(n)),
     }
 }

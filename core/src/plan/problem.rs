@@ -4,8 +4,11 @@
 
 use nalgebra::{SMatrix, SVector};
 
+use std::sync::Arc;
+
 use super::search::{
-    Candidate, Task, clamp, dual_controls, multi_start, split_dual, warm_then_cold,
+    Candidate, StartFn, Task, clamp, dual_controls, multi_start, multi_start_pooled, split_dual,
+    warm_then_cold,
 };
 use super::{Infeasibility, Method, Plan, PlanError, PlanRequest, WarmOutcome, bfgs, lm, seeds};
 use crate::dual::Dual;
@@ -367,9 +370,26 @@ fn repair_warm<const N: usize, const M: usize>(
     best.map_or(u, |(_, v)| v)
 }
 
+/// One cold start as a pool's thread runs it: on a problem of its own (so
+/// its evaluations and refusals are its tally), with no budget (a pooled
+/// search has none, see `plan_with`).
+fn start_fn<const N: usize, const M: usize>(
+    req: &PlanRequest,
+    weights: Weights,
+    max_iterations: usize,
+) -> Arc<StartFn<M, (u64, Infeasibility)>> {
+    let (params, limits, z0, goal) = (req.params, req.limits, req.state, req.goal);
+    Arc::new(move |u, stop| {
+        let mut q = Problem::<N, M>::from_parts(&params, &limits, z0, goal, weights, u64::MAX);
+        let c = lm::run(&mut q, u, max_iterations, stop);
+        (c, (q.evaluations, q.refused))
+    })
+}
+
 pub(super) fn solve<const N: usize, const M: usize>(
     req: &PlanRequest,
     stop: &mut dyn FnMut() -> bool,
+    pool: &super::Pool,
 ) -> Result<super::Plan, PlanError> {
     let mut prob = Problem::<N, M>::new(req);
     let opts = &req.options;
@@ -396,7 +416,14 @@ pub(super) fn solve<const N: usize, const M: usize>(
             },
             |p| {
                 let seeds = seeds::fast_seeds(p, opts);
-                multi_start(p, seeds.iter(), opts.max_iterations, &mut { poll })
+                if pool.helpers() == 0 || req.max_evaluations.is_some() {
+                    return multi_start(p, seeds.iter(), opts.max_iterations, &mut { poll });
+                }
+                let run = start_fn::<N, M>(req, p.weights, opts.max_iterations);
+                multi_start_pooled(seeds.iter(), run, &mut { poll }, pool, |(e, r)| {
+                    p.evaluations += e;
+                    p.refused.add(&r);
+                })
             },
         ),
         Method::Paper => warm_then_cold(

@@ -7,6 +7,9 @@
 //! `M` is the number of controls, `R` the number of residual rows (the
 //! objective's six, then margin rows that keep a plan off its limits).
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+
 use nalgebra::{SMatrix, SVector};
 
 use super::{Termination, WarmOutcome, lm};
@@ -129,6 +132,40 @@ pub(crate) fn better<const M: usize>(
 /// limit's edge is found.
 const EDGE_PATIENCE: usize = 6;
 
+/// When a multi-start stops: the one rule, kept apart so that one thread
+/// and a pool's threads (which replay it over the starts in index order)
+/// decide alike.
+#[derive(Debug, Clone, Copy)]
+struct StartRule<const M: usize> {
+    best: Option<Candidate<M>>,
+    patience: usize,
+}
+
+impl<const M: usize> StartRule<M> {
+    fn new() -> Self {
+        Self {
+            best: None,
+            patience: EDGE_PATIENCE,
+        }
+    }
+    /// Take the next start's result; true when no further start is run.
+    fn take(&mut self, c: Option<Candidate<M>>) -> bool {
+        if let Some(c) = c {
+            self.best = better(self.best, c);
+            if c.cost <= lm::TARGET && c.interior {
+                return true;
+            }
+        }
+        if self.best.is_some_and(|b| b.cost <= lm::TARGET) {
+            if self.patience == 0 {
+                return true;
+            }
+            self.patience -= 1;
+        }
+        false
+    }
+}
+
 /// Levenberg–Marquardt from each seed in turn, best first; stop at the first
 /// exact plan clear of the limits (an exact one on a limit's edge is kept
 /// while a few more seeds are tried).
@@ -138,26 +175,203 @@ pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
     max_iterations: usize,
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
-    let mut best: Option<Candidate<M>> = None;
-    let mut patience = EDGE_PATIENCE;
+    let mut rule = StartRule::new();
     for seed in seeds {
         if prob.exhausted() || stop() {
             break;
         }
-        if let Some(c) = lm::run(prob, seed, max_iterations, stop) {
-            best = better(best, c);
-            if c.cost <= lm::TARGET && c.interior {
-                break;
-            }
-        }
-        if best.is_some_and(|b| b.cost <= lm::TARGET) {
-            if patience == 0 {
-                break;
-            }
-            patience -= 1;
+        if rule.take(lm::run(prob, seed, max_iterations, stop)) {
+            break;
         }
     }
-    best
+    rule.best
+}
+
+/// One start as a pool's threads run it: Levenberg–Marquardt from a seed on
+/// a problem of the thread's own, polling the stop it is given; returns the
+/// result and the start's tally (its evaluations and refusals).
+pub(crate) type StartFn<const M: usize, X> =
+    dyn Fn(SVector<f64, M>, &mut dyn FnMut() -> bool) -> (Option<Candidate<M>>, X) + Send + Sync;
+
+/// What the threads of one pooled multi-start share.
+struct Board<const M: usize, X> {
+    /// Each start's result and tally once it is done, by seed index.
+    slots: Vec<Option<(Option<Candidate<M>>, X)>>,
+    /// The next seed to take.
+    next: usize,
+    /// Starts taken and not yet done.
+    in_flight: usize,
+    /// The start after which the one-thread rule stops, once known.
+    decided: Option<usize>,
+    /// No further start is taken, and running ones stop (decided, or the
+    /// caller's stop fired).
+    cancel: bool,
+}
+
+impl<const M: usize, X> Board<M, X> {
+    /// Replay the rule over the slots done in index order.
+    fn decide(&mut self) {
+        let mut rule = StartRule::new();
+        for (i, slot) in self.slots.iter().enumerate() {
+            let Some((c, _)) = slot else { return };
+            if rule.take(*c) || i + 1 == self.slots.len() {
+                self.decided = Some(i);
+                self.cancel = true;
+                return;
+            }
+        }
+    }
+}
+
+struct Shared<const M: usize, X> {
+    seeds: Vec<SVector<f64, M>>,
+    run: Arc<StartFn<M, X>>,
+    board: Mutex<Board<M, X>>,
+    changed: Condvar,
+    /// `Board::cancel`, readable without the lock by running starts.
+    cancel: AtomicBool,
+}
+
+impl<const M: usize, X> Shared<M, X> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Board<M, X>> {
+        // A thread that panicked while holding the board left it whole
+        // (every write is a single assignment), so a poisoned lock is used.
+        self.board
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Take and run starts until none is left or the board is cancelled.
+    /// `stop` is the caller's (the helpers pass one that never fires).
+    fn work(&self, stop: &mut dyn FnMut() -> bool) {
+        loop {
+            let i = {
+                let mut b = self.lock();
+                if b.cancel || b.next >= self.seeds.len() {
+                    return;
+                }
+                b.next += 1;
+                b.in_flight += 1;
+                b.next - 1
+            };
+            // Marks the start done even if the model panics on a thread.
+            let mut slot = SlotGuard {
+                shared: self,
+                index: i,
+                result: None,
+            };
+            let mut poll = || {
+                if self.cancel.load(Ordering::Relaxed) {
+                    return true;
+                }
+                let late = stop();
+                if late {
+                    self.lock().cancel = true;
+                    self.cancel.store(true, Ordering::Relaxed);
+                }
+                late
+            };
+            slot.result = Some((self.run)(self.seeds[i], &mut poll));
+        }
+    }
+}
+
+/// Puts a start's result in its slot when dropped (a start that panicked
+/// is recorded as failed), and wakes the caller.
+struct SlotGuard<'a, const M: usize, X> {
+    shared: &'a Shared<M, X>,
+    index: usize,
+    result: Option<(Option<Candidate<M>>, X)>,
+}
+
+impl<const M: usize, X> Drop for SlotGuard<'_, M, X> {
+    fn drop(&mut self) {
+        let mut b = self.shared.lock();
+        b.in_flight -= 1;
+        match self.result.take() {
+            Some(r) => b.slots[self.index] = Some(r),
+            // Panicked: nothing to record. The rule can no longer be
+            // replayed past this start, so the search ends here.
+            None => {
+                b.cancel = true;
+                self.shared.cancel.store(true, Ordering::Relaxed);
+            }
+        }
+        if b.decided.is_none() && !b.cancel {
+            b.decide();
+            if b.cancel {
+                self.shared.cancel.store(true, Ordering::Relaxed);
+            }
+        }
+        self.shared.changed.notify_all();
+    }
+}
+
+/// [`multi_start`] on the caller's thread and the pool's helpers at once,
+/// with the same answer: starts are taken in index order and the rule is
+/// replayed over their results in that order (see `pool`). `absorb` gets
+/// the tallies of the starts the answer counts, in index order: those up to
+/// the deciding start, or, when `stop` fired first, every start done.
+/// Runs on the caller's thread alone when the pool's helpers are busy.
+pub(crate) fn multi_start_pooled<const M: usize, X: Send + 'static>(
+    seeds: impl Iterator<Item = SVector<f64, M>>,
+    run: Arc<StartFn<M, X>>,
+    stop: &mut dyn FnMut() -> bool,
+    pool: &super::Pool,
+    mut absorb: impl FnMut(X),
+) -> Option<Candidate<M>> {
+    let seeds: Vec<_> = seeds.collect();
+    let n = seeds.len();
+    let shared = Arc::new(Shared {
+        seeds,
+        run,
+        board: Mutex::new(Board {
+            slots: (0..n).map(|_| None).collect(),
+            next: 0,
+            in_flight: 0,
+            decided: None,
+            cancel: n == 0,
+        }),
+        changed: Condvar::new(),
+        cancel: AtomicBool::new(n == 0),
+    });
+    let helper = Arc::clone(&shared);
+    pool.offer(n.saturating_sub(1), move || helper.work(&mut || false));
+    shared.work(stop);
+    let mut b = shared.lock();
+    while b.decided.is_none() && b.in_flight > 0 {
+        // The caller's stop is still polled while helpers finish.
+        let (g, _) = shared
+            .changed
+            .wait_timeout(b, std::time::Duration::from_micros(200))
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        b = g;
+        if b.decided.is_none() && !b.cancel && stop() {
+            b.cancel = true;
+            shared.cancel.store(true, Ordering::Relaxed);
+        }
+    }
+    let decided = b.decided;
+    let counted = decided.map_or(n, |k| k + 1);
+    let mut rule = StartRule::new();
+    for slot in b.slots[..counted].iter_mut() {
+        if let Some((c, x)) = slot.take() {
+            match decided {
+                Some(_) => {
+                    rule.take(c);
+                }
+                // Stopped: the best of every start done (a stopped start's
+                // partial result included), as one thread keeps it.
+                None => {
+                    if let Some(c) = c {
+                        rule.best = better(rule.best, c);
+                    }
+                }
+            }
+            absorb(x);
+        }
+    }
+    rule.best
 }
 
 /// The warm start of section 4.5, for any system: a local search from the

@@ -5,8 +5,8 @@
 //! `lm`) know no system. Dispatch on the system happens here, once per
 //! request, never in an inner loop.
 
-use super::hop::{HopPlan, HopRequest, plan_hops_until};
-use super::{Plan, PlanError, PlanRequest, WarmOutcome, WarmStart, plan_until};
+use super::hop::{HopPlan, HopRequest, plan_hops_with};
+use super::{Plan, PlanError, PlanRequest, Pool, WarmOutcome, WarmStart, plan_with};
 
 /// A request for any system.
 #[derive(Debug, Clone, PartialEq)]
@@ -39,9 +39,19 @@ impl SystemRequest {
 
     /// Plan, polling `stop` between iterations.
     pub fn plan_until(&self, stop: &mut dyn FnMut() -> bool) -> Result<SystemPlan, PlanError> {
+        self.plan_with(stop, &Pool::sequential())
+    }
+
+    /// Plan with the cold starts also on `pool`'s helper threads: the same
+    /// plan as [`Self::plan_until`], sooner.
+    pub fn plan_with(
+        &self,
+        stop: &mut dyn FnMut() -> bool,
+        pool: &Pool,
+    ) -> Result<SystemPlan, PlanError> {
         match self {
-            Self::Disk(r) => plan_until(r, stop).map(SystemPlan::Disk),
-            Self::Hopper(r) => plan_hops_until(r, stop).map(SystemPlan::Hopper),
+            Self::Disk(r) => plan_with(r, stop, pool).map(SystemPlan::Disk),
+            Self::Hopper(r) => plan_hops_with(r, stop, pool).map(SystemPlan::Hopper),
         }
     }
 

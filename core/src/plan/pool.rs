@@ -1,0 +1,135 @@
+//! Helper threads that run a cold search's starts alongside the caller's,
+//! with the same answer as one thread.
+//!
+//! A cold plan is a multi-start: Levenberg–Marquardt from each of the best
+//! seeds in turn, stopping at the first that is exact (see
+//! `search::multi_start`). The starts are independent, so the caller and a
+//! pool's helpers take them in index order from one counter, and each
+//! result is kept in its seed's slot. The answer is then decided by
+//! replaying the one-thread rule over the slots in index order: the plan is
+//! the one the single thread would return, bit for bit, whatever the
+//! threads' timing, and so are its evaluations and infeasibility counts
+//! (those of the starts the rule used; the starts run past the deciding one
+//! are discarded uncounted). Only a wall-clock `stop` (a deadline) can
+//! make the answer depend on timing, as it does with one thread.
+//!
+//! The threads are made once and wait for work, because a thread's start
+//! and join cost about 65 µs here (median of 2,000, against 3.5 µs to wake
+//! a waiting one), more than a one-bat cold plan takes. They are made by
+//! the thread that calls [`Pool::new`] and so inherit its scheduling
+//! priority on Linux (the server's query workers lower theirs first). A
+//! pool may be shared: a plan whose helpers are busy runs its starts on the
+//! caller's thread, and a helper that comes late finds nothing left.
+//!
+//! This is the only place the planner uses threads; it allocates once per
+//! plan (the shared board), never in the optimiser's loops.
+
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+/// A unit of work for a helper.
+pub(crate) type Job = Box<dyn FnOnce() + Send + 'static>;
+
+/// Helper threads for the planner's cold starts; [`Pool::sequential`] has
+/// none. Dropping a pool ends its threads once their work is done.
+#[derive(Debug)]
+pub struct Pool {
+    jobs: Option<Sender<Job>>,
+    handles: Vec<JoinHandle<()>>,
+}
+
+impl Pool {
+    /// No helpers: every start runs on the caller's thread.
+    pub const fn sequential() -> Self {
+        Self {
+            jobs: None,
+            handles: Vec::new(),
+        }
+    }
+
+    /// `helpers` threads besides the caller's (0: [`Pool::sequential`]).
+    pub fn new(helpers: usize) -> std::io::Result<Self> {
+        if helpers == 0 {
+            return Ok(Self::sequential());
+        }
+        let (tx, rx) = channel::<Job>();
+        let rx = Arc::new(Mutex::new(rx));
+        let mut handles = Vec::with_capacity(helpers);
+        for i in 0..helpers {
+            let rx = Arc::clone(&rx);
+            handles.push(
+                std::thread::Builder::new()
+                    .name(format!("flatland-plan-{i}"))
+                    .spawn(move || helper(&rx))?,
+            );
+        }
+        Ok(Self {
+            jobs: Some(tx),
+            handles,
+        })
+    }
+
+    /// One helper per core besides the caller's (none on one core, or
+    /// where the number of cores is unknown).
+    pub fn per_core() -> std::io::Result<Self> {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Self::new(cores - 1)
+    }
+
+    /// How many helper threads the pool has.
+    pub fn helpers(&self) -> usize {
+        self.handles.len()
+    }
+
+    /// Hand `job` to every helper's queue, `copies` times at most (one per
+    /// helper). Returns how many were queued; 0 when the pool has none or
+    /// its threads are gone.
+    pub(crate) fn offer(&self, copies: usize, job: impl Fn() + Send + Sync + 'static) -> usize {
+        let Some(tx) = &self.jobs else { return 0 };
+        let job = Arc::new(job);
+        let mut sent = 0;
+        for _ in 0..copies.min(self.handles.len()) {
+            let j = Arc::clone(&job);
+            if tx.send(Box::new(move || j())).is_err() {
+                break;
+            }
+            sent += 1;
+        }
+        sent
+    }
+}
+
+impl Default for Pool {
+    fn default() -> Self {
+        Self::sequential()
+    }
+}
+
+impl Drop for Pool {
+    fn drop(&mut self) {
+        // Closing the queue ends each helper after its current job.
+        self.jobs = None;
+        for h in self.handles.drain(..) {
+            let _ = h.join();
+        }
+    }
+}
+
+fn helper(rx: &Mutex<Receiver<Job>>) {
+    loop {
+        let job = match rx.lock() {
+            Ok(rx) => rx.recv(),
+            Err(_) => return,
+        };
+        match job {
+            // A job that panics is a bug in the planner; the helper goes on
+            // (the start's slot is marked failed as the panic unwinds, so
+            // the caller never waits for it: see `search::multi_start_pooled`).
+            Ok(job) => {
+                let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(job));
+            }
+            Err(_) => return,
+        }
+    }
+}
