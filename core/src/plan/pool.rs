@@ -25,7 +25,7 @@
 //! plan (the shared board), never in the optimiser's loops.
 
 use std::sync::mpsc::{Receiver, Sender, channel};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 
 /// A unit of work for a helper.
@@ -82,6 +82,77 @@ impl Pool {
         self.handles.len()
     }
 
+    /// `f(0)`, ..., `f(n - 1)` on the caller's thread and the helpers at
+    /// once, each index run once, the results by index. Indices are taken
+    /// in order as threads come free, so the work balances itself; where no
+    /// helper is free, the caller runs them all. A panic in `f` is the
+    /// caller's.
+    pub(crate) fn map<R: Send + 'static>(
+        &self,
+        n: usize,
+        f: impl Fn(usize) -> R + Send + Sync + 'static,
+    ) -> Vec<R> {
+        struct Board<R> {
+            next: usize,
+            done: Vec<Option<std::thread::Result<R>>>,
+            left: usize,
+        }
+        struct Shared<R, F> {
+            board: Mutex<Board<R>>,
+            changed: Condvar,
+            f: F,
+        }
+        impl<R, F: Fn(usize) -> R> Shared<R, F> {
+            fn work(&self) {
+                loop {
+                    let i = {
+                        let mut b = relock(&self.board);
+                        if b.next >= b.done.len() {
+                            return;
+                        }
+                        b.next += 1;
+                        b.next - 1
+                    };
+                    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| (self.f)(i)));
+                    let mut b = relock(&self.board);
+                    b.done[i] = Some(r);
+                    b.left -= 1;
+                    if b.left == 0 {
+                        self.changed.notify_all();
+                    }
+                }
+            }
+        }
+        let shared = Arc::new(Shared {
+            board: Mutex::new(Board {
+                next: 0,
+                done: (0..n).map(|_| None).collect(),
+                left: n,
+            }),
+            changed: Condvar::new(),
+            f,
+        });
+        let theirs = Arc::clone(&shared);
+        self.offer(n.saturating_sub(1), move || theirs.work());
+        shared.work();
+        let mut b = relock(&shared.board);
+        while b.left > 0 {
+            b = shared
+                .changed
+                .wait(b)
+                .unwrap_or_else(PoisonError::into_inner);
+        }
+        b.done
+            .iter_mut()
+            .map(|r| match r.take() {
+                Some(Ok(r)) => r,
+                Some(Err(panic)) => std::panic::resume_unwind(panic),
+                // `left` counts every slot filled.
+                None => unreachable!("every index is run before the wait ends"),
+            })
+            .collect()
+    }
+
     /// Hand `job` to every helper's queue, `copies` times at most (one per
     /// helper). Returns how many were queued; 0 when the pool has none or
     /// its threads are gone.
@@ -114,6 +185,12 @@ impl Drop for Pool {
             let _ = h.join();
         }
     }
+}
+
+/// Lock a mutex whose every write is one assignment, so that a thread
+/// that panicked holding it left its value whole: a poisoned lock is used.
+pub(crate) fn relock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
 fn helper(rx: &Mutex<Receiver<Job>>) {

@@ -415,7 +415,7 @@ pub(super) fn solve<const N: usize, const M: usize>(
                 lm::run(p, u, opts.max_iterations, &mut { poll })
             },
             |p| {
-                let seeds = seeds::fast_seeds(p, opts);
+                let seeds = seeds::fast_seeds(p, opts, pool);
                 if pool.helpers() == 0 || req.max_evaluations.is_some() {
                     return multi_start(p, seeds.iter(), opts.max_iterations, &mut { poll });
                 }

@@ -234,11 +234,7 @@ struct Shared<const M: usize, X> {
 
 impl<const M: usize, X> Shared<M, X> {
     fn lock(&self) -> std::sync::MutexGuard<'_, Board<M, X>> {
-        // A thread that panicked while holding the board left it whole
-        // (every write is a single assignment), so a poisoned lock is used.
-        self.board
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
+        super::pool::relock(&self.board)
     }
 
     /// Take and run starts until none is left or the board is cancelled.

@@ -174,9 +174,21 @@ fn final_flights(
 }
 
 /// The best `opts.fast_starts` feasible seeds.
+///
+/// For two bats and more, the tree is grown under each first bat (a first
+/// flight and batter velocity) on its own, each branch keeping its best
+/// seeds apart, and the branches' seeds are merged in the order of their
+/// first bats. The branches run on the pool's helpers as well as the
+/// caller's thread, as threads come free; the merge's fixed order makes
+/// the seeds, and so the plan, the same with any number of threads. (One
+/// seed set filled in tree order, as before, picked 589 exact plans of 603
+/// over `plan_digest 200 {11,23,31}`, and the branches merged pick 588: the
+/// same but for one goal, with seeding in about half the time on two
+/// cores.) The one-bat's tree is small and grown in one set as before.
 pub(super) fn fast_seeds<const N: usize, const M: usize>(
     prob: &mut Problem<'_, N, M>,
     opts: &PlannerOptions,
+    pool: &super::Pool,
 ) -> Seeds<M> {
     let (n_t, n_w, starts) = if N == 1 {
         (
@@ -209,9 +221,44 @@ pub(super) fn fast_seeds<const N: usize, const M: usize>(
         };
     }
     let mut seeds = Seeds::apart(starts);
-    let mut u = [0.0; M];
     let z0 = prob.z0;
-    descend(prob, 0, &z0, &mut u, n_t, &rates[..n_w], &mut seeds);
+    if N == 1 {
+        let mut u = [0.0; M];
+        descend(prob, 0, &z0, &mut u, n_t, &rates[..n_w], &mut seeds);
+        return seeds;
+    }
+    let mut times = [0.0; MAX_CANDIDATES];
+    let n = impact_times(prob, &z0, n_t, &mut times);
+    if n == 0 {
+        // Nowhere on the first flight can the batter reach the disk.
+        prob.refused.theta += 1;
+        return seeds;
+    }
+    let (params, limits, goal, weights) = (*prob.params, *prob.limits, prob.goal, prob.weights);
+    let branches = pool.map(n * n_w, move |b| {
+        let mut q = Problem::<N, M>::from_parts(&params, &limits, z0, goal, weights, u64::MAX);
+        let mut seeds = Seeds::apart(starts);
+        let (t, w) = (times[b / n_w], rates[b % n_w]);
+        let pre = flight(q.params, &z0, t);
+        q.evaluations += 1;
+        match bat(q.params, &pre, w, 1) {
+            Ok(out) => {
+                let mut u = [0.0; M];
+                u[0] = t;
+                u[1] = w;
+                descend(&mut q, 1, &out.post, &mut u, n_t, &rates[..n_w], &mut seeds);
+            }
+            Err(e) => q.refused.count_error(&e),
+        }
+        (seeds, q.evaluations, q.refused)
+    });
+    for (theirs, evaluations, refused) in &branches {
+        prob.evaluations += evaluations;
+        prob.refused.add(refused);
+        for (cost, u) in &theirs.items[..theirs.len] {
+            seeds.insert(*cost, u);
+        }
+    }
     seeds
 }
 
