@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use clap::Args;
 use flatland_core::DiskState;
-use flatland_core::plan::hop::{HopPlan, HopRequest, plan_hops};
+use flatland_core::plan::hop::{HopPlan, HopRequest, plan_hops_with};
 use flatland_core::plan::{
     Method, Plan, PlanRequest, PlannerOptions, Pool, WarmOutcome, benchset, plan_with,
 };
@@ -262,7 +262,7 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
     .map_err(|e| Failure::Input(format!("cannot start the planner's threads: {e}")))?;
     let mut rows = Vec::new();
     if a.what == "hopper" {
-        hopper_rows(a, &mut rows);
+        hopper_rows(a, &mut rows, &pool);
         return print_rows(a, &rows);
     }
 
@@ -344,15 +344,15 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
             &warm,
         ));
     }
-    hopper_rows(a, &mut rows);
+    hopper_rows(a, &mut rows, &pool);
     print_rows(a, &rows)
 }
 
-fn timed_hop(req: &HopRequest, repeats: usize) -> (f64, Result<HopPlan, String>) {
+fn timed_hop(req: &HopRequest, repeats: usize, pool: &Pool) -> (f64, Result<HopPlan, String>) {
     let mut best = (f64::INFINITY, Err(String::new()));
     for _ in 0..repeats {
         let t = Instant::now();
-        let p = plan_hops(req).map_err(|e| e.to_string());
+        let p = plan_hops_with(req, &mut || false, pool).map_err(|e| e.to_string());
         let us = t.elapsed().as_secs_f64() * 1e6;
         if us < best.0 {
             best = (us, p);
@@ -365,7 +365,7 @@ fn timed_hop(req: &HopRequest, repeats: usize) -> (f64, Result<HopPlan, String>)
 /// with 4 footholds (cold), and each replanned warm 1 ms later on the same
 /// flight with a 1 mm / 1 cm/s estimate error. A planning error counts as
 /// neither exact nor feasible.
-fn hopper_rows(a: &BenchArgs, rows: &mut Vec<Stats>) {
+fn hopper_rows(a: &BenchArgs, rows: &mut Vec<Stats>, pool: &Pool) {
     let sets = [
         (
             "hopper 3 hops, flat",
@@ -384,11 +384,11 @@ fn hopper_rows(a: &BenchArgs, rows: &mut Vec<Stats>) {
         let mut cold = Vec::new();
         let mut warm = Vec::new();
         for c in &cases {
-            let (us, p) = timed_hop(&c.request, 3);
+            let (us, p) = timed_hop(&c.request, 3, pool);
             match p {
                 Ok(p) => {
                     let next = benchset::hop_perturbed(&c.request, &p, 0.001, 0.1, 1.0);
-                    let (wus, w) = timed_hop(&next, 3);
+                    let (wus, w) = timed_hop(&next, 3, pool);
                     warm.push((wus, w.as_ref().map_or(FAILED, Run::from)));
                     cold.push((us, Run::from(&p)));
                 }

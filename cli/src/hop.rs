@@ -8,7 +8,7 @@ use clap::Args;
 use flatland_core::hopper::{
     BodyState, Hop, HopLimitsSpec, HopViolation, HopperParamsSpec, Stone, Terrain, simulate_hops,
 };
-use flatland_core::plan::hop::{HopPlan, HopRequest, plan_hops_until};
+use flatland_core::plan::hop::{HopPlan, HopRequest, plan_hops_with};
 use flatland_core::plan::{PlanError, PlannerOptions, Termination, WarmOutcome, WarmStart};
 use flatland_core::{Weights, model::Input};
 use flatland_proto as pb;
@@ -469,7 +469,11 @@ impl HopReport {
 pub fn timed_plan(req: &HopRequest, budget_us: Option<u64>) -> (Result<HopPlan, PlanError>, f64) {
     let start = Instant::now();
     let deadline = budget_us.map(|us| start + std::time::Duration::from_micros(us));
-    let result = plan_hops_until(req, &mut || deadline.is_some_and(|d| Instant::now() >= d));
+    let result = plan_hops_with(
+        req,
+        &mut || deadline.is_some_and(|d| Instant::now() >= d),
+        crate::plan::local_pool(),
+    );
     (result, start.elapsed().as_secs_f64() * 1e6)
 }
 

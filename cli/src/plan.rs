@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use clap::Args;
 use flatland_core::plan::{
-    Method, Plan, PlanError, PlanRequest, PlannerOptions, WarmStart, plan_until,
+    Method, Plan, PlanError, PlanRequest, PlannerOptions, Pool, WarmStart, plan_with,
 };
 use flatland_core::{DiskState, LimitsSpec, ParamsSpec, Violation, Weights};
 use serde::{Deserialize, Serialize};
@@ -310,13 +310,20 @@ pub fn to_request(j: &JsonRequest) -> Result<(PlanRequest, Option<u64>), (&'stat
     Ok((req, j.budget_us))
 }
 
+/// The helper threads local plans run on: one per core less one, made on
+/// first use (the plans are the same as on one thread, sooner).
+pub fn local_pool() -> &'static Pool {
+    static POOL: std::sync::OnceLock<Pool> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| Pool::per_core().unwrap_or_default())
+}
+
 /// Plan with an optional wall-clock budget; returns the plan and its solve
 /// time in microseconds.
 pub fn timed_plan(req: &PlanRequest, budget_us: Option<u64>) -> (Result<Plan, PlanError>, f64) {
     let start = Instant::now();
     let deadline = budget_us.map(|us| start + std::time::Duration::from_micros(us));
     let mut stop = || deadline.is_some_and(|d| Instant::now() >= d);
-    let result = plan_until(req, &mut stop);
+    let result = plan_with(req, &mut stop, local_pool());
     (result, start.elapsed().as_secs_f64() * 1e6)
 }
 

@@ -1,40 +1,92 @@
-//! Cold three-bat solve times on one thread and with one helper, the two
-//! timed in turn on each goal (best of 3 each), so that the shared
-//! machine's slow spells fall on both alike: what the pool buys, measured
-//! side by side. The plans are the same either way (`plan_digest`).
+//! Cold solve times on one thread and with one helper, the two timed in
+//! turn on each goal (best of 3 each), so that the shared machine's slow
+//! spells fall on both alike: what the pool buys, side by side. The plans
+//! are the same either way (`plan_digest`, tests/pool.rs).
 //!
 //! `cargo run --release -p flatland-core --example pool_ab [N] [SEED]`
-//! (default: `flatland bench`'s set, 40 goals of seed 7).
+//! (default: 40 goals of seed 7, `flatland bench`'s sets).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
-use flatland_core::plan::{Pool, benchset, plan_with};
+
 use std::time::Instant;
+
+use flatland_core::DiskState;
+use flatland_core::plan::{PlanRequest, Pool, SystemRequest, benchset};
+
+fn best_of_3(req: &SystemRequest, pool: &Pool) -> f64 {
+    (0..3)
+        .map(|_| {
+            let s = Instant::now();
+            let _ = req.plan_with(&mut || false, pool);
+            s.elapsed().as_secs_f64() * 1e6
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
 fn main() {
     let mut args = std::env::args().skip(1);
-    let n: usize = args.next().map_or(40, |a| a.parse().unwrap());
-    let seed: u64 = args.next().map_or(7, |a| a.parse().unwrap());
+    let n: usize = args.next().map_or(40, |a| a.parse().expect("N"));
+    let seed: u64 = args.next().map_or(7, |a| a.parse().expect("SEED"));
     let pools = [Pool::new(0).unwrap(), Pool::new(1).unwrap()];
-    let mut t = [vec![], vec![]];
-    for c in benchset::reachable(n, 3, seed) {
-        for (k, pool) in pools.iter().enumerate() {
-            let mut best = f64::INFINITY;
-            for _ in 0..3 {
-                let s = Instant::now();
-                let _ = plan_with(&c.request, &mut || false, pool);
-                best = best.min(s.elapsed().as_secs_f64() * 1e6);
+    // The one-bat set of `flatland bench`: drops juggled to (35, 35).
+    let mut rng = benchset::Rng::new(seed);
+    let apex = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
+    let one: Vec<SystemRequest> = (0..n)
+        .map(|_| {
+            let z0 = DiskState::from_array([
+                rng.range(15.0, 60.0),
+                rng.range(20.0, 60.0),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ]);
+            SystemRequest::Disk(PlanRequest::new(z0, apex, 1))
+        })
+        .collect();
+    let sets: [(&str, Vec<SystemRequest>); 4] = [
+        ("one-bat", one),
+        (
+            "three-bat",
+            benchset::reachable(n, 3, seed)
+                .into_iter()
+                .map(|c| SystemRequest::Disk(c.request))
+                .collect(),
+        ),
+        (
+            "hopper 3 hops, flat",
+            benchset::hop_flat(n, 3, seed)
+                .into_iter()
+                .map(|c| SystemRequest::Hopper(c.request))
+                .collect(),
+        ),
+        (
+            "hopper 4 hops, stones",
+            benchset::hop_stones(n, 4, seed)
+                .into_iter()
+                .map(|c| SystemRequest::Hopper(c.request))
+                .collect(),
+        ),
+    ];
+    println!("set, threads: median / p90 / p99 / max us (cold, best of 3)");
+    for (name, reqs) in &sets {
+        let mut t = [Vec::new(), Vec::new()];
+        for r in reqs {
+            for (k, pool) in pools.iter().enumerate() {
+                t[k].push(best_of_3(r, pool));
             }
-            t[k].push(best);
         }
-    }
-    for (k, v) in t.iter_mut().enumerate() {
-        v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        let q = |p: f64| v[((v.len() as f64 * p) as usize).min(v.len() - 1)];
-        println!(
-            "helpers {k}: median {:.0} p90 {:.0} p99 {:.0} max {:.0}",
-            q(0.5),
-            q(0.9),
-            q(0.99),
-            v[v.len() - 1]
-        );
+        for (k, v) in t.iter_mut().enumerate() {
+            v.sort_by(f64::total_cmp);
+            let q = |p: f64| v[((v.len() as f64 * p) as usize).min(v.len() - 1)];
+            println!(
+                "{name}, {}: {:.1} / {:.1} / {:.1} / {:.1}",
+                k + 1,
+                q(0.5),
+                q(0.9),
+                q(0.99),
+                v[v.len() - 1]
+            );
+        }
     }
 }

@@ -46,7 +46,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use flatland_core::plan::{SystemPlan, SystemRequest, WarmStart};
+use flatland_core::plan::{Pool, SystemPlan, SystemRequest, WarmStart};
 use flatland_proto::{self as proto, PlanContext, PlanReply, ValidRequest, plan_error::Code};
 use lru::LruCache;
 use prost::Message;
@@ -81,6 +81,14 @@ pub struct ServerConfig {
     /// Raising a thread's nice value needs no privilege; lowering the rig
     /// threads' instead would.
     pub worker_nice: i32,
+    /// Helper threads each planning thread (a query worker, a rig's loop)
+    /// runs a cold plan's starts and seed branches on besides its own
+    /// (`flatland_core::plan::Pool`); -1: one per core less one. The plans
+    /// are the same with any number, only sooner: with two cores, one
+    /// helper halves a cold three-bat's tail. Helpers are made by their
+    /// planning thread and so keep its priority (a query worker's helpers
+    /// its nice value).
+    pub helpers: i64,
     /// Queries waiting for a worker before new ones are answered OVERLOADED.
     pub queue: usize,
     /// Warm-start streams remembered (least recently used dropped first).
@@ -100,6 +108,7 @@ impl Default for ServerConfig {
             planner_id: String::new(),
             workers: 0,
             worker_nice: 10,
+            helpers: -1,
             queue: 64,
             cache_size: 1024,
             cache_ttl_s: 10.0,
@@ -145,6 +154,12 @@ impl ServerConfig {
                 self.worker_nice
             )));
         }
+        if !(-1..=256).contains(&self.helpers) {
+            return Err(ServerError::Config(format!(
+                "helpers {} is outside -1..=256 (-1: one per core less one)",
+                self.helpers
+            )));
+        }
         if self.queue == 0 || self.cache_size == 0 {
             return Err(ServerError::Config(
                 "queue and cache_size must be >= 1".into(),
@@ -174,6 +189,12 @@ impl ServerConfig {
     /// The key of the queryable that only the planner `id` serves.
     pub fn own_plan_key(&self, id: &str) -> String {
         format!("{}/planner/{id}/plan", self.prefix)
+    }
+
+    /// Helper threads per planning thread, [`Self::helpers`] resolved.
+    pub fn helper_count(&self) -> usize {
+        usize::try_from(self.helpers)
+            .unwrap_or_else(|_| std::thread::available_parallelism().map_or(0, |n| n.get() - 1))
     }
 
     /// The key the planner `id` publishes its load on.
@@ -295,11 +316,19 @@ pub async fn run(
         let rx = Arc::clone(&rx);
         let shared = Arc::clone(&shared);
         let nice = config.worker_nice;
+        let helpers = config.helper_count();
         let h = std::thread::Builder::new()
             .name(format!("flatland-plan-{i}"))
             .spawn(move || {
                 lower_priority(nice);
-                worker(&rx, &shared);
+                // Made here, after the priority: the helpers inherit it.
+                let pool = Pool::new(helpers).unwrap_or_else(|e| {
+                    tracing::warn!(
+                        "cannot start a query worker's helper threads ({e}); it plans alone"
+                    );
+                    Pool::sequential()
+                });
+                worker(&rx, &shared, &pool);
             })
             .map_err(|e| ServerError::Config(format!("cannot start a worker thread: {e}")))?;
         handles.push(h);
@@ -323,9 +352,15 @@ pub async fn run(
         .map_err(|e| ServerError::Zenoh(e.to_string()))?;
     let rigs = if config.rig.enabled {
         Some(
-            rig::RigLoops::start(&session, &config.prefix, &planner_id, config.rig.clone())
-                .await
-                .map_err(|e| ServerError::Zenoh(e.to_string()))?,
+            rig::RigLoops::start(
+                &session,
+                &config.prefix,
+                &planner_id,
+                config.rig.clone(),
+                config.helper_count(),
+            )
+            .await
+            .map_err(|e| ServerError::Zenoh(e.to_string()))?,
         )
     } else {
         None
@@ -426,7 +461,7 @@ fn reply(query: &Query, r: &PlanReply) {
     }
 }
 
-fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared) {
+fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared, pool: &Pool) {
     loop {
         let job = {
             let Ok(guard) = rx.lock() else { return };
@@ -438,7 +473,7 @@ fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared) {
         let load = &shared.load;
         load.queued.fetch_sub(1, Ordering::Relaxed);
         load.busy.fetch_add(1, Ordering::Relaxed);
-        let (answer, planned) = handle(&job, shared);
+        let (answer, planned) = handle(&job, shared, pool);
         load.busy.fetch_sub(1, Ordering::Relaxed);
         let counter = if planned {
             &load.computed
@@ -452,7 +487,7 @@ fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared) {
 
 /// Answer one query; `true` when it was planned (not refused unread,
 /// invalid or late).
-fn handle(job: &Job, shared: &Shared) -> (PlanReply, bool) {
+fn handle(job: &Job, shared: &Shared, pool: &Pool) -> (PlanReply, bool) {
     let id = &shared.planner_id;
     let bytes = job
         .query
@@ -480,12 +515,20 @@ fn handle(job: &Job, shared: &Shared) -> (PlanReply, bool) {
         );
         return (late, false);
     }
-    (plan_request(req, job.received + deadline, shared), true)
+    (
+        plan_request(req, job.received + deadline, shared, pool),
+        true,
+    )
 }
 
 /// Plan a validated request, warm when its stream has a seed; stops at
 /// `deadline`, keeping a few percent back to send the answer.
-fn plan_request(mut req: ValidRequest, deadline: Instant, shared: &Shared) -> PlanReply {
+fn plan_request(
+    mut req: ValidRequest,
+    deadline: Instant,
+    shared: &Shared,
+    pool: &Pool,
+) -> PlanReply {
     let id = &shared.planner_id;
     let key = (!req.stream_id.is_empty()).then(|| CacheKey::new(&req.stream_id, &req.core));
     if let Some(k) = &key {
@@ -509,11 +552,12 @@ fn plan_request(mut req: ValidRequest, deadline: Instant, shared: &Shared) -> Pl
         .checked_sub(deadline.saturating_duration_since(start) / 20)
         .unwrap_or(deadline);
     let mut hit_deadline = false;
-    let result = req.core.plan_until(&mut || {
+    let mut stop = || {
         let late = Instant::now() >= stop_at;
         hit_deadline |= late;
         late
-    });
+    };
+    let result = req.core.plan_with(&mut stop, pool);
     let solve_us = start.elapsed().as_secs_f64() * 1e6;
     match result {
         Ok(plan) => {
@@ -576,5 +620,23 @@ mod tests {
         }
         let parsed: ServerConfig = toml::from_str("worker_nice = 3").unwrap();
         assert_eq!(parsed.worker_nice, 3);
+    }
+
+    #[test]
+    fn helpers_are_checked_and_resolved() {
+        let with = |helpers| ServerConfig {
+            helpers,
+            ..ServerConfig::default()
+        };
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        assert_eq!(ServerConfig::default().helper_count(), cores - 1);
+        assert_eq!(with(0).helper_count(), 0);
+        assert_eq!(with(3).helper_count(), 3);
+        for bad in [-2, 257, i64::MIN] {
+            let e = with(bad).validate().unwrap_err().to_string();
+            assert!(e.contains("helpers"), "{e}");
+        }
+        let parsed: ServerConfig = toml::from_str("helpers = 0").unwrap();
+        assert_eq!(parsed.helper_count(), 0);
     }
 }

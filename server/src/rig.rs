@@ -72,7 +72,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-use flatland_core::plan::{Method, Plan as CorePlan, PlanRequest, WarmStart, plan_until};
+use flatland_core::plan::{Method, Plan as CorePlan, PlanRequest, Pool, WarmStart, plan_with};
 use flatland_core::table::owner;
 use flatland_core::{DiskState, Limits, LimitsSpec, Params, Weights, flight};
 use flatland_proto::rig::{ValidEstimate, decode_estimate};
@@ -195,6 +195,8 @@ pub struct RigPlanner {
     partner_ready: bool,
     /// RALLY: the bat count of the flight a pass was decided on.
     passing: Option<u64>,
+    /// Helper threads for cold plans (none unless [`Self::with_helpers`]).
+    pool: Pool,
 }
 
 fn bits(z: &DiskState) -> [u64; 6] {
@@ -220,7 +222,19 @@ impl RigPlanner {
             sequence: 0,
             partner_ready: false,
             passing: None,
+            pool: Pool::sequential(),
         }
+    }
+
+    /// Run cold plans' starts on `helpers` threads besides the caller's,
+    /// made now by the calling thread (so at its priority). The plans are
+    /// the same, sooner; where the threads cannot be made, it plans alone.
+    pub fn with_helpers(mut self, helpers: usize) -> Self {
+        self.pool = Pool::new(helpers).unwrap_or_else(|e| {
+            tracing::warn!(rig = %self.rig, "cannot start helper threads ({e}); planning alone");
+            Pool::sequential()
+        });
+        self
     }
 
     /// RALLY: whether the partner is ready to receive (its estimates
@@ -385,7 +399,7 @@ impl RigPlanner {
         req.params = self.params;
         req.limits = self.limits;
         req.method = Method::Fast;
-        let (plan, solve_us, late) = timed(&req, self.cfg.three_bat_budget_ms);
+        let (plan, solve_us, late) = timed(&req, self.cfg.three_bat_budget_ms, &self.pool);
         let plan = plan
             .ok()
             .filter(|p| p.feasible && p.objective <= self.cfg.reach_accept)?;
@@ -447,7 +461,7 @@ impl RigPlanner {
         } else {
             (self.cfg.budget_ms, self.cfg.reach_replan)
         };
-        let (plan, solve_us, late) = timed(&req, budget);
+        let (plan, solve_us, late) = timed(&req, budget, &self.pool);
         let plan = plan.map_err(|e| e.to_string())?;
         // Right after a bat the estimate is still settling (the impact's
         // uncertainty): judge the plan only once it has.
@@ -490,7 +504,7 @@ impl RigPlanner {
                 });
             }
         }
-        let (plan, solve_us, late) = timed(&req, self.cfg.budget_ms);
+        let (plan, solve_us, late) = timed(&req, self.cfg.budget_ms, &self.pool);
         let plan = plan.map_err(|e| e.to_string())?;
         if !plan.feasible {
             return Err("no feasible one-bat".into());
@@ -565,15 +579,17 @@ impl RigPlanner {
 fn timed(
     req: &PlanRequest,
     budget_ms: u64,
+    pool: &Pool,
 ) -> (Result<CorePlan, flatland_core::plan::PlanError>, f64, bool) {
     let start = Instant::now();
     let stop_at = start + Duration::from_millis(budget_ms);
     let mut late = false;
-    let r = plan_until(req, &mut || {
+    let mut stop = || {
         let l = Instant::now() >= stop_at;
         late |= l;
         l
-    });
+    };
+    let r = plan_with(req, &mut stop, pool);
     (r, start.elapsed().as_secs_f64() * 1e6, late)
 }
 
@@ -642,6 +658,7 @@ impl RigLoops {
         prefix: &str,
         planner_id: &str,
         cfg: RigLoopConfig,
+        helpers: usize,
     ) -> Result<Self, zenoh::Error> {
         let stop = Arc::new(AtomicBool::new(false));
         let threads = Arc::new(Mutex::new(Vec::new()));
@@ -725,7 +742,7 @@ impl RigLoops {
                     match std::thread::Builder::new()
                         .name(format!("flatland-rig-{rig}"))
                         .spawn(move || {
-                            rig_thread(&s, &prefix, &rig, &id, cfg, (&sl, &sn), &st);
+                            rig_thread(&s, &prefix, &rig, &id, (cfg, helpers), (&sl, &sn), &st);
                         }) {
                         Ok(h) => {
                             if let Ok(mut t) = t2.lock() {
@@ -801,7 +818,7 @@ fn rig_thread(
     prefix: &str,
     rig: &str,
     planner_id: &str,
-    cfg: RigLoopConfig,
+    (cfg, helpers): (RigLoopConfig, usize),
     (slot, seen): (&Slot, &Seen),
     stop: &AtomicBool,
 ) {
@@ -820,7 +837,7 @@ fn rig_thread(
         }
     };
     tracing::info!(rig, %key, "rig loop started");
-    let mut planner = RigPlanner::new(cfg, rig, planner_id);
+    let mut planner = RigPlanner::new(cfg, rig, planner_id).with_helpers(helpers);
     let mut failures = 0u64;
     while !stop.load(Ordering::Relaxed) {
         let est = {

@@ -193,11 +193,42 @@ pub(crate) fn relock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
+/// How long a helper that has just finished a job watches for the next one
+/// before it sleeps. Waking a sleeping thread on another core took 34 to
+/// 110 µs on this machine (a virtual one: the idle core is halted; median
+/// of 1,000 wakes after 50 µs to 5 ms of work), against a cold plan's
+/// second offer (its starts) coming a few hundred µs after its first (its
+/// seeds). Watching keeps the helper awake from one to the next, and
+/// across plans that come this close; it costs at most this much of a
+/// core after the last plan.
+const WATCH: std::time::Duration = std::time::Duration::from_micros(500);
+
 fn helper(rx: &Mutex<Receiver<Job>>) {
+    let mut last_job = None;
     loop {
-        let job = match rx.lock() {
-            Ok(rx) => rx.recv(),
-            Err(_) => return,
+        let job = {
+            let Ok(rx) = rx.lock() else { return };
+            let mut job = Err(std::sync::mpsc::RecvError);
+            let mut waiting = true;
+            // Watch for a while after a job, then sleep.
+            while let Some(at) = last_job {
+                if std::time::Instant::now().saturating_duration_since(at) > WATCH {
+                    break;
+                }
+                match rx.try_recv() {
+                    Ok(j) => {
+                        job = Ok(j);
+                        waiting = false;
+                        break;
+                    }
+                    Err(std::sync::mpsc::TryRecvError::Empty) => std::hint::spin_loop(),
+                    Err(std::sync::mpsc::TryRecvError::Disconnected) => return,
+                }
+            }
+            if waiting {
+                job = rx.recv();
+            }
+            job
         };
         match job {
             // A job that panics is a bug in the planner; the helper goes on
@@ -205,6 +236,7 @@ fn helper(rx: &Mutex<Receiver<Job>>) {
             // the caller never waits for it: see `search::multi_start_pooled`).
             Ok(job) => {
                 let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(job));
+                last_job = Some(std::time::Instant::now());
             }
             Err(_) => return,
         }

@@ -206,12 +206,14 @@ struct Board<const M: usize, X> {
     /// No further start is taken, and running ones stop (decided, or the
     /// caller's stop fired).
     cancel: bool,
+    /// The rule after the first start, which the caller ran alone.
+    first: StartRule<M>,
 }
 
 impl<const M: usize, X> Board<M, X> {
     /// Replay the rule over the slots done in index order.
     fn decide(&mut self) {
-        let mut rule = StartRule::new();
+        let mut rule = self.first;
         for (i, slot) in self.slots.iter().enumerate() {
             let Some((c, _)) = slot else { return };
             if rule.take(*c) || i + 1 == self.slots.len() {
@@ -305,34 +307,54 @@ impl<const M: usize, X> Drop for SlotGuard<'_, M, X> {
 
 /// [`multi_start`] on the caller's thread and the pool's helpers at once,
 /// with the same answer: starts are taken in index order and the rule is
-/// replayed over their results in that order (see `pool`). `absorb` gets
-/// the tallies of the starts the answer counts, in index order: those up to
-/// the deciding start, or, when `stop` fired first, every start done.
-/// Runs on the caller's thread alone when the pool's helpers are busy.
-pub(crate) fn multi_start_pooled<const M: usize, X: Send + 'static>(
+/// replayed over their results in that order (see `pool`).
+///
+/// The first start runs on the caller's problem alone, as in
+/// [`multi_start`]: most plans end there, and waking a helper (tens of µs
+/// on this machine) and copying the request for it would cost them more
+/// than it buys. Only then are the helpers offered the rest, `run` made
+/// (a start on a problem of the thread's own), and `absorb` given the
+/// tallies of the starts the answer counts, in index order: those up to
+/// the deciding start, or, when `stop` fired first, every start done. Runs
+/// on the caller's thread alone when the pool's helpers are busy.
+pub(crate) fn multi_start_pooled<const M: usize, const R: usize, P: Task<M, R>, X>(
+    prob: &mut P,
     seeds: impl Iterator<Item = SVector<f64, M>>,
-    run: Arc<StartFn<M, X>>,
+    max_iterations: usize,
     stop: &mut dyn FnMut() -> bool,
-    pool: &super::Pool,
+    (pool, run): (&super::Pool, impl FnOnce() -> Arc<StartFn<M, X>>),
     mut absorb: impl FnMut(X),
-) -> Option<Candidate<M>> {
+) -> Option<Candidate<M>>
+where
+    X: Send + 'static,
+{
+    let mut seeds = seeds;
+    let mut first = StartRule::new();
+    let seed = seeds.next()?;
+    if stop() || first.take(lm::run(prob, seed, max_iterations, stop)) {
+        return first.best;
+    }
     let seeds: Vec<_> = seeds.collect();
     let n = seeds.len();
+    if n == 0 {
+        return first.best;
+    }
     let shared = Arc::new(Shared {
         seeds,
-        run,
+        run: run(),
         board: Mutex::new(Board {
             slots: (0..n).map(|_| None).collect(),
             next: 0,
             in_flight: 0,
             decided: None,
-            cancel: n == 0,
+            cancel: false,
+            first,
         }),
         changed: Condvar::new(),
-        cancel: AtomicBool::new(n == 0),
+        cancel: AtomicBool::new(false),
     });
     let helper = Arc::clone(&shared);
-    pool.offer(n.saturating_sub(1), move || helper.work(&mut || false));
+    pool.offer(n - 1, move || helper.work(&mut || false));
     shared.work(stop);
     let mut b = shared.lock();
     while b.decided.is_none() && b.in_flight > 0 {
@@ -349,7 +371,7 @@ pub(crate) fn multi_start_pooled<const M: usize, X: Send + 'static>(
     }
     let decided = b.decided;
     let counted = decided.map_or(n, |k| k + 1);
-    let mut rule = StartRule::new();
+    let mut rule = first;
     for slot in b.slots[..counted].iter_mut() {
         if let Some((c, x)) = slot.take() {
             match decided {
