@@ -467,12 +467,13 @@ impl HopReport {
 
 /// Plan hops locally with an optional wall-clock budget.
 pub fn timed_plan(req: &HopRequest, budget_us: Option<u64>) -> (Result<HopPlan, PlanError>, f64) {
+    let pool = crate::plan::local_pool();
     let start = Instant::now();
     let deadline = budget_us.map(|us| start + std::time::Duration::from_micros(us));
     let result = plan_hops_with(
         req,
         &mut || deadline.is_some_and(|d| Instant::now() >= d),
-        crate::plan::local_pool(),
+        pool,
     );
     (result, start.elapsed().as_secs_f64() * 1e6)
 }

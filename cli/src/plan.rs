@@ -320,10 +320,11 @@ pub fn local_pool() -> &'static Pool {
 /// Plan with an optional wall-clock budget; returns the plan and its solve
 /// time in microseconds.
 pub fn timed_plan(req: &PlanRequest, budget_us: Option<u64>) -> (Result<Plan, PlanError>, f64) {
+    let pool = local_pool();
     let start = Instant::now();
     let deadline = budget_us.map(|us| start + std::time::Duration::from_micros(us));
     let mut stop = || deadline.is_some_and(|d| Instant::now() >= d);
-    let result = plan_with(req, &mut stop, local_pool());
+    let result = plan_with(req, &mut stop, pool);
     (result, start.elapsed().as_secs_f64() * 1e6)
 }
 

@@ -10,8 +10,8 @@
 
 use std::time::Instant;
 
-use flatland_core::DiskState;
 use flatland_core::plan::{PlanRequest, Pool, SystemRequest, benchset};
+use flatland_core::{DiskState, Weights};
 
 fn best_of_3(req: &SystemRequest, pool: &Pool) -> f64 {
     (0..3)
@@ -44,7 +44,14 @@ fn main() {
             SystemRequest::Disk(PlanRequest::new(z0, apex, 1))
         })
         .collect();
-    let sets: [(&str, Vec<SystemRequest>); 4] = [
+    let mut fig9 = PlanRequest::new(
+        DiskState::from_array([40.0, 40.0, 0.0, 5.0, 20.0, 10.0]),
+        DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]),
+        3,
+    );
+    fig9.weights = Some(Weights::THREE_BAT);
+    let sets: [(&str, Vec<SystemRequest>); 5] = [
+        ("figure 9 (N times)", vec![SystemRequest::Disk(fig9); n]),
         ("one-bat", one),
         (
             "three-bat",

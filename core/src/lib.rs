@@ -40,7 +40,7 @@ pub use limits::{
 };
 pub use model::{
     BatOutcome, BatterPose, Controls, Forward, Impact, Input, ModelError, Trajectory, bat,
-    batter_pose, flight, forward, simulate, state_at,
+    batter_pose, flight, forward, forward_each, simulate, state_at,
 };
 pub use objective::{EXACT, Weights, WeightsError, objective, residuals, wrap_angle};
 pub use params::{ParamError, Params, ParamsSpec};

@@ -398,25 +398,41 @@ pub fn forward<T: Real, const N: usize>(
     z0: &DiskState<T>,
     u: &Controls<T, N>,
 ) -> Result<Forward<T, N>, ModelError> {
+    let mut impacts = [Impact::default(); N];
+    let final_state = forward_each(params, z0, u, |i, imp| impacts[i] = *imp)?;
+    Ok(Forward {
+        impacts,
+        final_state,
+    })
+}
+
+/// The forward map of [`forward`], handing each impact to `visit` as it
+/// happens instead of keeping them, and returning z_f. The optimiser's
+/// derivative pass uses it: there an array of N dual-number impacts (1.2 kB
+/// each for a three-bat) cost more to clear and copy than the margins that
+/// read them.
+#[inline]
+pub fn forward_each<T: Real, const N: usize>(
+    params: &Params,
+    z0: &DiskState<T>,
+    u: &Controls<T, N>,
+    mut visit: impl FnMut(usize, &Impact<T>),
+) -> Result<DiskState<T>, ModelError> {
     check_state(&z0.re().to_array())?;
     for (i, &(t, w)) in u.bats.iter().enumerate() {
         check_control(2 * i, t.re())?;
         check_control(2 * i + 1, w.re())?;
     }
     check_control(2 * N, u.final_flight.re())?;
-    let mut impacts = [Impact::default(); N];
     let mut z = *z0;
     let mut now = T::cst(0.0);
     for (i, &(t, w)) in u.bats.iter().enumerate() {
         let imp = step(params, &z, now, t, w, i + 1)?;
         now = imp.time;
         z = imp.post;
-        impacts[i] = imp;
+        visit(i, &imp);
     }
-    Ok(Forward {
-        impacts,
-        final_state: flight(params, &z, u.final_flight),
-    })
+    Ok(flight(params, &z, u.final_flight))
 }
 
 /// A trajectory of any number of bats, for callers that do not know N at

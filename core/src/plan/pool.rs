@@ -204,7 +204,8 @@ pub(crate) fn relock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 const WATCH: std::time::Duration = std::time::Duration::from_micros(500);
 
 fn helper(rx: &Mutex<Receiver<Job>>) {
-    let mut last_job = None;
+    // A new helper watches too: a pool is usually made just before a plan.
+    let mut last_job = Some(std::time::Instant::now());
     loop {
         let job = {
             let Ok(rx) = rx.lock() else { return };

@@ -7,13 +7,12 @@ use nalgebra::{SMatrix, SVector};
 use std::sync::Arc;
 
 use super::search::{
-    Candidate, StartFn, Task, clamp, dual_controls, multi_start, multi_start_pooled, split_dual,
-    warm_then_cold,
+    Candidate, StartFn, Task, clamp, dual_controls, multi_start, multi_start_pooled, warm_then_cold,
 };
 use super::{Infeasibility, Method, Plan, PlanError, PlanRequest, WarmOutcome, bfgs, lm, seeds};
 use crate::dual::Dual;
 use crate::limits::{Limits, flight_times};
-use crate::model::{Controls, Forward, ModelError, forward, simulate};
+use crate::model::{Controls, Forward, ModelError, forward, forward_each, simulate};
 use crate::objective::{EXACT, Weights, objective, residuals};
 use crate::params::Params;
 use crate::real::Real;
@@ -151,80 +150,114 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
     #[inline]
     pub fn rows<T: Real>(&self, u: &[T; M], fwd: &Forward<T, N>) -> [T; ROWS] {
         let mut out = [T::cst(0.0); ROWS];
-        let r = residuals(
-            &self.weights,
-            self.params.gyration_sq(),
-            &fwd.final_state,
-            &self.goal,
-        );
-        out[..6].copy_from_slice(&r);
-        if !self.margins {
-            return out;
+        let mut set = |k: usize, v: T| out[k] = v;
+        for (k, r) in self
+            .objective_rows(&fwd.final_state)
+            .into_iter()
+            .enumerate()
+        {
+            set(k, r);
         }
+        if self.margins {
+            for (k, imp) in fwd.impacts.iter().enumerate() {
+                self.impact_rows(k, imp, u[2 * (k + 1)], &mut set);
+            }
+            self.control_rows(u, &mut set);
+        }
+        out
+    }
+
+    /// Rows 0 to 5: the objective's residuals at z_f.
+    #[inline]
+    fn objective_rows<T: Real>(&self, zf: &DiskState<T>) -> [T; 6] {
+        residuals(&self.weights, self.params.gyration_sq(), zf, &self.goal)
+    }
+
+    /// The margin rows of bat `k` (its angle, reach and approach speed) and
+    /// of the flight after it (`next`, lasting `next` s: the table's x and
+    /// y extent), given to `set` by row; a row left unset is zero.
+    #[inline]
+    fn impact_rows<T: Real>(
+        &self,
+        k: usize,
+        imp: &crate::model::Impact<T>,
+        next: T,
+        set: &mut impl FnMut(usize, T),
+    ) {
         let s = self.limits.spec();
-        for (k, imp) in fwd.impacts.iter().enumerate() {
-            let row = 6 + 3 * k;
-            let c = imp.pose.cos;
-            if c.re() < self.cos_inner {
-                out[row] = (T::cst(self.cos_inner) - c)
-                    * (MARGIN_WEIGHT / (self.cos_inner - self.cos_limit).max(1e-9));
-            }
-            let inner_reach = s.max_reach - REACH_BAND;
-            if imp.pose.reach.re() > inner_reach {
-                out[row + 1] = (imp.pose.reach - inner_reach) * (MARGIN_WEIGHT / REACH_BAND);
-            }
-            // Normal velocity of the disk relative to the batter (negative
-            // when approaching), as the model computes it.
-            let w = imp.theta_dot;
-            let rel_x = imp.pre.xd + w * imp.pre.y;
-            let rel_y = imp.pre.yd - w * imp.pre.x;
-            let vn = imp.pose.cos * rel_y - imp.pose.sin * rel_x;
-            if vn.re() > -APPROACH_BAND {
-                out[row + 2] = (vn + APPROACH_BAND) * (MARGIN_WEIGHT / APPROACH_BAND);
-            }
+        let row = 6 + 3 * k;
+        let c = imp.pose.cos;
+        if c.re() < self.cos_inner {
+            set(
+                row,
+                (T::cst(self.cos_inner) - c)
+                    * (MARGIN_WEIGHT / (self.cos_inner - self.cos_limit).max(1e-9)),
+            );
+        }
+        let inner_reach = s.max_reach - REACH_BAND;
+        if imp.pose.reach.re() > inner_reach {
+            set(
+                row + 1,
+                (imp.pose.reach - inner_reach) * (MARGIN_WEIGHT / REACH_BAND),
+            );
+        }
+        // Normal velocity of the disk relative to the batter (negative
+        // when approaching), as the model computes it.
+        let w = imp.theta_dot;
+        let rel_x = imp.pre.xd + w * imp.pre.y;
+        let rel_y = imp.pre.yd - w * imp.pre.x;
+        let vn = imp.pose.cos * rel_y - imp.pose.sin * rel_x;
+        if vn.re() > -APPROACH_BAND {
+            set(
+                row + 2,
+                (vn + APPROACH_BAND) * (MARGIN_WEIGHT / APPROACH_BAND),
+            );
         }
         // The table: flight k + 2 starts at bat k + 1's outgoing state and
         // lasts u[2 (k + 1)] (see `Limits::for_each_violation`).
         let inner = self.limits.table_edges().shrunk(TABLE_BAND);
         let scale = MARGIN_WEIGHT / TABLE_BAND;
-        for (k, imp) in fwd.impacts.iter().enumerate() {
-            let [x_lo, x_hi, y_lo, y_hi] =
-                crate::limits::flight_box(&imp.post, u[2 * (k + 1)], self.params.gravity());
-            let row = TABLE_ROW + 2 * k;
-            let mut side = T::cst(0.0);
-            if x_lo.re() < inner.x_min {
-                side += (T::cst(inner.x_min) - x_lo) * scale;
-            }
-            if x_hi.re() > inner.x_max {
-                side += (x_hi - inner.x_max) * scale;
-            }
-            out[row] = side;
-            let mut height = T::cst(0.0);
-            if y_lo.re() < inner.y_min {
-                height += (T::cst(inner.y_min) - y_lo) * scale;
-            }
-            if y_hi.re() > inner.y_max {
-                height += (y_hi - inner.y_max) * scale;
-            }
-            out[row + 1] = height;
+        let [x_lo, x_hi, y_lo, y_hi] =
+            crate::limits::flight_box(&imp.post, next, self.params.gravity());
+        let row = TABLE_ROW + 2 * k;
+        let mut side = T::cst(0.0);
+        if x_lo.re() < inner.x_min {
+            side += (T::cst(inner.x_min) - x_lo) * scale;
         }
+        if x_hi.re() > inner.x_max {
+            side += (x_hi - inner.x_max) * scale;
+        }
+        set(row, side);
+        let mut height = T::cst(0.0);
+        if y_lo.re() < inner.y_min {
+            height += (T::cst(inner.y_min) - y_lo) * scale;
+        }
+        if y_hi.re() > inner.y_max {
+            height += (y_hi - inner.y_max) * scale;
+        }
+        set(row + 1, height);
+    }
+
+    /// The margin rows of the controls' box limits, given to `set` by row.
+    #[inline]
+    fn control_rows<T: Real>(&self, u: &[T; M], set: &mut impl FnMut(usize, T)) {
+        let s = self.limits.spec();
         for (i, &ui) in u.iter().enumerate() {
             let row = 6 + 3 * super::MAX_BATS + i;
             if i % 2 == 0 {
                 let inner = s.min_flight + FLIGHT_BAND;
                 if ui.re() < inner {
-                    out[row] = (T::cst(inner) - ui) * (MARGIN_WEIGHT / FLIGHT_BAND);
+                    set(row, (T::cst(inner) - ui) * (MARGIN_WEIGHT / FLIGHT_BAND));
                 }
             } else {
                 let (lo, hi) = (s.theta_dot_min + RATE_BAND, s.theta_dot_max - RATE_BAND);
                 if ui.re() < lo {
-                    out[row] = (T::cst(lo) - ui) * (MARGIN_WEIGHT / RATE_BAND);
+                    set(row, (T::cst(lo) - ui) * (MARGIN_WEIGHT / RATE_BAND));
                 } else if ui.re() > hi {
-                    out[row] = (ui - hi) * (MARGIN_WEIGHT / RATE_BAND);
+                    set(row, (ui - hi) * (MARGIN_WEIGHT / RATE_BAND));
                 }
             }
         }
-        out
     }
 
     pub fn exhausted(&self) -> bool {
@@ -300,8 +333,35 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
         self.evaluations += 1;
         let ud = dual_controls(u);
         let z0 = DiskState::<Dual<M>>::lift(&self.z0);
-        let fwd = forward(self.params, &z0, &Self::controls(&ud)).ok()?;
-        split_dual(&self.rows(&ud, &fwd))
+        // Rows go straight into the values and the Jacobian as the model
+        // makes them (the same rows as `rows`, without its array of dual
+        // rows or one of dual impacts; `None` when any entry is not finite,
+        // as `split_dual`).
+        let mut r = SVector::<f64, ROWS>::zeros();
+        let mut j = SMatrix::<f64, ROWS, M>::zeros();
+        let mut finite = true;
+        let mut set = |k: usize, v: Dual<M>| {
+            finite &= v.re.is_finite();
+            r[k] = v.re;
+            for i in 0..M {
+                finite &= v.eps[i].is_finite();
+                j[(k, i)] = v.eps[i];
+            }
+        };
+        let margins = self.margins;
+        let zf = forward_each(self.params, &z0, &Self::controls(&ud), |k, imp| {
+            if margins {
+                self.impact_rows(k, imp, ud[2 * (k + 1)], &mut set);
+            }
+        })
+        .ok()?;
+        for (k, v) in self.objective_rows(&zf).into_iter().enumerate() {
+            set(k, v);
+        }
+        if margins {
+            self.control_rows(&ud, &mut set);
+        }
+        finite.then_some((r, j))
     }
 
     /// Clamp into the box bounds.
