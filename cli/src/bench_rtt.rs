@@ -38,6 +38,8 @@ pub struct RttReport {
     pub latency: Vec<Latency>,
     /// Warm plan round trip over echo round trip, medians.
     pub warm_over_echo: f64,
+    /// The same of the 99th percentiles.
+    pub warm_over_echo_p99: f64,
     /// Fraction of the warm one-bat plans that were warm hits.
     pub warm_hit_fraction: f64,
     /// Concurrent clients in the throughput run.
@@ -101,8 +103,9 @@ pub fn run(rounds: usize, clients: usize, seconds: f64, json: bool) -> Result<()
         );
     }
     println!(
-        "warm one-bat / echo (medians): {:.2} (target <= 1.5); warm hits {:.0}%",
+        "warm one-bat / echo: median {:.2} (target <= 1.15), p99 {:.2} (target <= 1.3); warm hits {:.0}%",
         report.warm_over_echo,
+        report.warm_over_echo_p99,
         100.0 * report.warm_hit_fraction
     );
     println!(
@@ -265,9 +268,9 @@ async fn measure(rounds: usize, clients: usize, seconds: f64) -> anyhow::Result<
     let _ = server.close().await;
     let echo = latency("bare zenoh query echo", echo_us);
     let warm = latency("warm one-bat plan (1 ms replans, one stream)", warm_us);
-    let ratio = warm.median_us / echo.median_us;
     Ok(RttReport {
-        warm_over_echo: ratio,
+        warm_over_echo: warm.median_us / echo.median_us,
+        warm_over_echo_p99: warm.p99_us / echo.p99_us,
         warm_hit_fraction: hits as f64 / rounds as f64,
         latency: vec![
             echo,

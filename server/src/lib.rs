@@ -46,7 +46,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use flatland_core::plan::{Pool, SystemPlan, SystemRequest, WarmStart};
+use flatland_core::plan::{Pool, SystemPlan, SystemRequest, WarmStart, recv_watching};
 use flatland_proto::{self as proto, PlanContext, PlanReply, ValidRequest, plan_error::Code};
 use lru::LruCache;
 use prost::Message;
@@ -89,6 +89,13 @@ pub struct ServerConfig {
     /// planning thread and so keep its priority (a query worker's helpers
     /// its nice value).
     pub helpers: i64,
+    /// How long a query worker that has just answered watches for the next
+    /// query before it sleeps, µs (0: sleeps at once). A sleeping worker
+    /// took tens of µs to wake on a virtual machine, more than a warm plan
+    /// takes; a stream of queries closer than this finds its worker awake
+    /// (`flatland_core::plan::recv_watching`). The cost is up to this much
+    /// of a core, at the workers' nice value, after the last query.
+    pub worker_watch_us: u64,
     /// Queries waiting for a worker before new ones are answered OVERLOADED.
     pub queue: usize,
     /// Warm-start streams remembered (least recently used dropped first).
@@ -109,6 +116,7 @@ impl Default for ServerConfig {
             workers: 0,
             worker_nice: 10,
             helpers: -1,
+            worker_watch_us: 500,
             queue: 64,
             cache_size: 1024,
             cache_ttl_s: 10.0,
@@ -158,6 +166,12 @@ impl ServerConfig {
             return Err(ServerError::Config(format!(
                 "helpers {} is outside -1..=256 (-1: one per core less one)",
                 self.helpers
+            )));
+        }
+        if self.worker_watch_us > 100_000 {
+            return Err(ServerError::Config(format!(
+                "worker_watch_us {} is over 100000 (0.1 s of a core per query)",
+                self.worker_watch_us
             )));
         }
         if self.queue == 0 || self.cache_size == 0 {
@@ -462,10 +476,12 @@ fn reply(query: &Query, r: &PlanReply) {
 }
 
 fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared, pool: &Pool) {
+    let watch = Duration::from_micros(shared.config.worker_watch_us);
+    let mut answered = Instant::now();
     loop {
         let job = {
             let Ok(guard) = rx.lock() else { return };
-            match guard.recv() {
+            match recv_watching(&guard, answered, watch) {
                 Ok(job) => job,
                 Err(_) => return,
             }
@@ -482,6 +498,7 @@ fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared, pool: &Pool) {
         };
         counter.fetch_add(1, Ordering::Relaxed);
         reply(&job.query, &answer);
+        answered = Instant::now();
     }
 }
 

@@ -29,7 +29,7 @@ mod bfgs;
 pub mod hop;
 mod juggle;
 mod lm;
-mod pool;
+pub mod pool;
 mod problem;
 mod rally;
 mod search;
@@ -45,7 +45,7 @@ use crate::params::Params;
 use crate::state::DiskState;
 
 pub use juggle::{ApexRecord, DoaPoint, JuggleOptions, JuggleReport, JuggleStop, doa, juggle};
-pub use pool::Pool;
+pub use pool::{Pool, recv_watching};
 pub use rally::{
     DEFAULT_POSES, DEFAULT_RECEPTION, PassRecord, RallyOptions, RallyReport, RallyStop, rally,
 };

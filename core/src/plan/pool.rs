@@ -24,9 +24,10 @@
 //! This is the only place the planner uses threads; it allocates once per
 //! plan (the shared board), never in the optimiser's loops.
 
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 /// A unit of work for a helper.
 pub(crate) type Job = Box<dyn FnOnce() + Send + 'static>;
@@ -201,35 +202,36 @@ pub(crate) fn relock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 /// seeds). Watching keeps the helper awake from one to the next, and
 /// across plans that come this close; it costs at most this much of a
 /// core after the last plan.
-const WATCH: std::time::Duration = std::time::Duration::from_micros(500);
+pub const WATCH: Duration = Duration::from_micros(500);
+
+/// Receive from `rx`, watching for up to `watch` after `since` (busy, so
+/// that a message that comes by then is taken at once, with no thread to
+/// wake: see [`WATCH`]) before sleeping until one comes. The planner's
+/// helpers wait so, and so do the server's query workers, for the same
+/// reason: a sleeping worker took tens of µs to wake for each query, more
+/// than a warm plan takes.
+pub fn recv_watching<T>(
+    rx: &Receiver<T>,
+    since: Instant,
+    watch: Duration,
+) -> Result<T, std::sync::mpsc::RecvError> {
+    while since.elapsed() <= watch {
+        match rx.try_recv() {
+            Ok(j) => return Ok(j),
+            Err(TryRecvError::Empty) => std::thread::yield_now(),
+            Err(TryRecvError::Disconnected) => return Err(std::sync::mpsc::RecvError),
+        }
+    }
+    rx.recv()
+}
 
 fn helper(rx: &Mutex<Receiver<Job>>) {
     // A new helper watches too: a pool is usually made just before a plan.
-    let mut last_job = Some(std::time::Instant::now());
+    let mut last_job = Instant::now();
     loop {
-        let job = {
-            let Ok(rx) = rx.lock() else { return };
-            let mut job = Err(std::sync::mpsc::RecvError);
-            let mut waiting = true;
-            // Watch for a while after a job, then sleep.
-            while let Some(at) = last_job {
-                if std::time::Instant::now().saturating_duration_since(at) > WATCH {
-                    break;
-                }
-                match rx.try_recv() {
-                    Ok(j) => {
-                        job = Ok(j);
-                        waiting = false;
-                        break;
-                    }
-                    Err(std::sync::mpsc::TryRecvError::Empty) => std::hint::spin_loop(),
-                    Err(std::sync::mpsc::TryRecvError::Disconnected) => return,
-                }
-            }
-            if waiting {
-                job = rx.recv();
-            }
-            job
+        let job = match rx.lock() {
+            Ok(rx) => recv_watching(&rx, last_job, WATCH),
+            Err(_) => return,
         };
         match job {
             // A job that panics is a bug in the planner; the helper goes on
@@ -237,7 +239,7 @@ fn helper(rx: &Mutex<Receiver<Job>>) {
             // the caller never waits for it: see `search::multi_start_pooled`).
             Ok(job) => {
                 let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(job));
-                last_job = Some(std::time::Instant::now());
+                last_job = Instant::now();
             }
             Err(_) => return,
         }
