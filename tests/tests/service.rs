@@ -546,7 +546,7 @@ fn threads_named(prefix: &str) -> Vec<i64> {
     nice
 }
 
-/// The query workers run at their configured nice value, below the
+/// The query workers and their planning helpers run at their configured nice value, below the
 /// process's priority that the rig loops' threads keep, and are gone when
 /// the server stops.
 #[cfg(target_os = "linux")]
@@ -557,25 +557,37 @@ async fn query_workers_run_below_the_rig_loops_priority() {
     let config = ServerConfig {
         workers: 3,
         worker_nice: 7,
+        helpers: 2,
         ..ServerConfig::default()
     };
-    let at_seven = || {
-        threads_named("flatland-plan-")
-            .iter()
-            .filter(|n| **n == 7)
-            .count()
-    };
+    let at_seven = |prefix| threads_named(prefix).iter().filter(|n| **n == 7).count();
     let server = Server::start(port, &[], config).await;
     let t0 = std::time::Instant::now();
-    while at_seven() < 3 && t0.elapsed() < Duration::from_secs(5) {
+    while (at_seven("flatland-plan-") < 3 || at_seven("flatland-help-") < 6)
+        && t0.elapsed() < Duration::from_secs(5)
+    {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
-    assert_eq!(at_seven(), 3, "{:?}", threads_named("flatland-plan-"));
+    assert_eq!(
+        at_seven("flatland-plan-"),
+        3,
+        "{:?}",
+        threads_named("flatland-plan-")
+    );
+    // Each worker's two helpers were made by it after its priority fell,
+    // so they run at its nice value too.
+    assert_eq!(
+        at_seven("flatland-help-"),
+        6,
+        "{:?}",
+        threads_named("flatland-help-")
+    );
     // A plan still comes from them.
     let (session, planner) = client(&[port]).await;
     let r = ztimeout!(planner.plan(&fig9(), Duration::from_secs(5)));
     assert!(r.is_ok(), "{r:?}");
     let _ = session.close().await;
     server.stop().await;
-    assert_eq!(at_seven(), 0, "workers outlived the server");
+    assert_eq!(at_seven("flatland-plan-"), 0, "workers outlived the server");
+    assert_eq!(at_seven("flatland-help-"), 0, "helpers outlived the server");
 }

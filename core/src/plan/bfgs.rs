@@ -13,7 +13,10 @@ use super::{PlannerOptions, Termination};
 use crate::state::DiskState;
 
 /// The objective, +inf where the model refuses (no impact possible).
-fn phi<const N: usize, const M: usize>(prob: &mut Problem<'_, N, M>, u: &SVector<f64, M>) -> f64 {
+fn phi<const N: usize, const M: usize, const R: usize>(
+    prob: &mut Problem<'_, N, M, R>,
+    u: &SVector<f64, M>,
+) -> f64 {
     match prob.eval(u) {
         Ok((c, _)) if c.is_finite() => c,
         _ => f64::INFINITY,
@@ -22,8 +25,8 @@ fn phi<const N: usize, const M: usize>(prob: &mut Problem<'_, N, M>, u: &SVector
 
 /// Central differences, h = 1e-6 max(1, |u_i|); one-sided where one side
 /// is refused by the model, zero where both are.
-fn gradient<const N: usize, const M: usize>(
-    prob: &mut Problem<'_, N, M>,
+fn gradient<const N: usize, const M: usize, const R: usize>(
+    prob: &mut Problem<'_, N, M, R>,
     u: &SVector<f64, M>,
     f0: f64,
 ) -> SVector<f64, M> {
@@ -46,8 +49,8 @@ fn gradient<const N: usize, const M: usize>(
 }
 
 /// BFGS from `u0`. `None` when the objective is not defined at `u0`.
-pub(super) fn run<const N: usize, const M: usize>(
-    prob: &mut Problem<'_, N, M>,
+pub(super) fn run<const N: usize, const M: usize, const R: usize>(
+    prob: &mut Problem<'_, N, M, R>,
     u0: SVector<f64, M>,
     max_iterations: usize,
     stop: &mut dyn FnMut() -> bool,
@@ -177,8 +180,8 @@ fn grid_axes<const M: usize>(opts: &PlannerOptions) -> [(f64, f64, usize); M] {
 /// The best `seeds.cap` feasible points of the grid by objective: section 4
 /// has the planner filter out infeasible controls, and section 4.1 places
 /// the seed grid inside the feasible region.
-fn grid_seeds<const N: usize, const M: usize>(
-    prob: &mut Problem<'_, N, M>,
+fn grid_seeds<const N: usize, const M: usize, const R: usize>(
+    prob: &mut Problem<'_, N, M, R>,
     opts: &PlannerOptions,
     seeds: &mut Seeds<M>,
     stop: &mut dyn FnMut() -> bool,
@@ -216,8 +219,8 @@ fn grid_seeds<const N: usize, const M: usize>(
 
 /// Section 4.3: one-bat plans to random stationary subgoals near the goal,
 /// extrapolated to N-bat seeds u = (t1, w1, 2 t1, w1, 2 t2, w1, ..., t2).
-fn heuristic_seeds<const N: usize, const M: usize>(
-    prob: &mut Problem<'_, N, M>,
+fn heuristic_seeds<const N: usize, const M: usize, const R: usize>(
+    prob: &mut Problem<'_, N, M, R>,
     opts: &PlannerOptions,
     seeds: &mut Seeds<M>,
     stop: &mut dyn FnMut() -> bool,
@@ -230,7 +233,7 @@ fn heuristic_seeds<const N: usize, const M: usize>(
             y: prob.goal.y + 10.0 * (rng.unit() - 0.5),
             ..DiskState::default()
         };
-        let mut one = Problem::<1, 3>::from_parts(
+        let mut one = Problem::<1, 3, 14>::from_parts(
             prob.params,
             prob.limits,
             prob.z0,
@@ -269,8 +272,8 @@ fn heuristic_seeds<const N: usize, const M: usize>(
 /// the next-best seed is tried, up to `paper_starts_*` starts: Figure 8's
 /// caption names this "second best but feasible" alternative. The default
 /// for the one-bat is a single start, the paper's method as Figure 8 ran it.
-pub(super) fn paper_cold<const N: usize, const M: usize>(
-    prob: &mut Problem<'_, N, M>,
+pub(super) fn paper_cold<const N: usize, const M: usize, const R: usize>(
+    prob: &mut Problem<'_, N, M, R>,
     opts: &PlannerOptions,
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {

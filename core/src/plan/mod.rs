@@ -434,10 +434,10 @@ pub fn plan_with(
 ) -> Result<Plan, PlanError> {
     validate(req)?;
     match req.bats {
-        1 => problem::solve::<1, 3>(req, stop, pool),
-        2 => problem::solve::<2, 5>(req, stop, pool),
-        3 => problem::solve::<3, 7>(req, stop, pool),
-        4 => problem::solve::<4, 9>(req, stop, pool),
+        1 => problem::solve::<1, 3, 14>(req, stop, pool),
+        2 => problem::solve::<2, 5, 21>(req, stop, pool),
+        3 => problem::solve::<3, 7, 28>(req, stop, pool),
+        4 => problem::solve::<4, 9, 35>(req, stop, pool),
         n => Err(PlanError::InvalidBats(n)),
     }
 }

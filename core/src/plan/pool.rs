@@ -61,7 +61,7 @@ impl Pool {
             let rx = Arc::clone(&rx);
             handles.push(
                 std::thread::Builder::new()
-                    .name(format!("flatland-plan-{i}"))
+                    .name(format!("flatland-help-{i}"))
                     .spawn(move || helper(&rx))?,
             );
         }

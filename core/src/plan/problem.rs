@@ -21,15 +21,15 @@ use crate::state::DiskState;
 /// Margin kept inside the strict batter-velocity bounds, rad/s.
 const RATE_MARGIN: f64 = 1e-6;
 
-/// Rows of the residual vector the optimiser sees: the 6 objective
-/// residuals, then per bat a margin residual each for the batter angle, the
-/// reach and the approach speed, then one per control for its box limit,
-/// then two per flight after a bat for the table (its x extent, its y
-/// extent).
-pub(super) const ROWS: usize =
-    6 + 3 * super::MAX_BATS + 2 * super::MAX_BATS + 1 + 2 * super::MAX_BATS;
-/// First of the table's rows.
-const TABLE_ROW: usize = 6 + 3 * super::MAX_BATS + 2 * super::MAX_BATS + 1;
+/// Rows of the residual vector the optimiser sees for N bats, R = 7N + 7:
+/// the 6 objective residuals, then per bat a margin residual each for the
+/// batter angle, the reach and the approach speed, then one per control for
+/// its box limit, then two per flight after a bat for the table (its x
+/// extent, its y extent). Sized to the plan (14 rows for a one-bat, not the
+/// 35 of four bats): rows no bat has are zero and cost only their clearing.
+pub(super) const fn rows_for(n: usize) -> usize {
+    6 + 3 * n + (2 * n + 1) + 2 * n
+}
 
 /// Margin residuals keep plans off the edges of the feasible region when an
 /// interior solution exists: an exact plan on a limit's edge cannot absorb a
@@ -50,7 +50,7 @@ const RATE_BAND: f64 = 0.05;
 /// Band inside the table's edges less their margin, cm.
 const TABLE_BAND: f64 = 5.0;
 
-pub(super) struct Problem<'a, const N: usize, const M: usize> {
+pub(super) struct Problem<'a, const N: usize, const M: usize, const R: usize> {
     pub params: &'a Params,
     pub limits: &'a Limits,
     pub z0: DiskState,
@@ -89,7 +89,7 @@ pub(super) fn trust_step(i: usize) -> f64 {
     if i % 2 == 0 { MAX_DT } else { MAX_DW }
 }
 
-impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
+impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
     pub fn new(req: &'a PlanRequest) -> Self {
         Self::from_parts(
             &req.params,
@@ -109,7 +109,7 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
         weights: Weights,
         budget: u64,
     ) -> Self {
-        debug_assert_eq!(M, 2 * N + 1);
+        const { assert!(M == 2 * N + 1 && R == rows_for(N)) };
         let s = limits.spec();
         let mut lower = SVector::<f64, M>::zeros();
         let mut upper = SVector::<f64, M>::zeros();
@@ -148,8 +148,8 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
     /// `margins` is on) the margin residuals. Generic so that the same code
     /// gives values and exact derivatives.
     #[inline]
-    pub fn rows<T: Real>(&self, u: &[T; M], fwd: &Forward<T, N>) -> [T; ROWS] {
-        let mut out = [T::cst(0.0); ROWS];
+    pub fn rows<T: Real>(&self, u: &[T; M], fwd: &Forward<T, N>) -> [T; R] {
+        let mut out = [T::cst(0.0); R];
         let mut set = |k: usize, v: T| out[k] = v;
         for (k, r) in self
             .objective_rows(&fwd.final_state)
@@ -219,7 +219,7 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
         let scale = MARGIN_WEIGHT / TABLE_BAND;
         let [x_lo, x_hi, y_lo, y_hi] =
             crate::limits::flight_box(&imp.post, next, self.params.gravity());
-        let row = TABLE_ROW + 2 * k;
+        let row = 6 + 3 * N + M + 2 * k;
         let mut side = T::cst(0.0);
         if x_lo.re() < inner.x_min {
             side += (T::cst(inner.x_min) - x_lo) * scale;
@@ -243,7 +243,7 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
     fn control_rows<T: Real>(&self, u: &[T; M], set: &mut impl FnMut(usize, T)) {
         let s = self.limits.spec();
         for (i, &ui) in u.iter().enumerate() {
-            let row = 6 + 3 * super::MAX_BATS + i;
+            let row = 6 + 3 * N + i;
             if i % 2 == 0 {
                 let inner = s.min_flight + FLIGHT_BAND;
                 if ui.re() < inner {
@@ -329,7 +329,7 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
     pub fn residuals_jacobian(
         &mut self,
         u: &SVector<f64, M>,
-    ) -> Option<(SVector<f64, ROWS>, SMatrix<f64, ROWS, M>)> {
+    ) -> Option<(SVector<f64, R>, SMatrix<f64, R, M>)> {
         self.evaluations += 1;
         let ud = dual_controls(u);
         let z0 = DiskState::<Dual<M>>::lift(&self.z0);
@@ -337,8 +337,8 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
         // makes them (the same rows as `rows`, without its array of dual
         // rows or one of dual impacts; `None` when any entry is not finite,
         // as `split_dual`).
-        let mut r = SVector::<f64, ROWS>::zeros();
-        let mut j = SMatrix::<f64, ROWS, M>::zeros();
+        let mut r = SVector::<f64, R>::zeros();
+        let mut j = SMatrix::<f64, R, M>::zeros();
         let mut finite = true;
         let mut set = |k: usize, v: Dual<M>| {
             finite &= v.re.is_finite();
@@ -370,7 +370,7 @@ impl<'a, const N: usize, const M: usize> Problem<'a, N, M> {
     }
 }
 
-impl<const N: usize, const M: usize> Task<M, ROWS> for Problem<'_, N, M> {
+impl<const N: usize, const M: usize, const R: usize> Task<M, R> for Problem<'_, N, M, R> {
     fn set_margins(&mut self, on: bool) {
         self.margins = on;
     }
@@ -380,7 +380,7 @@ impl<const N: usize, const M: usize> Task<M, ROWS> for Problem<'_, N, M> {
     fn residuals_jacobian(
         &mut self,
         u: &SVector<f64, M>,
-    ) -> Option<(SVector<f64, ROWS>, SMatrix<f64, ROWS, M>)> {
+    ) -> Option<(SVector<f64, R>, SMatrix<f64, R, M>)> {
         Problem::residuals_jacobian(self, u)
     }
     fn project(&self, u: &SVector<f64, M>) -> SVector<f64, M> {
@@ -407,8 +407,8 @@ const REPAIR_STEPS: [f64; 4] = [-0.2, 0.2, -0.5, 0.5];
 /// step, and the best feasible of those seeds the local search: 4 M
 /// evaluations, against a cold search's thousands. Unchanged when the seed
 /// is feasible, or when no neighbour is (the cold search then runs).
-fn repair_warm<const N: usize, const M: usize>(
-    p: &mut Problem<'_, N, M>,
+fn repair_warm<const N: usize, const M: usize, const R: usize>(
+    p: &mut Problem<'_, N, M, R>,
     u: SVector<f64, M>,
 ) -> SVector<f64, M> {
     if p.eval_feasible(&u).is_some() {
@@ -433,25 +433,25 @@ fn repair_warm<const N: usize, const M: usize>(
 /// One cold start as a pool's thread runs it: on a problem of its own (so
 /// its evaluations and refusals are its tally), with no budget (a pooled
 /// search has none, see `plan_with`).
-fn start_fn<const N: usize, const M: usize>(
+fn start_fn<const N: usize, const M: usize, const R: usize>(
     req: &PlanRequest,
     weights: Weights,
     max_iterations: usize,
 ) -> Arc<StartFn<M, (u64, Infeasibility)>> {
     let (params, limits, z0, goal) = (req.params, req.limits, req.state, req.goal);
     Arc::new(move |u, stop| {
-        let mut q = Problem::<N, M>::from_parts(&params, &limits, z0, goal, weights, u64::MAX);
+        let mut q = Problem::<N, M, R>::from_parts(&params, &limits, z0, goal, weights, u64::MAX);
         let c = lm::run(&mut q, u, max_iterations, stop);
         (c, (q.evaluations, q.refused))
     })
 }
 
-pub(super) fn solve<const N: usize, const M: usize>(
+pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
     req: &PlanRequest,
     stop: &mut dyn FnMut() -> bool,
     pool: &super::Pool,
 ) -> Result<super::Plan, PlanError> {
-    let mut prob = Problem::<N, M>::new(req);
+    let mut prob = Problem::<N, M, R>::new(req);
     let opts = &req.options;
     // The disk's warm shift: the first flight is shortened by the time
     // elapsed; unusable once that would cut it below the minimum.
@@ -486,7 +486,9 @@ pub(super) fn solve<const N: usize, const M: usize>(
                     seeds.iter(),
                     opts.max_iterations,
                     &mut { poll },
-                    (pool, || start_fn::<N, M>(req, weights, opts.max_iterations)),
+                    (pool, || {
+                        start_fn::<N, M, R>(req, weights, opts.max_iterations)
+                    }),
                     |(e, r)| {
                         tally.0 += e;
                         tally.1.add(&r);
@@ -510,9 +512,9 @@ pub(super) fn solve<const N: usize, const M: usize>(
     }
 }
 
-fn finish<const N: usize, const M: usize>(
+fn finish<const N: usize, const M: usize, const R: usize>(
     req: &PlanRequest,
-    prob: &Problem<'_, N, M>,
+    prob: &Problem<'_, N, M, R>,
     c: Candidate<M>,
     warm: WarmOutcome,
 ) -> Plan {

@@ -99,8 +99,8 @@ impl<const M: usize> Seeds<M> {
 
 /// Up to `count` flight times >= min_flight at which the disk, flying from
 /// `z`, is where the batter can reach it, spread evenly over that window.
-fn impact_times<const N: usize, const M: usize>(
-    prob: &Problem<'_, N, M>,
+fn impact_times<const N: usize, const M: usize, const R: usize>(
+    prob: &Problem<'_, N, M, R>,
     z: &DiskState,
     count: usize,
     out: &mut [f64; MAX_CANDIDATES],
@@ -185,8 +185,8 @@ fn final_flights(
 /// over `plan_digest 200 {11,23,31}`, and the branches merged pick 588: the
 /// same but for one goal, with seeding in about half the time on two
 /// cores.) The one-bat's tree is small and grown in one set as before.
-pub(super) fn fast_seeds<const N: usize, const M: usize>(
-    prob: &mut Problem<'_, N, M>,
+pub(super) fn fast_seeds<const N: usize, const M: usize, const R: usize>(
+    prob: &mut Problem<'_, N, M, R>,
     opts: &PlannerOptions,
     pool: &super::Pool,
 ) -> Seeds<M> {
@@ -236,7 +236,7 @@ pub(super) fn fast_seeds<const N: usize, const M: usize>(
     }
     let (params, limits, goal, weights) = (*prob.params, *prob.limits, prob.goal, prob.weights);
     let branches = pool.map(n * n_w, move |b| {
-        let mut q = Problem::<N, M>::from_parts(&params, &limits, z0, goal, weights, u64::MAX);
+        let mut q = Problem::<N, M, R>::from_parts(&params, &limits, z0, goal, weights, u64::MAX);
         let mut seeds = Seeds::apart(starts);
         let (t, w) = (times[b / n_w], rates[b % n_w]);
         let pre = flight(q.params, &z0, t);
@@ -262,8 +262,8 @@ pub(super) fn fast_seeds<const N: usize, const M: usize>(
     seeds
 }
 
-fn descend<const N: usize, const M: usize>(
-    prob: &mut Problem<'_, N, M>,
+fn descend<const N: usize, const M: usize, const R: usize>(
+    prob: &mut Problem<'_, N, M, R>,
     depth: usize,
     z: &DiskState,
     u: &mut [f64; M],
