@@ -9,7 +9,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use flatland_core::plan::{Method, PlanRequest, benchset, plan};
+use flatland_core::plan::{Method, PlanRequest, Pool, benchset, plan, plan_with};
 use flatland_core::{DiskState, Weights};
 
 fn bench_plan(c: &mut Criterion) {
@@ -56,10 +56,22 @@ fn bench_plan(c: &mut Criterion) {
     c.bench_function("three_bat_warm_fast_reachable", |b| {
         b.iter(|| plan(black_box(&case_warm)))
     });
+    // The same plans with one helper thread (the service's default on two
+    // cores): the same answers, sooner.
+    let pool = Pool::new(1).unwrap();
+    c.bench_function("one_bat_cold_fast_helper", |b| {
+        b.iter(|| plan_with(black_box(&one), &mut || false, &pool))
+    });
+    c.bench_function("three_bat_cold_fast_reachable_helper", |b| {
+        b.iter(|| plan_with(black_box(&case), &mut || false, &pool))
+    });
     let mut g = c.benchmark_group("slow");
     g.sample_size(10);
     g.bench_function("three_bat_cold_fast_figure9", |b| {
         b.iter(|| plan(black_box(&fig9)))
+    });
+    g.bench_function("three_bat_cold_fast_figure9_helper", |b| {
+        b.iter(|| plan_with(black_box(&fig9), &mut || false, &pool))
     });
     let mut paper = fig9.clone();
     paper.method = Method::Paper;

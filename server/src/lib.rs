@@ -46,7 +46,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use flatland_core::plan::{Pool, SystemPlan, SystemRequest, WarmStart, recv_watching};
+use flatland_core::plan::{Pool, SystemPlan, SystemRequest, WarmStart, Watching, recv_watching};
 use flatland_proto::{self as proto, PlanContext, PlanReply, ValidRequest, plan_error::Code};
 use lru::LruCache;
 use prost::Message;
@@ -481,7 +481,7 @@ fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared, pool: &Pool) {
     loop {
         let job = {
             let Ok(guard) = rx.lock() else { return };
-            match recv_watching(&guard, answered, watch) {
+            match recv_watching(&guard, answered, watch, Watching::Yield) {
                 Ok(job) => job,
                 Err(_) => return,
             }

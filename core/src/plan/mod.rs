@@ -45,7 +45,7 @@ use crate::params::Params;
 use crate::state::DiskState;
 
 pub use juggle::{ApexRecord, DoaPoint, JuggleOptions, JuggleReport, JuggleStop, doa, juggle};
-pub use pool::{Pool, recv_watching};
+pub use pool::{Pool, Watching, recv_watching};
 pub use rally::{
     DEFAULT_POSES, DEFAULT_RECEPTION, PassRecord, RallyOptions, RallyReport, RallyStop, rally,
 };

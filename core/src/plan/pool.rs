@@ -204,21 +204,42 @@ pub(crate) fn relock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 /// core after the last plan.
 pub const WATCH: Duration = Duration::from_micros(500);
 
-/// Receive from `rx`, watching for up to `watch` after `since` (busy, so
-/// that a message that comes by then is taken at once, with no thread to
-/// wake: see [`WATCH`]) before sleeping until one comes. The planner's
-/// helpers wait so, and so do the server's query workers, for the same
-/// reason: a sleeping worker took tens of µs to wake for each query, more
-/// than a warm plan takes.
+/// How a thread watches for its next message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Watching {
+    /// Spin with the processor's pause hint: the fastest to notice, and
+    /// the kindest to a sibling hardware thread that is computing (a
+    /// pool's helper beside the plan's own thread). With yields instead, a
+    /// cold three-bat whose answer came from its first start took 590 us
+    /// with a helper against 522 alone, and 514 with this (criterion,
+    /// `benches/plan.rs`).
+    Spin,
+    /// Yield the core between looks, so that other threads of the process
+    /// run at once (a query worker, whose zenoh threads carry the next
+    /// query and its answer on the same cores: `flatland bench rtt`'s p99
+    /// over the echo's was 1.66 to 1.91 spinning, 0.58 to 1.31 yielding).
+    Yield,
+}
+
+/// Receive from `rx`, watching for up to `watch` after `since` (so that a
+/// message that comes by then is taken at once, with no thread to wake:
+/// see [`WATCH`]) before sleeping until one comes. The planner's helpers
+/// wait so, and so do the server's query workers, for the same reason: a
+/// sleeping worker took tens of µs to wake for each query, more than a
+/// warm plan takes.
 pub fn recv_watching<T>(
     rx: &Receiver<T>,
     since: Instant,
     watch: Duration,
+    how: Watching,
 ) -> Result<T, std::sync::mpsc::RecvError> {
     while since.elapsed() <= watch {
         match rx.try_recv() {
             Ok(j) => return Ok(j),
-            Err(TryRecvError::Empty) => std::thread::yield_now(),
+            Err(TryRecvError::Empty) => match how {
+                Watching::Spin => std::hint::spin_loop(),
+                Watching::Yield => std::thread::yield_now(),
+            },
             Err(TryRecvError::Disconnected) => return Err(std::sync::mpsc::RecvError),
         }
     }
@@ -230,7 +251,7 @@ fn helper(rx: &Mutex<Receiver<Job>>) {
     let mut last_job = Instant::now();
     loop {
         let job = match rx.lock() {
-            Ok(rx) => recv_watching(&rx, last_job, WATCH),
+            Ok(rx) => recv_watching(&rx, last_job, WATCH, Watching::Spin),
             Err(_) => return,
         };
         match job {
