@@ -132,7 +132,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
             if (u_try - u).norm() <= 1e-13 * (1.0 + u.norm()) {
                 return done(u, cost, iterations, Termination::Converged);
             }
-            match prob.eval_feasible(&u_try) {
+            match prob.eval_step(&u_try) {
                 Some((c, mt)) if mt < merit => {
                     accepted = Some((u_try, c));
                     lambda = (lambda * 0.3).max(1e-12);
@@ -146,7 +146,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
                     let mut frac = 0.5;
                     for _ in 0..3 {
                         let u_short = prob.project(&(u + step * frac));
-                        if let Some((c, mt)) = prob.eval_feasible(&u_short) {
+                        if let Some((c, mt)) = prob.eval_step(&u_short) {
                             if mt < merit {
                                 accepted = Some((u_short, c));
                                 break;

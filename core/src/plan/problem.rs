@@ -298,6 +298,12 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
     /// cost plus margin terms when they are on); `None` (and the reason
     /// counted) otherwise.
     pub fn eval_feasible(&mut self, u: &SVector<f64, M>) -> Option<(f64, f64)> {
+        self.eval_counted(u, true)
+    }
+
+    /// [`Self::eval_feasible`], counting why `u` was refused only when
+    /// `count` (see `Task::eval_step`).
+    fn eval_counted(&mut self, u: &SVector<f64, M>, count: bool) -> Option<(f64, f64)> {
         match self.eval(u) {
             Ok((cost, fwd)) => {
                 if self.feasible(u, &fwd) && cost.is_finite() {
@@ -307,7 +313,7 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
                         cost
                     };
                     Some((cost, merit))
-                } else {
+                } else if count {
                     let refused = &mut self.refused;
                     self.limits.for_each_violation(
                         flight_times(u.as_slice()),
@@ -316,10 +322,14 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
                         |v| refused.count_violation(&v),
                     );
                     None
+                } else {
+                    None
                 }
             }
             Err(e) => {
-                self.refused.count_error(&e);
+                if count {
+                    self.refused.count_error(&e);
+                }
                 None
             }
         }
@@ -376,6 +386,9 @@ impl<const N: usize, const M: usize, const R: usize> Task<M, R> for Problem<'_, 
     }
     fn eval_feasible(&mut self, u: &SVector<f64, M>) -> Option<(f64, f64)> {
         Problem::eval_feasible(self, u)
+    }
+    fn eval_step(&mut self, u: &SVector<f64, M>) -> Option<(f64, f64)> {
+        self.eval_counted(u, false)
     }
     fn residuals_jacobian(
         &mut self,

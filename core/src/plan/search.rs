@@ -22,6 +22,14 @@ pub(crate) trait Task<const M: usize, const R: usize> {
     /// `u`; `None` when the model refuses `u` or it breaks a limit (the
     /// reason is counted for the error when nothing works).
     fn eval_feasible(&mut self, u: &SVector<f64, M>) -> Option<(f64, f64)>;
+    /// [`Self::eval_feasible`] of an optimiser's trial step from a feasible
+    /// iterate. A refused step need not be counted: its search has a
+    /// feasible candidate already, so its refusals can never reach an
+    /// error (not counting them saves 2.3 % of a one-bat's instructions,
+    /// callgrind over `flatland bench`'s 40 one-bat plans).
+    fn eval_step(&mut self, u: &SVector<f64, M>) -> Option<(f64, f64)> {
+        self.eval_feasible(u)
+    }
     /// The residual rows and their exact Jacobian with respect to u.
     fn residuals_jacobian(
         &mut self,
