@@ -4,7 +4,6 @@
 use std::time::Instant;
 
 use clap::Args;
-use flatland_core::DiskState;
 use flatland_core::plan::hop::{HopPlan, HopRequest, plan_hops_with};
 use flatland_core::plan::{
     Method, Plan, PlanRequest, PlannerOptions, Pool, WarmOutcome, benchset, plan_with,
@@ -268,19 +267,9 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
 
     // One-bat: juggle plans toward the apex (35, 35) from drops on a grid,
     // cold; then the same 1 ms later with a 1 mm / 1 cm/s error, warm.
-    let apex = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
-    let mut rng = benchset::Rng::new(a.seed);
-    let one: Vec<PlanRequest> = (0..a.cases)
-        .map(|_| {
-            let z0 = DiskState::from_array([
-                rng.range(15.0, 60.0),
-                rng.range(20.0, 60.0),
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-            ]);
-            let mut r = PlanRequest::new(z0, apex, 1);
+    let one: Vec<PlanRequest> = benchset::drops(a.cases, a.seed)
+        .into_iter()
+        .map(|mut r| {
             r.options = opts;
             r
         })

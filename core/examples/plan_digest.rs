@@ -11,8 +11,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use flatland_core::plan::{PlanRequest, Pool, benchset, plan_with};
-use flatland_core::{DiskState, Weights};
+use flatland_core::plan::{Pool, benchset, plan_with};
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -20,12 +19,7 @@ fn main() {
     let seed: u64 = args.next().map_or(7, |a| a.parse().expect("SEED"));
     let helpers: usize = args.next().map_or(0, |a| a.parse().expect("HELPERS"));
     let pool = Pool::new(helpers).expect("helper threads");
-    let mut fig9 = PlanRequest::new(
-        DiskState::from_array([40.0, 40.0, 0.0, 5.0, 20.0, 10.0]),
-        DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]),
-        3,
-    );
-    fig9.weights = Some(Weights::THREE_BAT);
+    let fig9 = benchset::figure9();
     let mut all: u64 = 0xcbf2_9ce4_8422_2325;
     let mut evaluations = 0;
     let cases = std::iter::once(("figure9".to_string(), fig9)).chain(

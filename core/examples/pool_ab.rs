@@ -10,8 +10,7 @@
 
 use std::time::Instant;
 
-use flatland_core::plan::{PlanRequest, Pool, SystemRequest, benchset};
-use flatland_core::{DiskState, Weights};
+use flatland_core::plan::{Pool, SystemRequest, benchset};
 
 fn best_of_3(req: &SystemRequest, pool: &Pool) -> f64 {
     (0..3)
@@ -29,27 +28,11 @@ fn main() {
     let seed: u64 = args.next().map_or(7, |a| a.parse().expect("SEED"));
     let pools = [Pool::new(0).unwrap(), Pool::new(1).unwrap()];
     // The one-bat set of `flatland bench`: drops juggled to (35, 35).
-    let mut rng = benchset::Rng::new(seed);
-    let apex = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
-    let one: Vec<SystemRequest> = (0..n)
-        .map(|_| {
-            let z0 = DiskState::from_array([
-                rng.range(15.0, 60.0),
-                rng.range(20.0, 60.0),
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-            ]);
-            SystemRequest::Disk(PlanRequest::new(z0, apex, 1))
-        })
+    let one: Vec<SystemRequest> = benchset::drops(n, seed)
+        .into_iter()
+        .map(SystemRequest::Disk)
         .collect();
-    let mut fig9 = PlanRequest::new(
-        DiskState::from_array([40.0, 40.0, 0.0, 5.0, 20.0, 10.0]),
-        DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]),
-        3,
-    );
-    fig9.weights = Some(Weights::THREE_BAT);
+    let fig9 = benchset::figure9();
     let sets: [(&str, Vec<SystemRequest>); 5] = [
         ("figure 9 (N times)", vec![SystemRequest::Disk(fig9); n]),
         ("one-bat", one),

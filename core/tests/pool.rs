@@ -4,19 +4,14 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use flatland_core::DiskState;
 use flatland_core::plan::{
     Method, Plan, PlanError, PlanRequest, Pool, SystemPlan, SystemRequest, Termination, benchset,
     plan, plan_with,
 };
-use flatland_core::{DiskState, Weights};
 
 fn requests() -> Vec<PlanRequest> {
-    let mut fig9 = PlanRequest::new(
-        DiskState::from_array([40.0, 40.0, 0.0, 5.0, 20.0, 10.0]),
-        DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]),
-        3,
-    );
-    fig9.weights = Some(Weights::THREE_BAT);
+    let fig9 = benchset::figure9();
     // Every start runs: nothing gets there, so the rule ends at the last.
     let mut far = fig9.clone();
     far.goal = DiskState::from_array([500.0, 400.0, 0.0, 300.0, 0.0, 50.0]);

@@ -33,6 +33,38 @@ impl Rng {
     }
 }
 
+/// `n` one-bat requests of `flatland bench`: drops from rest at random
+/// places (x in 15..60, y in 20..60 cm) juggled to the apex (35, 35).
+pub fn drops(n: usize, seed: u64) -> Vec<PlanRequest> {
+    let mut rng = Rng::new(seed);
+    let apex = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
+    (0..n)
+        .map(|_| {
+            let z0 = DiskState::from_array([
+                rng.range(15.0, 60.0),
+                rng.range(20.0, 60.0),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ]);
+            PlanRequest::new(z0, apex, 1)
+        })
+        .collect()
+}
+
+/// The paper's Figure 9 request: from (40, 40, 0, 5, 20, 10) to
+/// (35, 35, 0, 0, 0, 2) through three bats, with its weights.
+pub fn figure9() -> PlanRequest {
+    let mut r = PlanRequest::new(
+        DiskState::from_array([40.0, 40.0, 0.0, 5.0, 20.0, 10.0]),
+        DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]),
+        3,
+    );
+    r.weights = Some(Weights::THREE_BAT);
+    r
+}
+
 /// One benchmark case: a request, and the controls that made its goal.
 #[derive(Debug, Clone)]
 pub struct Case {

@@ -972,21 +972,17 @@ pub(super) fn solve<const N: usize, const M: usize>(
             if pool.helpers() == 0 || req.max_evaluations.is_some() {
                 return multi_start(p, seeds.iter(), opts.max_iterations, &mut { poll });
             }
-            let mut tally = (0, HopInfeasibility::default());
-            let best = multi_start_pooled(
+            multi_start_pooled(
                 p,
                 seeds.iter(),
                 opts.max_iterations,
                 &mut { poll },
                 (pool, || start_fn::<N, M>(req, opts.max_iterations)),
-                |(e, r)| {
-                    tally.0 += e;
-                    tally.1.add(&r);
+                |p, (e, r)| {
+                    p.evaluations += e;
+                    p.refused.add(&r);
                 },
-            );
-            p.evaluations += tally.0;
-            p.refused.add(&tally.1);
-            best
+            )
         },
     );
     match best {

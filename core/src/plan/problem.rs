@@ -493,8 +493,7 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
                     return multi_start(p, seeds.iter(), opts.max_iterations, &mut { poll });
                 }
                 let weights = p.weights;
-                let mut tally = (0, Infeasibility::default());
-                let best = multi_start_pooled(
+                multi_start_pooled(
                     p,
                     seeds.iter(),
                     opts.max_iterations,
@@ -502,14 +501,11 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
                     (pool, || {
                         start_fn::<N, M, R>(req, weights, opts.max_iterations)
                     }),
-                    |(e, r)| {
-                        tally.0 += e;
-                        tally.1.add(&r);
+                    |p, (e, r)| {
+                        p.evaluations += e;
+                        p.refused.add(&r);
                     },
-                );
-                p.evaluations += tally.0;
-                p.refused.add(&tally.1);
-                best
+                )
             },
         ),
         Method::Paper => warm_then_cold(

@@ -322,7 +322,8 @@ impl<const M: usize, X> Drop for SlotGuard<'_, M, X> {
 /// on this machine) and copying the request for it would cost them more
 /// than it buys. Only then are the helpers offered the rest, `run` made
 /// (a start on a problem of the thread's own), and `absorb` given the
-/// tallies of the starts the answer counts, in index order: those up to
+/// caller's problem and the tallies of the starts the answer counts, in
+/// index order: those up to
 /// the deciding start, or, when `stop` fired first, every start done. Runs
 /// on the caller's thread alone when the pool's helpers are busy.
 pub(crate) fn multi_start_pooled<const M: usize, const R: usize, P: Task<M, R>, X>(
@@ -331,7 +332,7 @@ pub(crate) fn multi_start_pooled<const M: usize, const R: usize, P: Task<M, R>, 
     max_iterations: usize,
     stop: &mut dyn FnMut() -> bool,
     (pool, run): (&super::Pool, impl FnOnce() -> Arc<StartFn<M, X>>),
-    mut absorb: impl FnMut(X),
+    mut absorb: impl FnMut(&mut P, X),
 ) -> Option<Candidate<M>>
 where
     X: Send + 'static,
@@ -394,7 +395,7 @@ where
                     }
                 }
             }
-            absorb(x);
+            absorb(prob, x);
         }
     }
     rule.best
