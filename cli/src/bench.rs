@@ -286,7 +286,7 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
             let Some((us, p)) = timed(&r, 3, &pool) else {
                 continue;
             };
-            let next = benchset::perturbed(&r, &p.controls, p.objective, 0.001, 0.1, 1.0);
+            let next = benchset::perturbed(&r, &p, 0.001, 0.1, 1.0);
             cold.push((us, p));
             if let Some(w) = timed(&next, 3, &pool) {
                 warm.push(w);
@@ -315,7 +315,7 @@ pub fn run(a: &BenchArgs) -> Result<(), Failure> {
             let Some((us, p)) = timed(&r, if method == Method::Fast { 3 } else { 1 }, &pool) else {
                 continue;
             };
-            let next = benchset::perturbed(&r, &p.controls, p.objective, 0.001, 0.1, 1.0);
+            let next = benchset::perturbed(&r, &p, 0.001, 0.1, 1.0);
             cold.push((us, p));
             if let Some(w) = timed(&next, if method == Method::Fast { 3 } else { 1 }, &pool) {
                 warm.push(w);

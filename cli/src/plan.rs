@@ -48,6 +48,11 @@ pub struct PlanArgs {
     /// half, plus 1e-6) and not exact falls back to a cold search.
     #[arg(long, default_value_t = 0.0)]
     pub warm_objective: f64,
+    /// The warm start's plan's final orientation phi_f, rad (its
+    /// `final_state`'s third number): the warm search then keeps that
+    /// plan's number of turns instead of comparing orientations mod 2 pi.
+    #[arg(long, allow_hyphen_values = true)]
+    pub warm_final_phi: Option<f64>,
     /// Most model evaluations.
     #[arg(long)]
     pub max_evaluations: Option<u64>,
@@ -93,6 +98,7 @@ pub fn hop_flags(a: &PlanArgs) -> Result<crate::hop::HopJson, Failure> {
             controls: args::numbers(w, "--warm").map_err(Failure::input)?,
             elapsed: a.warm_elapsed,
             objective: a.warm_objective,
+            final_phi: a.warm_final_phi,
         });
     }
     Ok(h)
@@ -350,6 +356,7 @@ pub fn flags_request(a: &PlanArgs) -> Result<JsonRequest, String> {
             controls: args::numbers(w, "--warm").map_err(|e| e.to_string())?,
             elapsed: a.warm_elapsed,
             objective: a.warm_objective,
+            final_phi: a.warm_final_phi,
         }),
     };
     Ok(JsonRequest {

@@ -20,14 +20,7 @@ fn bench_plan(c: &mut Criterion) {
         1,
     );
     let one_plan = plan(&one).unwrap();
-    let one_warm = benchset::perturbed(
-        &one,
-        &one_plan.controls,
-        one_plan.objective,
-        0.001,
-        0.1,
-        1.0,
-    );
+    let one_warm = benchset::perturbed(&one, &one_plan, 0.001, 0.1, 1.0);
 
     let mut fig9 = PlanRequest::new(
         DiskState::from_array([40.0, 40.0, 0.0, 5.0, 20.0, 10.0]),
@@ -37,14 +30,7 @@ fn bench_plan(c: &mut Criterion) {
     fig9.weights = Some(Weights::THREE_BAT);
     let case = benchset::reachable(1, 3, 7).remove(0).request;
     let case_plan = plan(&case).unwrap();
-    let case_warm = benchset::perturbed(
-        &case,
-        &case_plan.controls,
-        case_plan.objective,
-        0.001,
-        0.1,
-        1.0,
-    );
+    let case_warm = benchset::perturbed(&case, &case_plan, 0.001, 0.1, 1.0);
 
     c.bench_function("one_bat_cold_fast", |b| b.iter(|| plan(black_box(&one))));
     c.bench_function("one_bat_warm_fast", |b| {

@@ -112,6 +112,7 @@ fn bad_requests_get_typed_errors() {
     let mut r = ok.clone();
     r.warm = Some(WarmStart {
         events: Vec::new(),
+        final_phi: None,
         controls: vec![1.0, 0.5, 1.0],
         elapsed: 0.0,
         objective: 0.0,
@@ -151,14 +152,7 @@ fn a_disk_that_can_never_be_batted_is_infeasible_with_the_limit_named() {
 fn warm_start_one_tick_later_hits_and_stays_exact() {
     // Figure 9, replanned 1 ms later along the predicted flight.
     let cold = fig9_plan();
-    let r = benchset::perturbed(
-        &fig9_request(Method::Fast),
-        &cold.controls,
-        cold.objective,
-        0.001,
-        0.0,
-        0.0,
-    );
+    let r = benchset::perturbed(&fig9_request(Method::Fast), &cold, 0.001, 0.0, 0.0);
     let warm = plan(&r).unwrap();
     assert_eq!(warm.warm, WarmOutcome::Hit);
     assert!(warm.exact && warm.feasible);
@@ -180,7 +174,7 @@ fn warm_starts_after_a_1mm_1cms_perturbation_mostly_hit() {
     let mut hits = 0;
     for c in &cases {
         let cold = plan(&c.request).unwrap();
-        let r = benchset::perturbed(&c.request, &cold.controls, cold.objective, 0.001, 0.1, 1.0);
+        let r = benchset::perturbed(&c.request, &cold, 0.001, 0.1, 1.0);
         let warm = plan(&r).unwrap();
         assert!(warm.feasible);
         if warm.warm == WarmOutcome::Hit {
@@ -191,7 +185,54 @@ fn warm_starts_after_a_1mm_1cms_perturbation_mostly_hit() {
             assert_eq!(warm.warm, WarmOutcome::MissFellBackCold);
         }
     }
-    assert!(hits >= 14, "{hits}/20 warm starts hit");
+    assert!(hits >= 19, "{hits}/20 warm starts hit");
+}
+
+#[test]
+fn a_warm_start_keeps_the_previous_plans_turn() {
+    // A 1 mm, 1 cm/s change of state moves a three-bat's final orientation
+    // by up to two turns while the exact plan barely moves. Compared mod
+    // 2 pi (no `final_phi`), the local search aims at another turn and
+    // misses on some of these goals; on the previous plan's turn it hits,
+    // and the plan it gives ends on that turn.
+    let cases = benchset::reachable(20, 3, 11);
+    let mut turned = 0;
+    for c in &cases {
+        let cold = plan(&c.request).unwrap();
+        let with = benchset::perturbed(&c.request, &cold, 0.001, 0.1, 1.0);
+        assert_eq!(
+            with.warm.as_ref().unwrap().final_phi,
+            Some(cold.final_state.phi)
+        );
+        let mut without = with.clone();
+        without.warm.as_mut().unwrap().final_phi = None;
+        let wrapped = plan(&without).unwrap();
+        if wrapped.warm == WarmOutcome::Hit {
+            continue;
+        }
+        turned += 1;
+        let warm = plan(&with).unwrap();
+        assert_eq!(warm.warm, WarmOutcome::Hit, "{warm:?}");
+        assert!(warm.exact && warm.feasible, "{warm:?}");
+        let turn = |p: &flatland_core::plan::Plan| {
+            ((p.final_state.phi - c.request.goal.phi) / std::f64::consts::TAU).round()
+        };
+        assert_eq!(turn(&warm), turn(&cold));
+        assert!(warm.evaluations * 10 < cold.evaluations);
+    }
+    // The set has such goals (3 of 20 when this was written).
+    assert!(turned >= 1, "no warm start missed mod 2 pi");
+}
+
+#[test]
+fn a_non_finite_final_orientation_is_refused() {
+    let cold = fig9_plan();
+    let mut r = benchset::perturbed(&fig9_request(Method::Fast), &cold, 0.001, 0.0, 0.0);
+    r.warm.as_mut().unwrap().final_phi = Some(f64::NAN);
+    match plan(&r) {
+        Err(PlanError::InvalidWarmStart(why)) => assert!(why.contains("non-finite"), "{why}"),
+        other => panic!("expected InvalidWarmStart, got {other:?}"),
+    }
 }
 
 #[test]
@@ -202,6 +243,7 @@ fn warm_start_that_misses_falls_back_to_cold() {
     let mut r = fig9_request(Method::Fast);
     r.warm = Some(WarmStart {
         events: Vec::new(),
+        final_phi: None,
         controls: vec![0.3, 2.9, 0.3, 2.9, 0.3, 2.9, 0.3],
         elapsed: 0.0,
         objective: 0.0,
@@ -213,6 +255,7 @@ fn warm_start_that_misses_falls_back_to_cold() {
     // A warm start whose first bat has already passed is a miss too.
     r.warm = Some(WarmStart {
         events: Vec::new(),
+        final_phi: None,
         controls: cold.controls.clone(),
         elapsed: 5.0,
         objective: cold.objective,

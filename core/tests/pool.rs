@@ -57,7 +57,7 @@ fn a_pool_plans_exactly_what_one_thread_plans() {
             if !p.exact {
                 inexact += 1;
             }
-            let next = benchset::perturbed(r, &p.controls, p.objective, 0.001, 0.1, 1.0);
+            let next = benchset::perturbed(r, p, 0.001, 0.1, 1.0);
             assert_eq!(
                 fingerprint(&plan(&next)),
                 fingerprint(&plan_with(&next, &mut || false, &pool)),

@@ -187,6 +187,7 @@ pub fn three_bat_figure() -> Result<(flatland_core::plan::Plan, Path), PlanError
         controls: PAPER_THREE_BAT.to_vec(),
         elapsed: 0.0,
         objective: 1.0,
+        final_phi: None,
     });
     let p = plan(&req)?;
     let params = Params::paper();

@@ -276,10 +276,8 @@ impl CacheKey {
 /// A stream's last solution.
 #[derive(Debug, Clone)]
 struct CacheEntry {
-    controls: Vec<f64>,
-    objective: f64,
-    /// The plan's event times (the hopper's touchdowns), for the shift.
-    events: Vec<f64>,
+    /// The plan's warm start, its `elapsed` set when it is used.
+    warm: WarmStart,
     state_stamp: f64,
     stored: Instant,
 }
@@ -555,10 +553,8 @@ fn plan_request(
                 let elapsed = req.state_stamp - e.state_stamp;
                 if e.stored.elapsed() <= ttl && elapsed >= 0.0 && elapsed.is_finite() {
                     req.core.set_warm(WarmStart {
-                        events: e.events.clone(),
-                        controls: e.controls.clone(),
                         elapsed,
-                        objective: e.objective,
+                        ..e.warm.clone()
                     });
                 }
             }
@@ -608,9 +604,7 @@ fn remember(shared: &Shared, key: CacheKey, plan: &SystemPlan, state_stamp: f64)
         cache.put(
             key,
             CacheEntry {
-                controls: plan.controls().to_vec(),
-                objective: plan.objective(),
-                events: plan.events(),
+                warm: plan.warm_start(0.0),
                 state_stamp,
                 stored: Instant::now(),
             },

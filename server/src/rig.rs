@@ -146,8 +146,9 @@ struct Committed {
 /// The last one-bat, to warm the next.
 #[derive(Debug, Clone)]
 struct Warm {
-    controls: Vec<f64>,
-    objective: f64,
+    /// The plan's warm start (its controls, objective and final
+    /// orientation), its `elapsed` set when it is used.
+    start: WarmStart,
     stamp: f64,
     bats_at: u64,
     subgoal: [u64; 6],
@@ -408,8 +409,7 @@ impl RigPlanner {
             start_bats: est.bats,
         });
         self.warm = Some(Warm {
-            controls: plan.controls.clone(),
-            objective: plan.objective,
+            start: WarmStart::from_plan(&plan, 0.0),
             stamp: est.stamp,
             bats_at: est.bats,
             subgoal: bits(&est.goal.goal),
@@ -434,20 +434,21 @@ impl RigPlanner {
                 if w.subgoal != sg {
                     return None;
                 }
-                if w.bats_at == est.bats && w.controls.len() == 2 * n + 1 {
+                let len = w.start.controls.len();
+                if w.bats_at == est.bats && len == 2 * n + 1 {
                     Some(WarmStart {
-                        events: Vec::new(),
-                        controls: w.controls.clone(),
                         elapsed: est.stamp - w.stamp,
-                        objective: w.objective,
+                        ..w.start.clone()
                     })
-                } else if w.controls.len() == 2 * n + 3 {
+                } else if len == 2 * n + 3 {
+                    // The rest of the plan after its first bat: the same
+                    // final state, so the same final orientation.
                     let at = self.last_bat?;
                     Some(WarmStart {
-                        events: Vec::new(),
-                        controls: w.controls[2..].to_vec(),
+                        controls: w.start.controls[2..].to_vec(),
                         elapsed: est.stamp - at,
-                        objective: w.objective.max(1e-6),
+                        objective: w.start.objective.max(1e-6),
+                        ..w.start.clone()
                     })
                 } else {
                     None
@@ -472,8 +473,7 @@ impl RigPlanner {
             return Err(format!("best {n}-bat objective {:.3e}", plan.objective));
         }
         self.warm = Some(Warm {
-            controls: plan.controls.clone(),
-            objective: plan.objective,
+            start: WarmStart::from_plan(&plan, 0.0),
             stamp: est.stamp,
             bats_at: est.bats,
             subgoal: sg,
@@ -497,10 +497,8 @@ impl RigPlanner {
             let elapsed = est.stamp - w.stamp;
             if w.bats_at == est.bats && w.subgoal == sg && elapsed >= 0.0 {
                 req.warm = Some(WarmStart {
-                    events: Vec::new(),
-                    controls: w.controls.clone(),
                     elapsed,
-                    objective: w.objective,
+                    ..w.start.clone()
                 });
             }
         }
@@ -510,8 +508,7 @@ impl RigPlanner {
             return Err("no feasible one-bat".into());
         }
         self.warm = Some(Warm {
-            controls: plan.controls.clone(),
-            objective: plan.objective,
+            start: WarmStart::from_plan(&plan, 0.0),
             stamp: est.stamp,
             bats_at: est.bats,
             subgoal: sg,

@@ -2,7 +2,7 @@
 //! construction (the forward simulation of random feasible controls from
 //! random states), so that "exact" is always possible.
 
-use super::{PlanRequest, WarmStart};
+use super::{Plan, PlanRequest, WarmStart};
 use crate::limits::{Limits, flight_times};
 use crate::model::simulate;
 use crate::objective::Weights;
@@ -116,25 +116,13 @@ pub fn reachable(n: usize, bats: usize, seed: u64) -> Vec<Case> {
 
 /// The request `dt` seconds later along the disk's flight, with the
 /// estimate off by `dx` cm in x and `dv` cm/s in yd, warm-started from
-/// `previous` (controls and objective of the plan being continued).
-pub fn perturbed(
-    req: &PlanRequest,
-    previous: &[f64],
-    objective: f64,
-    dt: f64,
-    dx: f64,
-    dv: f64,
-) -> PlanRequest {
+/// `previous`, the plan being continued ([`WarmStart::from_plan`]).
+pub fn perturbed(req: &PlanRequest, previous: &Plan, dt: f64, dx: f64, dv: f64) -> PlanRequest {
     let mut r = req.clone();
     r.state = crate::model::flight(&req.params, &req.state, dt);
     r.state.x += dx;
     r.state.yd += dv;
-    r.warm = Some(WarmStart {
-        events: Vec::new(),
-        controls: previous.to_vec(),
-        elapsed: dt,
-        objective,
-    });
+    r.warm = Some(WarmStart::from_plan(previous, dt));
     r
 }
 
@@ -282,11 +270,6 @@ pub fn hop_perturbed(
     r.state = crate::hopper::body_flight(req.params.gravity(), &req.state, dt);
     r.state.x += dx;
     r.state.yd += dv;
-    r.warm = Some(WarmStart {
-        controls: previous.controls.clone(),
-        elapsed: dt,
-        objective: previous.objective,
-        events: previous.hops.iter().map(|h| h.time).collect(),
-    });
+    r.warm = Some(WarmStart::from_hop_plan(previous, dt));
     r
 }

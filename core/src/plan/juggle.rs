@@ -184,12 +184,7 @@ pub fn juggle(z0: &DiskState, o: &JuggleOptions) -> JuggleReport {
             warm: p.warm,
             evaluations: p.evaluations,
         });
-        warm = Some(WarmStart {
-            events: Vec::new(),
-            controls: p.controls,
-            elapsed: 0.0,
-            objective: p.objective,
-        });
+        warm = Some(WarmStart::from_plan(&p, 0.0));
     }
     let within = |a: &ApexRecord| {
         a.position_error <= o.position_tolerance && a.velocity_error <= o.velocity_tolerance

@@ -151,6 +151,39 @@ pub struct WarmStart {
     /// first flight is shortened instead.
     #[serde(default)]
     pub events: Vec<f64>,
+    /// The previous plan's predicted final orientation phi_f, rad, as its
+    /// [`Plan::final_state`] gives it (not wrapped). With it the disk's warm
+    /// search keeps that plan's number of turns, the continuation of the
+    /// same plan; without it, the orientation is compared mod 2 pi as in the
+    /// objective. Ignored by the hopper.
+    #[serde(default)]
+    pub final_phi: Option<f64>,
+}
+
+impl WarmStart {
+    /// The warm start that continues `plan`, `elapsed` s after the state it
+    /// was made from.
+    pub fn from_plan(plan: &Plan, elapsed: f64) -> Self {
+        Self {
+            controls: plan.controls.clone(),
+            elapsed,
+            objective: plan.objective,
+            events: Vec::new(),
+            final_phi: Some(plan.final_state.phi),
+        }
+    }
+
+    /// The warm start that continues the hopper's `plan`, `elapsed` s after
+    /// the state it was made from (its touchdowns as the events).
+    pub fn from_hop_plan(plan: &hop::HopPlan, elapsed: f64) -> Self {
+        Self {
+            controls: plan.controls.clone(),
+            elapsed,
+            objective: plan.objective,
+            events: plan.hops.iter().map(|h| h.time).collect(),
+            final_phi: None,
+        }
+    }
 }
 
 /// Everything a plan needs. Build with [`PlanRequest::new`] and adjust.

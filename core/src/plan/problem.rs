@@ -73,6 +73,10 @@ pub(super) struct Problem<'a, const N: usize, const M: usize, const R: usize> {
     pub upper: SVector<f64, M>,
     /// Whether the margin residuals are on (the optimiser's first phase).
     pub margins: bool,
+    /// The final orientation the search aims at on one turn, rad, when set:
+    /// the orientation residual is then phi_f - turn, not wrapped (see
+    /// `turn_target`). `None`: phi_f - phi_g mod 2 pi, the objective's own.
+    pub turn: Option<f64>,
     /// cos of the batter-angle limit, and of the limit less its band.
     cos_limit: f64,
     cos_inner: f64,
@@ -139,6 +143,7 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
             lower,
             upper,
             margins: false,
+            turn: None,
             cos_limit: s.max_abs_theta.min(core::f64::consts::PI).cos(),
             cos_inner: (s.max_abs_theta - THETA_BAND).max(0.0).cos(),
         }
@@ -170,7 +175,12 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
     /// Rows 0 to 5: the objective's residuals at z_f.
     #[inline]
     fn objective_rows<T: Real>(&self, zf: &DiskState<T>) -> [T; 6] {
-        residuals(&self.weights, self.params.gyration_sq(), zf, &self.goal)
+        let mut r = residuals(&self.weights, self.params.gyration_sq(), zf, &self.goal);
+        if let Some(t) = self.turn {
+            let scale = (self.weights.get()[2] * self.params.gyration_sq()).sqrt();
+            r[2] = (zf.phi - t) * scale;
+        }
+        r
     }
 
     /// The margin rows of bat `k` (its angle, reach and approach speed) and
@@ -279,12 +289,19 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
     pub fn eval(&mut self, u: &SVector<f64, M>) -> Result<(f64, Forward<f64, N>), ModelError> {
         self.evaluations += 1;
         let fwd = forward(self.params, &self.z0, &Self::controls(&(*u).into()))?;
-        let cost = objective(
-            &self.weights,
-            self.params.gyration_sq(),
-            &fwd.final_state,
-            &self.goal,
-        );
+        let cost = match self.turn {
+            None => objective(
+                &self.weights,
+                self.params.gyration_sq(),
+                &fwd.final_state,
+                &self.goal,
+            ),
+            Some(_) => self
+                .objective_rows(&fwd.final_state)
+                .iter()
+                .map(|r| r * r)
+                .sum(),
+        };
         Ok((cost, fwd))
     }
 
@@ -443,6 +460,26 @@ fn repair_warm<const N: usize, const M: usize, const R: usize>(
     best.map_or(u, |(_, v)| v)
 }
 
+/// The final orientation a warm search aims at: the goal's, on the turn the
+/// previous plan ended on (`final_phi`, its predicted phi_f, unwrapped).
+///
+/// The objective compares orientations mod 2 pi, and a three-bat's phi_f is
+/// so sensitive that a 1 mm, 1 cm/s change of state moves it by up to two
+/// turns while the exact plan moves by 0.01 to 0.05 in the controls (traced
+/// on `flatland bench`'s 200-goal set). On the wrapped residual the nearest
+/// zero is then another turn's, far from the previous plan or outside the
+/// limits, and the local search between them climbs the wrap's ridge (cost
+/// c3 rho^2 pi^2); 29 of the 34 warm misses there had a start cost of
+/// 400 to 21,000. Unwrapped against the previous plan's turn, phi_f is near
+/// linear in the controls along that path. Decided: the warm search keeps
+/// the previous plan's turn whenever the warm start carries its phi_f
+/// (`None` when it does not; `check_warm` has refused a non-finite one).
+pub(super) fn turn_target(final_phi: Option<f64>, goal_phi: f64) -> Option<f64> {
+    let phi = final_phi?;
+    let turn = 2.0 * core::f64::consts::PI;
+    Some(goal_phi + ((phi - goal_phi) / turn).round() * turn)
+}
+
 /// One cold start as a pool's thread runs it: on a problem of its own (so
 /// its evaluations and refusals are its tally), with no budget (a pooled
 /// search has none, see `plan_with`).
@@ -476,6 +513,11 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
             w.objective,
         )
     });
+    let turn = req
+        .warm
+        .as_ref()
+        .and_then(|w| turn_target(w.final_phi, req.goal.phi))
+        .filter(|_| prob.weights.get()[2] > 0.0);
     // The warm and the cold search both poll `stop`, one at a time.
     let stop = core::cell::RefCell::new(stop);
     let poll = || (stop.borrow_mut())();
@@ -484,8 +526,20 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
             &mut prob,
             warm,
             |p, u| {
+                p.turn = turn;
                 let u = repair_warm(p, p.project(&u));
-                lm::run(p, u, opts.max_iterations, &mut { poll })
+                let c = lm::run(p, u, opts.max_iterations, &mut { poll });
+                p.turn = None;
+                // The candidate's cost on the objective's own terms (mod
+                // 2 pi), so that it compares with a cold search's.
+                c.map(|mut c| {
+                    if turn.is_some() && c.cost > EXACT {
+                        if let Ok((cost, _)) = p.eval(&c.u) {
+                            c.cost = cost;
+                        }
+                    }
+                    c
+                })
             },
             |p| {
                 let seeds = seeds::fast_seeds(p, opts, pool);

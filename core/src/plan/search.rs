@@ -99,6 +99,7 @@ pub(crate) fn check_warm(
         .iter()
         .chain([&w.elapsed, &w.objective])
         .chain(&w.events)
+        .chain(&w.final_phi)
         .all(|v| v.is_finite())
         || w.elapsed < 0.0
     {

@@ -158,18 +158,21 @@ impl SystemPlan {
             Self::Hopper(p) => p.warm,
         }
     }
-    /// The event times a warm start needs (see [`WarmStart::events`]):
-    /// the hopper's touchdowns; none for the disk.
-    pub fn events(&self) -> Vec<f64> {
+    /// The warm start that continues this plan `elapsed` s after the state
+    /// it was made from: for the disk with its final orientation (see
+    /// [`WarmStart::final_phi`]), for the hopper with its touchdown times
+    /// (see [`WarmStart::events`]).
+    pub fn warm_start(&self, elapsed: f64) -> WarmStart {
         match self {
-            Self::Disk(_) => Vec::new(),
-            Self::Hopper(p) => p.hops.iter().map(|h| h.time).collect(),
+            Self::Disk(p) => WarmStart::from_plan(p, elapsed),
+            Self::Hopper(p) => WarmStart::from_hop_plan(p, elapsed),
         }
     }
 }
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used)]
     use super::*;
     use crate::limits::{LimitsSpec, TableBounds};
     use crate::plan::PlanRequest;
@@ -204,5 +207,26 @@ mod tests {
                 5.0
             )
         );
+    }
+
+    /// A disk plan's warm start carries its final orientation (so the next
+    /// warm search keeps its turn), a hopper plan's its touchdowns.
+    #[test]
+    fn a_plans_warm_start_carries_what_its_system_needs() {
+        let z0 = DiskState::from_array([15.0, 60.0, 0.0, 0.0, 0.0, 0.0]);
+        let goal = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
+        let p = crate::plan::plan(&PlanRequest::new(z0, goal, 1)).unwrap();
+        let w = SystemPlan::Disk(p.clone()).warm_start(0.002);
+        assert_eq!(w.controls, p.controls);
+        assert_eq!((w.elapsed, w.objective), (0.002, p.objective));
+        assert_eq!(w.final_phi, Some(p.final_state.phi));
+        assert!(w.events.is_empty());
+
+        let case = crate::plan::benchset::hop_flat(1, 2, 5).remove(0);
+        let h = crate::plan::hop::plan_hops(&case.request).unwrap();
+        let w = SystemPlan::Hopper(h.clone()).warm_start(0.0);
+        assert_eq!(w.controls, h.controls);
+        assert_eq!(w.events, h.hops.iter().map(|x| x.time).collect::<Vec<_>>());
+        assert_eq!(w.final_phi, None);
     }
 }
