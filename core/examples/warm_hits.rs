@@ -14,7 +14,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let arg = |i: usize, d: u64| args.get(i).and_then(|s| s.parse().ok()).unwrap_or(d);
     let (n, seed) = (arg(1, 200) as usize, arg(2, 11));
-    let (mut with, mut without, mut total) = (0, 0, 0);
+    let (mut with, mut without, mut lost, mut total) = (0, 0, 0, 0);
     for (i, c) in benchset::reachable(n, 3, seed).iter().enumerate() {
         let Ok(cold) = plan(&c.request) else {
             println!("case {i}: no cold plan");
@@ -32,6 +32,7 @@ fn main() {
         total += 1;
         with += usize::from(a.warm == WarmOutcome::Hit);
         without += usize::from(b.warm == WarmOutcome::Hit);
+        lost += usize::from(b.warm == WarmOutcome::Hit && a.warm != WarmOutcome::Hit);
         if a.warm != WarmOutcome::Hit {
             // The shifted previous controls on the new state, as the warm
             // search first sees them.
@@ -63,5 +64,8 @@ fn main() {
             );
         }
     }
-    println!("warm hits: {with}/{total} on the previous plan's turn, {without}/{total} mod 2 pi");
+    println!(
+        "warm hits: {with}/{total} on the previous plan's turn, {without}/{total} mod 2 pi \
+         ({lost} hit only mod 2 pi)"
+    );
 }
