@@ -139,6 +139,7 @@ pub(super) fn run<const N: usize, const M: usize, const R: usize>(
         cost: f,
         feasible,
         interior: false,
+        deferred: false,
         iterations,
         termination,
     })

@@ -943,9 +943,9 @@ fn start_fn<const N: usize, const M: usize>(
 ) -> Arc<StartFn<M, (u64, HopInfeasibility)>> {
     let mut req = req.clone();
     req.max_evaluations = None;
-    Arc::new(move |u, stop| {
+    Arc::new(move |u, cut, stop| {
         let mut q = HopProblem::<N, M>::new(&req);
-        let c = lm::run(&mut q, u, max_iterations, stop);
+        let c = lm::run_cut(&mut q, u, max_iterations, cut, stop);
         (c, (q.evaluations, q.refused))
     })
 }
@@ -970,12 +970,13 @@ pub(super) fn solve<const N: usize, const M: usize>(
         |p| {
             let seeds = hop_seeds(p, opts.fast_starts.min(if N == 1 { 4 } else { 12 }));
             if pool.helpers() == 0 || req.max_evaluations.is_some() {
-                return multi_start(p, seeds.iter(), opts.max_iterations, &mut { poll });
+                return multi_start(p, seeds.iter(), opts.max_iterations, None, &mut { poll });
             }
             multi_start_pooled(
                 p,
                 seeds.iter(),
                 opts.max_iterations,
+                None,
                 &mut { poll },
                 (pool, || start_fn::<N, M>(req, opts.max_iterations)),
                 |p, (e, r)| {

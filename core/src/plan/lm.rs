@@ -18,6 +18,14 @@ use super::search::{Candidate, Task};
 /// the paper's exactness threshold, so exact plans are exact with margin.
 pub(super) const TARGET: f64 = 1e-12;
 
+/// Where a start is set aside: at iteration `at` of the first phase, when
+/// its merit is still above `above` (see `search::DEFER`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Cut {
+    pub at: u64,
+    pub above: f64,
+}
+
 /// Run from a feasible `u0`; `None` when `u0` cannot be evaluated or breaks a
 /// limit.
 pub(super) fn run<const M: usize, const R: usize, P: Task<M, R>>(
@@ -26,8 +34,24 @@ pub(super) fn run<const M: usize, const R: usize, P: Task<M, R>>(
     max_iterations: usize,
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
+    run_cut(prob, u0, max_iterations, None, stop)
+}
+
+/// [`run`], set aside at `cut` when given: the result is then the iterate
+/// there, marked `deferred`, and the second phase is not run.
+pub(super) fn run_cut<const M: usize, const R: usize, P: Task<M, R>>(
+    prob: &mut P,
+    u0: SVector<f64, M>,
+    max_iterations: usize,
+    cut: Option<Cut>,
+    stop: &mut dyn FnMut() -> bool,
+) -> Option<Candidate<M>> {
     prob.set_margins(true);
-    let first = phase(prob, u0, max_iterations, stop);
+    let first = phase(prob, u0, max_iterations, cut, stop);
+    if first.as_ref().is_some_and(|c| c.deferred) {
+        prob.set_margins(false);
+        return first;
+    }
     // Whether a margin term is active where phase one stopped: if none is,
     // its minimum is the objective's own and there is nothing to polish.
     let margin_active = first
@@ -46,7 +70,7 @@ pub(super) fn run<const M: usize, const R: usize, P: Task<M, R>>(
     {
         return Some(first);
     }
-    let second = phase(prob, first.u, max_iterations, stop)?;
+    let second = phase(prob, first.u, max_iterations, None, stop)?;
     let iterations = first.iterations + second.iterations;
     Some(Candidate {
         iterations,
@@ -62,6 +86,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
     prob: &mut P,
     u0: SVector<f64, M>,
     max_iterations: usize,
+    cut: Option<Cut>,
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
     let (mut cost, _) = prob.eval_feasible(&u0)?;
@@ -76,6 +101,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
             cost,
             feasible: true,
             interior: true,
+            deferred: false,
             iterations,
             termination,
         })
@@ -89,6 +115,13 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
         }
         if stop() {
             return done(u, cost, iterations, Termination::Stopped);
+        }
+        if cut.is_some_and(|c| iterations == c.at && merit > c.above) {
+            return done(u, cost, iterations, Termination::MaxIterations).map(|c| Candidate {
+                deferred: true,
+                interior: false,
+                ..c
+            });
         }
         iterations += 1;
         // J^T J and J^T r over the rows in use: margin rows are zero unless

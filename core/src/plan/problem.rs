@@ -489,9 +489,9 @@ fn start_fn<const N: usize, const M: usize, const R: usize>(
     max_iterations: usize,
 ) -> Arc<StartFn<M, (u64, Infeasibility)>> {
     let (params, limits, z0, goal) = (req.params, req.limits, req.state, req.goal);
-    Arc::new(move |u, stop| {
+    Arc::new(move |u, cut, stop| {
         let mut q = Problem::<N, M, R>::from_parts(&params, &limits, z0, goal, weights, u64::MAX);
-        let c = lm::run(&mut q, u, max_iterations, stop);
+        let c = lm::run_cut(&mut q, u, max_iterations, cut, stop);
         (c, (q.evaluations, q.refused))
     })
 }
@@ -544,13 +544,20 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
             |p| {
                 let seeds = seeds::fast_seeds(p, opts, pool);
                 if pool.helpers() == 0 || req.max_evaluations.is_some() {
-                    return multi_start(p, seeds.iter(), opts.max_iterations, &mut { poll });
+                    return multi_start(
+                        p,
+                        seeds.iter(),
+                        opts.max_iterations,
+                        Some(super::search::DEFER),
+                        &mut { poll },
+                    );
                 }
                 let weights = p.weights;
                 multi_start_pooled(
                     p,
                     seeds.iter(),
                     opts.max_iterations,
+                    Some(super::search::DEFER),
                     &mut { poll },
                     (pool, || {
                         start_fn::<N, M, R>(req, weights, opts.max_iterations)

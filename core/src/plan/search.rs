@@ -118,6 +118,9 @@ pub(crate) struct Candidate<const M: usize> {
     pub feasible: bool,
     /// No margin band is entered: the plan keeps clear of every limit.
     pub interior: bool,
+    /// Set aside part way by a multi-start's first pass (see [`DEFER`]):
+    /// the iterate there, to be resumed if no start is decided without it.
+    pub deferred: bool,
     pub iterations: u64,
     pub termination: Termination,
 }
@@ -178,29 +181,60 @@ impl<const M: usize> StartRule<M> {
 /// Levenberg–Marquardt from each seed in turn, best first; stop at the first
 /// exact plan clear of the limits (an exact one on a limit's edge is kept
 /// while a few more seeds are tried).
+///
+/// With `defer`, a start whose merit is still high part way (see [`DEFER`])
+/// is set aside at its iterate, and the starts set aside are resumed in
+/// their order only when every seed has been tried without a decision.
 pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
     prob: &mut P,
     seeds: impl Iterator<Item = SVector<f64, M>>,
     max_iterations: usize,
+    defer: Option<lm::Cut>,
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
     let mut rule = StartRule::new();
+    let mut aside = Vec::new();
     for seed in seeds {
+        if prob.exhausted() || stop() {
+            return rule.best;
+        }
+        let c = lm::run_cut(prob, seed, max_iterations, defer, stop);
+        if let Some(c) = c.filter(|c| c.deferred) {
+            aside.push(c.u);
+        }
+        if rule.take(c) {
+            return rule.best;
+        }
+    }
+    for u in aside {
         if prob.exhausted() || stop() {
             break;
         }
-        if rule.take(lm::run(prob, seed, max_iterations, stop)) {
+        if rule.take(lm::run(prob, u, max_iterations, stop)) {
             break;
         }
     }
     rule.best
 }
 
+/// The disk's deferral (`multi_start`'s `defer`): a start whose merit is
+/// above 10 after 20 iterations. Traced on `plan_digest 200 11` (755
+/// starts): the starts that end inexact take 86 % of the iterations; 391
+/// of their 517 still running at iteration 20 are above 10 there, against
+/// 32 of the 150 that end exact. Set aside rather than dropped, so a goal
+/// that only such a start reaches is still reached, after the others.
+pub(crate) const DEFER: lm::Cut = lm::Cut {
+    at: 20,
+    above: 10.0,
+};
+
 /// One start as a pool's threads run it: Levenberg–Marquardt from a seed on
-/// a problem of the thread's own, polling the stop it is given; returns the
-/// result and the start's tally (its evaluations and refusals).
-pub(crate) type StartFn<const M: usize, X> =
-    dyn Fn(SVector<f64, M>, &mut dyn FnMut() -> bool) -> (Option<Candidate<M>>, X) + Send + Sync;
+/// a problem of the thread's own, set aside at the cut it is given (see
+/// `lm::run_cut`), polling the stop it is given; returns the result and the
+/// start's tally (its evaluations and refusals).
+pub(crate) type StartFn<const M: usize, X> = dyn Fn(SVector<f64, M>, Option<lm::Cut>, &mut dyn FnMut() -> bool) -> (Option<Candidate<M>>, X)
+    + Send
+    + Sync;
 
 /// What the threads of one pooled multi-start share.
 struct Board<const M: usize, X> {
@@ -212,6 +246,8 @@ struct Board<const M: usize, X> {
     in_flight: usize,
     /// The start after which the one-thread rule stops, once known.
     decided: Option<usize>,
+    /// The rule stopped at `decided` (rather than the seeds running out).
+    ruled: bool,
     /// No further start is taken, and running ones stop (decided, or the
     /// caller's stop fired).
     cancel: bool,
@@ -225,8 +261,10 @@ impl<const M: usize, X> Board<M, X> {
         let mut rule = self.first;
         for (i, slot) in self.slots.iter().enumerate() {
             let Some((c, _)) = slot else { return };
-            if rule.take(*c) || i + 1 == self.slots.len() {
+            let ruled = rule.take(*c);
+            if ruled || i + 1 == self.slots.len() {
                 self.decided = Some(i);
+                self.ruled = ruled;
                 self.cancel = true;
                 return;
             }
@@ -237,6 +275,8 @@ impl<const M: usize, X> Board<M, X> {
 struct Shared<const M: usize, X> {
     seeds: Vec<SVector<f64, M>>,
     run: Arc<StartFn<M, X>>,
+    /// Where this round's starts are set aside (`multi_start`'s `defer`).
+    cut: Option<lm::Cut>,
     board: Mutex<Board<M, X>>,
     changed: Condvar,
     /// `Board::cancel`, readable without the lock by running starts.
@@ -278,7 +318,7 @@ impl<const M: usize, X> Shared<M, X> {
                 }
                 late
             };
-            slot.result = Some((self.run)(self.seeds[i], &mut poll));
+            slot.result = Some((self.run)(self.seeds[i], self.cut, &mut poll));
         }
     }
 }
@@ -325,12 +365,15 @@ impl<const M: usize, X> Drop for SlotGuard<'_, M, X> {
 /// (a start on a problem of the thread's own), and `absorb` given the
 /// caller's problem and the tallies of the starts the answer counts, in
 /// index order: those up to
-/// the deciding start, or, when `stop` fired first, every start done. Runs
-/// on the caller's thread alone when the pool's helpers are busy.
+/// the deciding start, or, when `stop` fired first, every start done. The
+/// starts set aside by `defer` are resumed as a second round on the pool,
+/// as [`multi_start`] resumes them. Runs on the caller's thread alone when
+/// the pool's helpers are busy.
 pub(crate) fn multi_start_pooled<const M: usize, const R: usize, P: Task<M, R>, X>(
     prob: &mut P,
     seeds: impl Iterator<Item = SVector<f64, M>>,
     max_iterations: usize,
+    defer: Option<lm::Cut>,
     stop: &mut dyn FnMut() -> bool,
     (pool, run): (&super::Pool, impl FnOnce() -> Arc<StartFn<M, X>>),
     mut absorb: impl FnMut(&mut P, X),
@@ -341,65 +384,108 @@ where
     let mut seeds = seeds;
     let mut first = StartRule::new();
     let seed = seeds.next()?;
-    if stop() || first.take(lm::run(prob, seed, max_iterations, stop)) {
+    let c = lm::run_cut(prob, seed, max_iterations, defer, stop);
+    let mut aside: Vec<_> = c.filter(|c| c.deferred).map(|c| c.u).into_iter().collect();
+    if stop() || first.take(c) {
         return first.best;
     }
-    let seeds: Vec<_> = seeds.collect();
-    let n = seeds.len();
-    if n == 0 {
-        return first.best;
+    let run = run();
+    let mut round = Round {
+        pool,
+        run: &run,
+        stop,
+    };
+    let (rule, open) = round.run(prob, seeds.collect(), defer, first, &mut absorb, &mut aside);
+    if !open || aside.is_empty() {
+        return rule.best;
     }
-    let shared = Arc::new(Shared {
-        seeds,
-        run: run(),
-        board: Mutex::new(Board {
-            slots: (0..n).map(|_| None).collect(),
-            next: 0,
-            in_flight: 0,
-            decided: None,
-            cancel: false,
-            first,
-        }),
-        changed: Condvar::new(),
-        cancel: AtomicBool::new(false),
-    });
-    let helper = Arc::clone(&shared);
-    pool.offer(n - 1, move || helper.work(&mut || false));
-    shared.work(stop);
-    let mut b = shared.lock();
-    while b.decided.is_none() && b.in_flight > 0 {
-        // The caller's stop is still polled while helpers finish.
-        let (g, _) = shared
-            .changed
-            .wait_timeout(b, std::time::Duration::from_micros(200))
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        b = g;
-        if b.decided.is_none() && !b.cancel && stop() {
-            b.cancel = true;
-            shared.cancel.store(true, Ordering::Relaxed);
+    let (rule, _) = round.run(prob, aside, None, rule, &mut absorb, &mut Vec::new());
+    rule.best
+}
+
+/// One round of a pooled multi-start: what every round shares.
+struct Round<'a, 'b, const M: usize, X> {
+    pool: &'a super::Pool,
+    run: &'a Arc<StartFn<M, X>>,
+    stop: &'a mut (dyn FnMut() -> bool + 'b),
+}
+
+impl<const M: usize, X: Send + 'static> Round<'_, '_, M, X> {
+    /// Run `seeds` (cut at `cut`) on the caller and the helpers, the rule
+    /// continuing from `rule`; the rule after them, and whether the round
+    /// ran out without a decision (then the starts it set aside are pushed
+    /// onto `aside`, in index order).
+    fn run<const R: usize, P: Task<M, R>>(
+        &mut self,
+        prob: &mut P,
+        seeds: Vec<SVector<f64, M>>,
+        cut: Option<lm::Cut>,
+        rule: StartRule<M>,
+        absorb: &mut impl FnMut(&mut P, X),
+        aside: &mut Vec<SVector<f64, M>>,
+    ) -> (StartRule<M>, bool) {
+        let n = seeds.len();
+        if n == 0 {
+            return (rule, true);
         }
-    }
-    let decided = b.decided;
-    let counted = decided.map_or(n, |k| k + 1);
-    let mut rule = first;
-    for slot in b.slots[..counted].iter_mut() {
-        if let Some((c, x)) = slot.take() {
-            match decided {
-                Some(_) => {
-                    rule.take(c);
-                }
-                // Stopped: the best of every start done (a stopped start's
-                // partial result included), as one thread keeps it.
-                None => {
-                    if let Some(c) = c {
-                        rule.best = better(rule.best, c);
+        let stop = &mut *self.stop;
+        let shared = Arc::new(Shared {
+            seeds,
+            run: Arc::clone(self.run),
+            cut,
+            board: Mutex::new(Board {
+                slots: (0..n).map(|_| None).collect(),
+                next: 0,
+                in_flight: 0,
+                decided: None,
+                ruled: false,
+                cancel: false,
+                first: rule,
+            }),
+            changed: Condvar::new(),
+            cancel: AtomicBool::new(false),
+        });
+        let helper = Arc::clone(&shared);
+        self.pool.offer(n - 1, move || helper.work(&mut || false));
+        shared.work(stop);
+        let mut b = shared.lock();
+        while b.decided.is_none() && b.in_flight > 0 {
+            // The caller's stop is still polled while helpers finish.
+            let (g, _) = shared
+                .changed
+                .wait_timeout(b, std::time::Duration::from_micros(200))
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            b = g;
+            if b.decided.is_none() && !b.cancel && stop() {
+                b.cancel = true;
+                shared.cancel.store(true, Ordering::Relaxed);
+            }
+        }
+        let decided = b.decided;
+        let counted = decided.map_or(n, |k| k + 1);
+        let mut rule = rule;
+        for slot in b.slots[..counted].iter_mut() {
+            if let Some((c, x)) = slot.take() {
+                match decided {
+                    Some(_) => {
+                        if let Some(c) = c.filter(|c| c.deferred) {
+                            aside.push(c.u);
+                        }
+                        rule.take(c);
+                    }
+                    // Stopped: the best of every start done (a stopped start's
+                    // partial result included), as one thread keeps it.
+                    None => {
+                        if let Some(c) = c {
+                            rule.best = better(rule.best, c);
+                        }
                     }
                 }
+                absorb(prob, x);
             }
-            absorb(prob, x);
         }
+        (rule, decided.is_some() && !b.ruled)
     }
-    rule.best
 }
 
 /// The warm start of section 4.5, for any system: a local search from the
@@ -431,4 +517,128 @@ pub(crate) fn warm_then_cold<const M: usize, P>(
         best = better(best, c);
     }
     (best, outcome)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// One control, one residual 10 (u - 1), feasible below 3, and a trust
+    /// step of 0.01: from 0 a start needs about 100 iterations, and its
+    /// merit is still 64 at iteration 20, so `DEFER` sets it aside.
+    #[derive(Default)]
+    struct Slow {
+        evaluations: u64,
+    }
+
+    impl Task<1, 1> for Slow {
+        fn set_margins(&mut self, _: bool) {}
+        fn eval_feasible(&mut self, u: &SVector<f64, 1>) -> Option<(f64, f64)> {
+            self.evaluations += 1;
+            let r = 10.0 * (u[0] - 1.0);
+            (u[0] < 3.0).then_some((r * r, r * r))
+        }
+        fn residuals_jacobian(
+            &mut self,
+            u: &SVector<f64, 1>,
+        ) -> Option<(SVector<f64, 1>, SMatrix<f64, 1, 1>)> {
+            self.evaluations += 1;
+            Some((
+                SVector::<f64, 1>::new(10.0 * (u[0] - 1.0)),
+                SMatrix::<f64, 1, 1>::new(10.0),
+            ))
+        }
+        fn project(&self, u: &SVector<f64, 1>) -> SVector<f64, 1> {
+            *u
+        }
+        fn exhausted(&self) -> bool {
+            false
+        }
+        fn max_step(&self, _: usize) -> f64 {
+            0.01
+        }
+    }
+
+    fn seeds(v: &[f64]) -> Vec<SVector<f64, 1>> {
+        v.iter().map(|&x| SVector::<f64, 1>::new(x)).collect()
+    }
+
+    fn pooled(v: &[f64], pool: &crate::plan::Pool) -> (Option<Candidate<1>>, u64) {
+        let mut p = Slow::default();
+        let run = || -> Arc<StartFn<1, u64>> {
+            Arc::new(|u, cut, stop| {
+                let mut q = Slow::default();
+                (lm::run_cut(&mut q, u, 200, cut, stop), q.evaluations)
+            })
+        };
+        let c = multi_start_pooled(
+            &mut p,
+            seeds(v).into_iter(),
+            200,
+            Some(DEFER),
+            &mut || false,
+            (pool, run),
+            |p, e| p.evaluations += e,
+        );
+        (c, p.evaluations)
+    }
+
+    #[test]
+    fn a_start_set_aside_is_resumed_when_no_other_decides() {
+        // The slow start is set aside at iteration 20; the other seed is
+        // outside the limits; the second round resumes the slow one.
+        let mut p = Slow::default();
+        let c = multi_start(
+            &mut p,
+            seeds(&[0.0, 5.0]).into_iter(),
+            200,
+            Some(DEFER),
+            &mut || false,
+        )
+        .unwrap();
+        assert!(c.cost <= lm::TARGET && !c.deferred, "{c:?}");
+        assert!((c.u[0] - 1.0).abs() < 1e-6);
+        // The same on a pool, with the same evaluations.
+        let pool = crate::plan::Pool::new(2).unwrap();
+        let (cp, e) = pooled(&[0.0, 5.0], &pool);
+        assert_eq!(cp.unwrap().u, c.u);
+        assert_eq!(e, p.evaluations);
+    }
+
+    #[test]
+    fn a_start_set_aside_is_not_resumed_once_another_decides() {
+        // The second seed converges at once: the slow start set aside
+        // before it is never resumed, which saves its 80 further iterations.
+        let mut deferred = Slow::default();
+        let c = multi_start(
+            &mut deferred,
+            seeds(&[0.0, 0.999]).into_iter(),
+            200,
+            Some(DEFER),
+            &mut || false,
+        )
+        .unwrap();
+        assert!(c.cost <= lm::TARGET);
+        let mut plain = Slow::default();
+        let d = multi_start(
+            &mut plain,
+            seeds(&[0.0, 0.999]).into_iter(),
+            200,
+            None,
+            &mut || false,
+        )
+        .unwrap();
+        assert!(d.cost <= lm::TARGET);
+        assert!(
+            deferred.evaluations < plain.evaluations / 2,
+            "{} against {}",
+            deferred.evaluations,
+            plain.evaluations
+        );
+        let pool = crate::plan::Pool::new(1).unwrap();
+        let (cp, e) = pooled(&[0.0, 0.999], &pool);
+        assert_eq!(cp.unwrap().u, c.u);
+        assert_eq!(e, deferred.evaluations);
+    }
 }
