@@ -487,3 +487,22 @@ fn a_goal_off_the_table_gets_the_best_plan_on_it() {
         p.final_state
     );
 }
+
+#[test]
+fn a_goal_a_rising_disk_makes_is_reached_by_the_second_round() {
+    // Case 100 of the 200-goal set of seed 11 was made by controls whose
+    // third bat meets the disk on its way up. No seed of the first round
+    // (falling disks only) ends exact there; the second round, with rising
+    // times, does, and its plan bats a rising disk.
+    let c = benchset::reachable(101, 3, 11).remove(100);
+    let truth = simulate(&Params::paper(), &c.request.state, &c.truth).unwrap();
+    assert!(truth.impacts.iter().any(|m| m.pre.yd >= 0.0));
+    let p = plan(&c.request).unwrap();
+    assert!(p.exact && p.feasible, "{p:?}");
+    assert!(p.impacts.iter().any(|m| m.pre.yd >= 0.0), "{:?}", p.impacts);
+    // The same on a pool.
+    let pool = flatland_core::plan::Pool::new(1).unwrap();
+    let q = flatland_core::plan::plan_with(&c.request, &mut || false, &pool).unwrap();
+    assert_eq!(q.controls, p.controls);
+    assert_eq!(q.evaluations, p.evaluations);
+}

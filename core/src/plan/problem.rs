@@ -7,8 +7,10 @@ use nalgebra::{SMatrix, SVector};
 use std::sync::Arc;
 
 use super::search::{
-    Candidate, StartFn, Task, clamp, dual_controls, multi_start, multi_start_pooled, warm_then_cold,
+    Candidate, StartFn, Task, better, clamp, dual_controls, multi_start, multi_start_pooled,
+    warm_then_cold,
 };
+use super::seeds::Window;
 use super::{Infeasibility, Method, Plan, PlanError, PlanRequest, WarmOutcome, bfgs, lm, seeds};
 use crate::dual::Dual;
 use crate::limits::{Limits, flight_times};
@@ -542,31 +544,43 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
                 })
             },
             |p| {
-                let seeds = seeds::fast_seeds(p, opts, pool);
-                if pool.helpers() == 0 || req.max_evaluations.is_some() {
-                    return multi_start(
+                let round = |p: &mut Problem<'_, N, M, R>, window| {
+                    let seeds = seeds::fast_seeds(p, opts, pool, window);
+                    if pool.helpers() == 0 || req.max_evaluations.is_some() {
+                        return multi_start(
+                            p,
+                            seeds.iter(),
+                            opts.max_iterations,
+                            Some(super::search::DEFER),
+                            &mut { poll },
+                        );
+                    }
+                    let weights = p.weights;
+                    multi_start_pooled(
                         p,
                         seeds.iter(),
                         opts.max_iterations,
                         Some(super::search::DEFER),
                         &mut { poll },
-                    );
+                        (pool, || {
+                            start_fn::<N, M, R>(req, weights, opts.max_iterations)
+                        }),
+                        |p, (e, r)| {
+                            p.evaluations += e;
+                            p.refused.add(&r);
+                        },
+                    )
+                };
+                let first = round(p, Window::Falling);
+                // The second round (see `seeds::Window`): only when the first
+                // found nothing exact, and while there is time and budget.
+                if N == 1 || first.is_some_and(|c| c.cost <= EXACT) || p.exhausted() || poll() {
+                    return first;
                 }
-                let weights = p.weights;
-                multi_start_pooled(
-                    p,
-                    seeds.iter(),
-                    opts.max_iterations,
-                    Some(super::search::DEFER),
-                    &mut { poll },
-                    (pool, || {
-                        start_fn::<N, M, R>(req, weights, opts.max_iterations)
-                    }),
-                    |p, (e, r)| {
-                        p.evaluations += e;
-                        p.refused.add(&r);
-                    },
-                )
+                match round(p, Window::Rising) {
+                    Some(c) => better(first, c),
+                    None => first,
+                }
             },
         ),
         Method::Paper => warm_then_cold(

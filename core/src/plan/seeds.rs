@@ -4,6 +4,10 @@
 //! falling disk is where the batter can meet it (|theta| and reach within
 //! limits); each batter velocity from a spread over its range; the final
 //! flight is solved for, matching the goal's vertical velocity or height.
+//! When no seed of that first round ends exact (two bats and more), a
+//! second round draws times from the rising disk too ([`Window`]): traced
+//! on `plan_digest 200 11`, four of the six goals that no start reached
+//! had been made by a bat on a rising disk or at its apex.
 //! Seeds are enumerated as a tree, bat by bat, so a prefix is computed once,
 //! and only the best few (by objective) are kept. Allocation-free.
 
@@ -97,12 +101,24 @@ impl<const M: usize> Seeds<M> {
     }
 }
 
+/// Which part of a flight a bat's times are drawn from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Window {
+    /// While the disk falls: the first round's seeds.
+    Falling,
+    /// While it rises (or is at its apex): the second round's, with the
+    /// falling times as well (see [`fast_seeds`]).
+    Rising,
+}
+
 /// Up to `count` flight times >= min_flight at which the disk, flying from
-/// `z`, is where the batter can reach it, spread evenly over that window.
+/// `z`, is where the batter can reach it, in `window`, spread evenly over
+/// that window.
 fn impact_times<const N: usize, const M: usize, const R: usize>(
     prob: &Problem<'_, N, M, R>,
     z: &DiskState,
     count: usize,
+    window: Window,
     out: &mut [f64; MAX_CANDIDATES],
 ) -> usize {
     let s = prob.limits.spec();
@@ -117,7 +133,7 @@ fn impact_times<const N: usize, const M: usize, const R: usize>(
         if let Some(pose) = batter_pose(prob.params, p.x, p.y) {
             // Only while falling: a rising disk meets the batter only from
             // below, which the approach check refuses for most velocities.
-            if p.yd < 0.0 && prob.limits.pose_ok(&pose) {
+            if (p.yd < 0.0) == (window == Window::Falling) && prob.limits.pose_ok(&pose) {
                 ok[n] = t;
                 n += 1;
             }
@@ -185,10 +201,16 @@ fn final_flights(
 /// over `plan_digest 200 {11,23,31}`, and the branches merged pick 588: the
 /// same but for one goal, with seeding in about half the time on two
 /// cores.) The one-bat's tree is small and grown in one set as before.
+///
+/// `round` [`Window::Rising`] gives the second round's seeds (two bats and
+/// more): each bat's times drawn from the rising part of its flight as
+/// well as the falling part, and only the seeds with at least one bat on a
+/// rising disk kept, since the first round had all the others.
 pub(super) fn fast_seeds<const N: usize, const M: usize, const R: usize>(
     prob: &mut Problem<'_, N, M, R>,
     opts: &PlannerOptions,
     pool: &super::Pool,
+    round: Window,
 ) -> Seeds<M> {
     let (n_t, n_w, starts) = if N == 1 {
         (
@@ -224,11 +246,25 @@ pub(super) fn fast_seeds<const N: usize, const M: usize, const R: usize>(
     let z0 = prob.z0;
     if N == 1 {
         let mut u = [0.0; M];
-        descend(prob, 0, &z0, &mut u, n_t, &rates[..n_w], &mut seeds);
+        let tree = Tree {
+            n_t,
+            rates: &rates[..n_w],
+            round: Window::Falling,
+        };
+        tree.descend(prob, 0, &z0, &mut u, false, &mut seeds);
         return seeds;
     }
-    let mut times = [0.0; MAX_CANDIDATES];
-    let n = impact_times(prob, &z0, n_t, &mut times);
+    // The first bat's times, and whether each is on a rising disk.
+    let mut times = [(0.0, false); 2 * MAX_CANDIDATES];
+    let mut n = 0;
+    for window in tree_windows(round) {
+        let mut t = [0.0; MAX_CANDIDATES];
+        let k = impact_times(prob, &z0, window_count(n_t, *window), *window, &mut t);
+        for &ti in &t[..k] {
+            times[n] = (ti, *window == Window::Rising);
+            n += 1;
+        }
+    }
     if n == 0 {
         // Nowhere on the first flight can the batter reach the disk.
         prob.refused.theta += 1;
@@ -238,7 +274,7 @@ pub(super) fn fast_seeds<const N: usize, const M: usize, const R: usize>(
     let branches = pool.map(n * n_w, move |b| {
         let mut q = Problem::<N, M, R>::from_parts(&params, &limits, z0, goal, weights, u64::MAX);
         let mut seeds = Seeds::apart(starts);
-        let (t, w) = (times[b / n_w], rates[b % n_w]);
+        let ((t, rose), w) = (times[b / n_w], rates[b % n_w]);
         let pre = flight(q.params, &z0, t);
         q.evaluations += 1;
         match bat(q.params, &pre, w, 1) {
@@ -246,7 +282,12 @@ pub(super) fn fast_seeds<const N: usize, const M: usize, const R: usize>(
                 let mut u = [0.0; M];
                 u[0] = t;
                 u[1] = w;
-                descend(&mut q, 1, &out.post, &mut u, n_t, &rates[..n_w], &mut seeds);
+                let tree = Tree {
+                    n_t,
+                    rates: &rates[..n_w],
+                    round,
+                };
+                tree.descend(&mut q, 1, &out.post, &mut u, rose, &mut seeds);
             }
             Err(e) => q.refused.count_error(&e),
         }
@@ -262,63 +303,110 @@ pub(super) fn fast_seeds<const N: usize, const M: usize, const R: usize>(
     seeds
 }
 
-fn descend<const N: usize, const M: usize, const R: usize>(
-    prob: &mut Problem<'_, N, M, R>,
-    depth: usize,
-    z: &DiskState,
-    u: &mut [f64; M],
+/// The windows a round draws each bat's times from.
+fn tree_windows(round: Window) -> &'static [Window] {
+    match round {
+        Window::Falling => &[Window::Falling],
+        Window::Rising => &[Window::Falling, Window::Rising],
+    }
+}
+
+/// What every level of one seed tree shares.
+struct Tree<'r> {
     n_t: usize,
-    rates: &[f64],
-    seeds: &mut Seeds<M>,
-) {
-    let s = prob.limits.spec();
-    if depth == N {
-        let mut tf = [0.0; 3];
-        let n = final_flights(prob.params.gravity(), s.min_flight, z, &prob.goal, &mut tf);
-        for &t in &tf[..n] {
-            prob.evaluations += 1;
-            if !prob.limits.flight_on_table(z, t, prob.params.gravity()) {
-                prob.refused.table += 1;
-                continue;
+    rates: &'r [f64],
+    round: Window,
+}
+
+impl Tree<'_> {
+    /// Grow the tree below bat `depth` (the disk at `z`, the controls so
+    /// far in `u`, `rose` when a bat so far met a rising disk).
+    fn descend<const N: usize, const M: usize, const R: usize>(
+        &self,
+        prob: &mut Problem<'_, N, M, R>,
+        depth: usize,
+        z: &DiskState,
+        u: &mut [f64; M],
+        rose: bool,
+        seeds: &mut Seeds<M>,
+    ) {
+        let s = prob.limits.spec();
+        if depth == N {
+            if self.round == Window::Rising && !rose {
+                return;
             }
-            let zf = flight(prob.params, z, t);
-            u[2 * N] = t;
-            seeds.insert(
-                objective(
-                    &prob.seed_weights,
-                    prob.params.gyration_sq(),
-                    &zf,
-                    &prob.goal,
-                ),
-                u,
-            );
-        }
-        return;
-    }
-    let mut times = [0.0; MAX_CANDIDATES];
-    let n = impact_times(prob, z, n_t, &mut times);
-    if n == 0 {
-        // Nowhere on this flight can the batter reach the disk.
-        prob.refused.theta += 1;
-        return;
-    }
-    for &t in &times[..n] {
-        // Flights after a bat are the plan's: keep them on the table.
-        if depth > 0 && !prob.limits.flight_on_table(z, t, prob.params.gravity()) {
-            prob.refused.table += 1;
-            continue;
-        }
-        let pre = flight(prob.params, z, t);
-        for &w in rates {
-            prob.evaluations += 1;
-            match bat(prob.params, &pre, w, depth + 1) {
-                Ok(out) => {
-                    u[2 * depth] = t;
-                    u[2 * depth + 1] = w;
-                    descend(prob, depth + 1, &out.post, u, n_t, rates, seeds);
+            let mut tf = [0.0; 3];
+            let n = final_flights(prob.params.gravity(), s.min_flight, z, &prob.goal, &mut tf);
+            for &t in &tf[..n] {
+                prob.evaluations += 1;
+                if !prob.limits.flight_on_table(z, t, prob.params.gravity()) {
+                    prob.refused.table += 1;
+                    continue;
                 }
-                Err(e) => prob.refused.count_error(&e),
+                let zf = flight(prob.params, z, t);
+                u[2 * N] = t;
+                seeds.insert(
+                    objective(
+                        &prob.seed_weights,
+                        prob.params.gyration_sq(),
+                        &zf,
+                        &prob.goal,
+                    ),
+                    u,
+                );
+            }
+            return;
+        }
+        let mut any = false;
+        for window in tree_windows(self.round) {
+            let mut times = [0.0; MAX_CANDIDATES];
+            let n = impact_times(
+                prob,
+                z,
+                window_count(self.n_t, *window),
+                *window,
+                &mut times,
+            );
+            any |= n > 0;
+            let rises = rose || *window == Window::Rising;
+            for &t in &times[..n] {
+                // Flights after a bat are the plan's: keep them on the table.
+                if depth > 0 && !prob.limits.flight_on_table(z, t, prob.params.gravity()) {
+                    prob.refused.table += 1;
+                    continue;
+                }
+                let pre = flight(prob.params, z, t);
+                for &w in self.rates {
+                    prob.evaluations += 1;
+                    match bat(prob.params, &pre, w, depth + 1) {
+                        Ok(out) => {
+                            u[2 * depth] = t;
+                            u[2 * depth + 1] = w;
+                            self.descend(prob, depth + 1, &out.post, u, rises, seeds);
+                        }
+                        Err(e) => prob.refused.count_error(&e),
+                    }
+                }
             }
         }
+        if !any {
+            // Nowhere on this flight can the batter reach the disk.
+            prob.refused.theta += 1;
+        }
+    }
+}
+
+/// Times drawn from each bat's rising window in the second round. A disk
+/// meets the batter on its way up over a short stretch of its flight, so
+/// few times cover it. Chosen on `plan_digest 200 {11,23,31}`: exact plans
+/// 597, 598 and 597 of 603 at 2, 3 and 5 (the falling window's count), and
+/// at 3 2 % fewer evaluations than at 5. On {41,53,67}: 599, 598, 598.
+const RISING_TIMES: usize = 3;
+
+/// How many times are drawn from `window` when the falling one gets `n_t`.
+fn window_count(n_t: usize, window: Window) -> usize {
+    match window {
+        Window::Falling => n_t,
+        Window::Rising => n_t.min(RISING_TIMES),
     }
 }
