@@ -544,23 +544,22 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
                 })
             },
             |p| {
+                // A one-bat's goal is seldom exact, so all its few starts run
+                // and setting one aside would only restart it.
+                let defer = (N > 1).then_some(super::search::DEFER);
                 let round = |p: &mut Problem<'_, N, M, R>, window| {
                     let seeds = seeds::fast_seeds(p, opts, pool, window);
                     if pool.helpers() == 0 || req.max_evaluations.is_some() {
-                        return multi_start(
-                            p,
-                            seeds.iter(),
-                            opts.max_iterations,
-                            Some(super::search::DEFER),
-                            &mut { poll },
-                        );
+                        return multi_start(p, seeds.iter(), opts.max_iterations, defer, &mut {
+                            poll
+                        });
                     }
                     let weights = p.weights;
                     multi_start_pooled(
                         p,
                         seeds.iter(),
                         opts.max_iterations,
-                        Some(super::search::DEFER),
+                        defer,
                         &mut { poll },
                         (pool, || {
                             start_fn::<N, M, R>(req, weights, opts.max_iterations)

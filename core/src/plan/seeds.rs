@@ -222,7 +222,10 @@ pub(super) fn fast_seeds<const N: usize, const M: usize, const R: usize>(
         (
             opts.fast_times_multi,
             opts.fast_rates_multi,
-            opts.fast_starts,
+            match round {
+                Window::Falling => opts.fast_starts,
+                Window::Rising => opts.fast_starts.min(RISING_STARTS),
+            },
         )
     };
     let s = prob.limits.spec();
@@ -402,6 +405,12 @@ impl Tree<'_> {
 /// 597, 598 and 597 of 603 at 2, 3 and 5 (the falling window's count), and
 /// at 3 2 % fewer evaluations than at 5. On {41,53,67}: 599, 598, 598.
 const RISING_TIMES: usize = 3;
+
+/// Most seeds of the second round. Its seeds that end exact came within
+/// the first 16 on all six sets of `plan_digest 200` (the same plans as
+/// with 32, 0.6 % fewer evaluations on seed 11; the goals no seed reaches
+/// spend half as long); at 8, three exact plans were lost.
+const RISING_STARTS: usize = 16;
 
 /// How many times are drawn from `window` when the falling one gets `n_t`.
 fn window_count(n_t: usize, window: Window) -> usize {
