@@ -59,6 +59,12 @@ fn bench_plan(c: &mut Criterion) {
     g.bench_function("three_bat_cold_fast_figure9_helper", |b| {
         b.iter(|| plan_with(black_box(&fig9), &mut || false, &pool))
     });
+    // A goal only the second round of seeds reaches (a bat on a rising
+    // disk): the whole first round, then the second.
+    let rising = benchset::reachable(101, 3, 11).remove(100).request;
+    g.bench_function("three_bat_cold_fast_second_round_helper", |b| {
+        b.iter(|| plan_with(black_box(&rising), &mut || false, &pool))
+    });
     let mut paper = fig9.clone();
     paper.method = Method::Paper;
     g.bench_function("three_bat_cold_paper_figure9", |b| {
