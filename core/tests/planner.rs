@@ -77,7 +77,7 @@ fn figure7_one_bat_juggle_converges() {
     }
 }
 
-use flatland_core::plan::{PlanError, WarmOutcome, WarmStart, benchset, doa};
+use flatland_core::plan::{Plan, PlanError, WarmOutcome, WarmStart, benchset, doa};
 use flatland_core::{Limits, flight_times};
 use proptest::prelude::*;
 
@@ -165,17 +165,28 @@ fn warm_start_one_tick_later_hits_and_stays_exact() {
     assert!((warm.controls[0] - (cold.controls[0] - 0.001)).abs() < 1e-3);
 }
 
+/// Twenty reachable three-bat goals of seed 11, each with its cold plan and
+/// the request 1 ms later with 1 mm of error in x and 1 cm/s in yd,
+/// warm-started from that plan.
+fn perturbed_three_bats() -> Vec<(benchset::Case, Plan, PlanRequest)> {
+    benchset::reachable(20, 3, 11)
+        .into_iter()
+        .map(|c| {
+            let cold = plan(&c.request).unwrap();
+            let next = benchset::perturbed(&c.request, &cold, 0.001, 0.1, 1.0);
+            (c, cold, next)
+        })
+        .collect()
+}
+
 #[test]
 fn warm_starts_after_a_1mm_1cms_perturbation_mostly_hit() {
     // Reachable three-bat goals, replanned 1 ms later with 1 mm of error in
     // x and 1 cm/s in yd. A hit must be feasible, as exact as the plan it
     // continues, and far cheaper; a miss must still return a plan.
-    let cases = benchset::reachable(20, 3, 11);
     let mut hits = 0;
-    for c in &cases {
-        let cold = plan(&c.request).unwrap();
-        let r = benchset::perturbed(&c.request, &cold, 0.001, 0.1, 1.0);
-        let warm = plan(&r).unwrap();
+    for (_, cold, r) in &perturbed_three_bats() {
+        let warm = plan(r).unwrap();
         assert!(warm.feasible);
         if warm.warm == WarmOutcome::Hit {
             hits += 1;
@@ -195,11 +206,8 @@ fn a_warm_start_keeps_the_previous_plans_turn() {
     // 2 pi (no `final_phi`), the local search aims at another turn and
     // misses on some of these goals; on the previous plan's turn it hits,
     // and the plan it gives ends on that turn.
-    let cases = benchset::reachable(20, 3, 11);
     let mut turned = 0;
-    for c in &cases {
-        let cold = plan(&c.request).unwrap();
-        let with = benchset::perturbed(&c.request, &cold, 0.001, 0.1, 1.0);
+    for (c, cold, with) in &perturbed_three_bats() {
         assert_eq!(
             with.warm.as_ref().unwrap().final_phi,
             Some(cold.final_state.phi)
@@ -211,13 +219,13 @@ fn a_warm_start_keeps_the_previous_plans_turn() {
             continue;
         }
         turned += 1;
-        let warm = plan(&with).unwrap();
+        let warm = plan(with).unwrap();
         assert_eq!(warm.warm, WarmOutcome::Hit, "{warm:?}");
         assert!(warm.exact && warm.feasible, "{warm:?}");
         let turn = |p: &flatland_core::plan::Plan| {
             ((p.final_state.phi - c.request.goal.phi) / std::f64::consts::TAU).round()
         };
-        assert_eq!(turn(&warm), turn(&cold));
+        assert_eq!(turn(&warm), turn(cold));
         assert!(warm.evaluations * 10 < cold.evaluations);
     }
     // The set has such goals (3 of 20 when this was written).

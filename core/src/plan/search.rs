@@ -564,6 +564,14 @@ mod tests {
         v.iter().map(|&x| SVector::<f64, 1>::new(x)).collect()
     }
 
+    /// `multi_start` from the seeds `v` on one thread: its answer and the
+    /// evaluations spent.
+    fn one_thread(v: &[f64], defer: Option<lm::Cut>) -> (Candidate<1>, u64) {
+        let mut p = Slow::default();
+        let c = multi_start(&mut p, seeds(v).into_iter(), 200, defer, &mut || false).unwrap();
+        (c, p.evaluations)
+    }
+
     fn pooled(v: &[f64], pool: &crate::plan::Pool) -> (Option<Candidate<1>>, u64) {
         let mut p = Slow::default();
         let run = || -> Arc<StartFn<1, u64>> {
@@ -588,57 +596,28 @@ mod tests {
     fn a_start_set_aside_is_resumed_when_no_other_decides() {
         // The slow start is set aside at iteration 20; the other seed is
         // outside the limits; the second round resumes the slow one.
-        let mut p = Slow::default();
-        let c = multi_start(
-            &mut p,
-            seeds(&[0.0, 5.0]).into_iter(),
-            200,
-            Some(DEFER),
-            &mut || false,
-        )
-        .unwrap();
+        let (c, evaluations) = one_thread(&[0.0, 5.0], Some(DEFER));
         assert!(c.cost <= lm::TARGET && !c.deferred, "{c:?}");
         assert!((c.u[0] - 1.0).abs() < 1e-6);
         // The same on a pool, with the same evaluations.
         let pool = crate::plan::Pool::new(2).unwrap();
         let (cp, e) = pooled(&[0.0, 5.0], &pool);
         assert_eq!(cp.unwrap().u, c.u);
-        assert_eq!(e, p.evaluations);
+        assert_eq!(e, evaluations);
     }
 
     #[test]
     fn a_start_set_aside_is_not_resumed_once_another_decides() {
         // The second seed converges at once: the slow start set aside
         // before it is never resumed, which saves its 80 further iterations.
-        let mut deferred = Slow::default();
-        let c = multi_start(
-            &mut deferred,
-            seeds(&[0.0, 0.999]).into_iter(),
-            200,
-            Some(DEFER),
-            &mut || false,
-        )
-        .unwrap();
+        let (c, deferred) = one_thread(&[0.0, 0.999], Some(DEFER));
         assert!(c.cost <= lm::TARGET);
-        let mut plain = Slow::default();
-        let d = multi_start(
-            &mut plain,
-            seeds(&[0.0, 0.999]).into_iter(),
-            200,
-            None,
-            &mut || false,
-        )
-        .unwrap();
+        let (d, plain) = one_thread(&[0.0, 0.999], None);
         assert!(d.cost <= lm::TARGET);
-        assert!(
-            deferred.evaluations < plain.evaluations / 2,
-            "{} against {}",
-            deferred.evaluations,
-            plain.evaluations
-        );
+        assert!(deferred < plain / 2, "{deferred} against {plain}");
         let pool = crate::plan::Pool::new(1).unwrap();
         let (cp, e) = pooled(&[0.0, 0.999], &pool);
         assert_eq!(cp.unwrap().u, c.u);
-        assert_eq!(e, deferred.evaluations);
+        assert_eq!(e, deferred);
     }
 }
