@@ -30,8 +30,8 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use super::search::{
-    Candidate, StartFn, Task, check_warm, clamp, dual_controls, multi_start, multi_start_pooled,
-    split_dual, warm_then_cold,
+    After, Candidate, StartFn, Task, check_warm, clamp, dual_controls, multi_start,
+    multi_start_pooled, split_dual, warm_then_cold,
 };
 use super::seeds::Seeds;
 use super::{Infeasibility, PlanError, PlannerOptions, Termination, WarmOutcome, WarmStart, lm};
@@ -970,13 +970,15 @@ pub(super) fn solve<const N: usize, const M: usize>(
         |p| {
             let seeds = hop_seeds(p, opts.fast_starts.min(if N == 1 { 4 } else { 12 }));
             if pool.helpers() == 0 || req.max_evaluations.is_some() {
-                return multi_start(p, seeds.iter(), opts.max_iterations, None, &mut { poll });
+                return multi_start(p, seeds.iter(), opts.max_iterations, After::none(), &mut {
+                    poll
+                });
             }
             multi_start_pooled(
                 p,
                 seeds.iter(),
                 opts.max_iterations,
-                None,
+                After::none(),
                 &mut { poll },
                 (pool, || start_fn::<N, M>(req, opts.max_iterations)),
                 |p, (e, r)| {

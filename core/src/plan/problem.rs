@@ -7,7 +7,7 @@ use nalgebra::{SMatrix, SVector};
 use std::sync::Arc;
 
 use super::search::{
-    Candidate, StartFn, Task, better, clamp, dual_controls, multi_start, multi_start_pooled,
+    After, Candidate, StartFn, Task, clamp, dual_controls, multi_start, multi_start_pooled,
     warm_then_cold,
 };
 use super::seeds::Window;
@@ -546,40 +546,41 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
             |p| {
                 // A one-bat's goal is seldom exact, so all its few starts run
                 // and setting one aside would only restart it.
-                let defer = (N > 1).then_some(super::search::DEFER);
-                let round = |p: &mut Problem<'_, N, M, R>, window| {
-                    let seeds = seeds::fast_seeds(p, opts, pool, window);
-                    if pool.helpers() == 0 || req.max_evaluations.is_some() {
-                        return multi_start(p, seeds.iter(), opts.max_iterations, defer, &mut {
-                            poll
-                        });
-                    }
-                    let weights = p.weights;
-                    multi_start_pooled(
-                        p,
-                        seeds.iter(),
-                        opts.max_iterations,
-                        defer,
-                        &mut { poll },
-                        (pool, || {
-                            start_fn::<N, M, R>(req, weights, opts.max_iterations)
-                        }),
-                        |p, (e, r)| {
-                            p.evaluations += e;
-                            p.refused.add(&r);
-                        },
-                    )
-                };
-                let first = round(p, Window::Falling);
+                let defer = if N > 1 { super::search::DEFER } else { &[] };
                 // The second round (see `seeds::Window`): only when the first
-                // found nothing exact, and while there is time and budget.
-                if N == 1 || first.is_some_and(|c| c.cost <= EXACT) || p.exhausted() || poll() {
-                    return first;
+                // round's first pass found nothing exact, and while there is
+                // time and budget.
+                let mut rising = |p: &mut Problem<'_, N, M, R>, best: Option<Candidate<M>>| {
+                    if N == 1 || best.is_some_and(|c| c.cost <= EXACT) || p.exhausted() || poll() {
+                        return Vec::new();
+                    }
+                    seeds::fast_seeds(p, opts, pool, Window::Rising)
+                        .iter()
+                        .collect()
+                };
+                let after = After {
+                    defer,
+                    second: Some(&mut rising),
+                };
+                let seeds = seeds::fast_seeds(p, opts, pool, Window::Falling);
+                if pool.helpers() == 0 || req.max_evaluations.is_some() {
+                    return multi_start(p, seeds.iter(), opts.max_iterations, after, &mut { poll });
                 }
-                match round(p, Window::Rising) {
-                    Some(c) => better(first, c),
-                    None => first,
-                }
+                let weights = p.weights;
+                multi_start_pooled(
+                    p,
+                    seeds.iter(),
+                    opts.max_iterations,
+                    after,
+                    &mut { poll },
+                    (pool, || {
+                        start_fn::<N, M, R>(req, weights, opts.max_iterations)
+                    }),
+                    |p, (e, r)| {
+                        p.evaluations += e;
+                        p.refused.add(&r);
+                    },
+                )
             },
         ),
         Method::Paper => warm_then_cold(

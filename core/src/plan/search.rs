@@ -178,39 +178,101 @@ impl<const M: usize> StartRule<M> {
     }
 }
 
+/// What a multi-start does besides its first pass over the seeds.
+pub(crate) struct After<'a, const M: usize, P> {
+    /// Where a start is set aside, stage by stage (see [`DEFER`]): a first
+    /// pass cuts at `defer[0]`, the resumption of what it set aside at
+    /// `defer[1]`, and so on; the stage after the last runs every start to
+    /// its end. Empty: every start runs to its end at once.
+    pub defer: &'a [lm::Cut],
+    /// The seeds of a second round, asked for (with the best candidate so
+    /// far) when the first pass ends without a decision; empty when there
+    /// is none. Their first pass runs before any start set aside is
+    /// resumed, so a goal that only the second round's seeds reach does not
+    /// wait for the first round's slow starts (see `seeds::Window`).
+    pub second: Option<&'a mut dyn FnMut(&mut P, Option<Candidate<M>>) -> Vec<SVector<f64, M>>>,
+}
+
+impl<const M: usize, P> After<'_, M, P> {
+    /// Every start runs to its end, and there is no second round.
+    pub fn none() -> Self {
+        Self {
+            defer: &[],
+            second: None,
+        }
+    }
+}
+
 /// Levenberg–Marquardt from each seed in turn, best first; stop at the first
 /// exact plan clear of the limits (an exact one on a limit's edge is kept
 /// while a few more seeds are tried).
 ///
-/// With `defer`, a start whose merit is still high part way (see [`DEFER`])
-/// is set aside at its iterate, and the starts set aside are resumed in
-/// their order only when every seed has been tried without a decision.
+/// With `after.defer`, a start whose merit is still high part way (see
+/// [`DEFER`]) is set aside at its iterate. When every seed has been tried
+/// without a decision, the second round's seeds (`after.second`) are
+/// tried the same way, and then the starts set aside are resumed in their
+/// order, stage by stage.
 pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
     prob: &mut P,
     seeds: impl Iterator<Item = SVector<f64, M>>,
     max_iterations: usize,
-    defer: Option<lm::Cut>,
+    after: After<'_, M, P>,
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
+    let After { defer, second } = after;
+    let first_cut = defer.first().copied();
     let mut rule = StartRule::new();
     let mut aside = Vec::new();
-    for seed in seeds {
-        if prob.exhausted() || stop() {
-            return rule.best;
+    // One first pass over `seeds`; true when the search ends there.
+    let mut pass = |prob: &mut P,
+                    seeds: &mut dyn Iterator<Item = SVector<f64, M>>,
+                    rule: &mut StartRule<M>,
+                    aside: &mut Vec<SVector<f64, M>>| {
+        for seed in seeds {
+            if prob.exhausted() || stop() {
+                return true;
+            }
+            let c = lm::run_cut(prob, seed, max_iterations, first_cut, stop);
+            if let Some(c) = c.filter(|c| c.deferred) {
+                aside.push(c.u);
+            }
+            if rule.take(c) {
+                return true;
+            }
         }
-        let c = lm::run_cut(prob, seed, max_iterations, defer, stop);
-        if let Some(c) = c.filter(|c| c.deferred) {
-            aside.push(c.u);
-        }
-        if rule.take(c) {
+        false
+    };
+    let mut seeds = seeds;
+    if pass(prob, &mut seeds, &mut rule, &mut aside) {
+        return rule.best;
+    }
+    if let Some(second) = second {
+        let more = second(prob, rule.best);
+        if pass(prob, &mut more.into_iter(), &mut rule, &mut aside) {
             return rule.best;
         }
     }
-    for u in aside {
-        if prob.exhausted() || stop() {
+    for stage in 1.. {
+        if aside.is_empty() {
             break;
         }
-        if rule.take(lm::run(prob, u, max_iterations, stop)) {
+        let cut = defer.get(stage).copied();
+        let mut pass = |prob: &mut P, aside: &mut Vec<SVector<f64, M>>| {
+            for u in core::mem::take(aside) {
+                if prob.exhausted() || stop() {
+                    return true;
+                }
+                let c = lm::run_cut(prob, u, max_iterations, cut, stop);
+                if let Some(c) = c.filter(|c| c.deferred) {
+                    aside.push(c.u);
+                }
+                if rule.take(c) {
+                    return true;
+                }
+            }
+            false
+        };
+        if pass(prob, &mut aside) {
             break;
         }
     }
@@ -218,15 +280,26 @@ pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
 }
 
 /// The disk's deferral (`multi_start`'s `defer`): a start whose merit is
-/// above 10 after 20 iterations. Traced on `plan_digest 200 11` (755
-/// starts): the starts that end inexact take 86 % of the iterations; 391
-/// of their 517 still running at iteration 20 are above 10 there, against
-/// 32 of the 150 that end exact. Set aside rather than dropped, so a goal
-/// that only such a start reaches is still reached, after the others.
-pub(crate) const DEFER: lm::Cut = lm::Cut {
-    at: 20,
-    above: 10.0,
-};
+/// above 10 after 20 iterations, and then, resumed, one still above 0.1
+/// after 20 more. Traced on `plan_digest 200 11` (755 starts): the starts
+/// that end inexact take 86 % of the iterations; 391 of their 517 still
+/// running at iteration 20 are above 10 there, against 32 of the 150 that
+/// end exact. Set aside rather than dropped, so a goal that only such a
+/// start reaches is still reached, after the others.
+///
+/// The second stage was chosen on traces of every start of 200 goals of
+/// seeds 11, 23 and 31, each start run to its end, replayed under each
+/// schedule; seeds 41, 53 and 67 were the check. Against the first stage
+/// alone the replay kept the same exact plans and moved the 198th-largest
+/// plan's evaluations from 19,366, 30,907 and 23,595 to 21,150, 20,449
+/// and 23,902 (check: 10,525, 34,546, 22,381 to 10,525, 30,401, 16,375).
+pub(crate) const DEFER: &[lm::Cut] = &[
+    lm::Cut {
+        at: 20,
+        above: 10.0,
+    },
+    lm::Cut { at: 20, above: 0.1 },
+];
 
 /// One start as a pool's threads run it: Levenberg–Marquardt from a seed on
 /// a problem of the thread's own, set aside at the cut it is given (see
@@ -373,7 +446,7 @@ pub(crate) fn multi_start_pooled<const M: usize, const R: usize, P: Task<M, R>, 
     prob: &mut P,
     seeds: impl Iterator<Item = SVector<f64, M>>,
     max_iterations: usize,
-    defer: Option<lm::Cut>,
+    after: After<'_, M, P>,
     stop: &mut dyn FnMut() -> bool,
     (pool, run): (&super::Pool, impl FnOnce() -> Arc<StartFn<M, X>>),
     mut absorb: impl FnMut(&mut P, X),
@@ -381,13 +454,17 @@ pub(crate) fn multi_start_pooled<const M: usize, const R: usize, P: Task<M, R>, 
 where
     X: Send + 'static,
 {
+    let After { defer, second } = after;
+    let first_cut = defer.first().copied();
     let mut seeds = seeds;
-    let mut first = StartRule::new();
-    let seed = seeds.next()?;
-    let c = lm::run_cut(prob, seed, max_iterations, defer, stop);
-    let mut aside: Vec<_> = c.filter(|c| c.deferred).map(|c| c.u).into_iter().collect();
-    if stop() || first.take(c) {
-        return first.best;
+    let mut rule = StartRule::new();
+    let mut aside = Vec::new();
+    if let Some(seed) = seeds.next() {
+        let c = lm::run_cut(prob, seed, max_iterations, first_cut, stop);
+        aside.extend(c.filter(|c| c.deferred).map(|c| c.u));
+        if stop() || rule.take(c) {
+            return rule.best;
+        }
     }
     let run = run();
     let mut round = Round {
@@ -395,11 +472,26 @@ where
         run: &run,
         stop,
     };
-    let (rule, open) = round.run(prob, seeds.collect(), defer, first, &mut absorb, &mut aside);
-    if !open || aside.is_empty() {
-        return rule.best;
+    let (mut rule, mut open) = round.run(
+        prob,
+        seeds.collect(),
+        first_cut,
+        rule,
+        &mut absorb,
+        &mut aside,
+    );
+    if let Some(second) = second.filter(|_| open) {
+        let more = second(prob, rule.best);
+        (rule, open) = round.run(prob, more, first_cut, rule, &mut absorb, &mut aside);
     }
-    let (rule, _) = round.run(prob, aside, None, rule, &mut absorb, &mut Vec::new());
+    for stage in 1.. {
+        if !open || aside.is_empty() {
+            break;
+        }
+        let cut = defer.get(stage).copied();
+        let resumed = core::mem::take(&mut aside);
+        (rule, open) = round.run(prob, resumed, cut, rule, &mut absorb, &mut aside);
+    }
     rule.best
 }
 
@@ -564,15 +656,21 @@ mod tests {
         v.iter().map(|&x| SVector::<f64, 1>::new(x)).collect()
     }
 
-    /// `multi_start` from the seeds `v` on one thread: its answer and the
-    /// evaluations spent.
-    fn one_thread(v: &[f64], defer: Option<lm::Cut>) -> (Candidate<1>, u64) {
+    /// `multi_start` from the seeds `v` on one thread, with the second
+    /// round's seeds `later`: its answer and the evaluations spent.
+    fn one_thread(v: &[f64], later: &[f64], defer: &[lm::Cut]) -> (Candidate<1>, u64) {
         let mut p = Slow::default();
-        let c = multi_start(&mut p, seeds(v).into_iter(), 200, defer, &mut || false).unwrap();
+        let mut second = |_: &mut Slow, _| seeds(later);
+        let after = After {
+            defer,
+            second: Some(&mut second),
+        };
+        let c = multi_start(&mut p, seeds(v).into_iter(), 200, after, &mut || false).unwrap();
         (c, p.evaluations)
     }
 
-    fn pooled(v: &[f64], pool: &crate::plan::Pool) -> (Option<Candidate<1>>, u64) {
+    /// The same on `pool`, with [`DEFER`].
+    fn pooled(v: &[f64], later: &[f64], pool: &crate::plan::Pool) -> (Candidate<1>, u64) {
         let mut p = Slow::default();
         let run = || -> Arc<StartFn<1, u64>> {
             Arc::new(|u, cut, stop| {
@@ -580,29 +678,60 @@ mod tests {
                 (lm::run_cut(&mut q, u, 200, cut, stop), q.evaluations)
             })
         };
+        let mut second = |_: &mut Slow, _| seeds(later);
         let c = multi_start_pooled(
             &mut p,
             seeds(v).into_iter(),
             200,
-            Some(DEFER),
+            After {
+                defer: DEFER,
+                second: Some(&mut second),
+            },
             &mut || false,
             (pool, run),
             |p, e| p.evaluations += e,
         );
-        (c, p.evaluations)
+        (c.unwrap(), p.evaluations)
     }
 
     #[test]
     fn a_start_set_aside_is_resumed_when_no_other_decides() {
         // The slow start is set aside at iteration 20; the other seed is
         // outside the limits; the second round resumes the slow one.
-        let (c, evaluations) = one_thread(&[0.0, 5.0], Some(DEFER));
+        let (c, evaluations) = one_thread(&[0.0, 5.0], &[], DEFER);
         assert!(c.cost <= lm::TARGET && !c.deferred, "{c:?}");
         assert!((c.u[0] - 1.0).abs() < 1e-6);
         // The same on a pool, with the same evaluations.
         let pool = crate::plan::Pool::new(2).unwrap();
-        let (cp, e) = pooled(&[0.0, 5.0], &pool);
-        assert_eq!(cp.unwrap().u, c.u);
+        let (cp, e) = pooled(&[0.0, 5.0], &[], &pool);
+        assert_eq!(cp.u, c.u);
+        assert_eq!(e, evaluations);
+    }
+
+    #[test]
+    fn a_resumed_start_still_far_is_set_aside_again() {
+        // From 0 the start is at 0.2 at the first cut (merit 64) and at 0.4
+        // at the second (merit 36 > 0.1): set aside twice, it ends from
+        // 0.4, 60 iterations on. With the first stage alone it ends from
+        // 0.2, 80 iterations on.
+        let (c, _) = one_thread(&[0.0, 5.0], &[], DEFER);
+        let (d, _) = one_thread(&[0.0, 5.0], &[], &DEFER[..1]);
+        assert!(c.cost <= lm::TARGET && d.cost <= lm::TARGET);
+        assert!((55..=65).contains(&c.iterations), "{c:?}");
+        assert!((75..=85).contains(&d.iterations), "{d:?}");
+    }
+
+    #[test]
+    fn a_second_rounds_seeds_run_before_the_starts_set_aside() {
+        // The first round's only seed is slow and set aside; the second
+        // round's converges at once, so the slow one is never resumed.
+        let (c, evaluations) = one_thread(&[0.0], &[0.999], DEFER);
+        assert!(c.cost <= lm::TARGET && (c.u[0] - 1.0).abs() < 1e-6);
+        let (_, resumed) = one_thread(&[0.0], &[], DEFER);
+        assert!(evaluations < resumed / 2, "{evaluations} against {resumed}");
+        let pool = crate::plan::Pool::new(1).unwrap();
+        let (cp, e) = pooled(&[0.0], &[0.999], &pool);
+        assert_eq!(cp.u, c.u);
         assert_eq!(e, evaluations);
     }
 
@@ -610,14 +739,14 @@ mod tests {
     fn a_start_set_aside_is_not_resumed_once_another_decides() {
         // The second seed converges at once: the slow start set aside
         // before it is never resumed, which saves its 80 further iterations.
-        let (c, deferred) = one_thread(&[0.0, 0.999], Some(DEFER));
+        let (c, deferred) = one_thread(&[0.0, 0.999], &[], DEFER);
         assert!(c.cost <= lm::TARGET);
-        let (d, plain) = one_thread(&[0.0, 0.999], None);
+        let (d, plain) = one_thread(&[0.0, 0.999], &[], &[]);
         assert!(d.cost <= lm::TARGET);
         assert!(deferred < plain / 2, "{deferred} against {plain}");
         let pool = crate::plan::Pool::new(1).unwrap();
-        let (cp, e) = pooled(&[0.0, 0.999], &pool);
-        assert_eq!(cp.unwrap().u, c.u);
+        let (cp, e) = pooled(&[0.0, 0.999], &[], &pool);
+        assert_eq!(cp.u, c.u);
         assert_eq!(e, deferred);
     }
 }
