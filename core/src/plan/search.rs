@@ -178,6 +178,11 @@ impl<const M: usize> StartRule<M> {
     }
 }
 
+/// A second round's seeds, given the problem and the best candidate so far
+/// (see [`After::second`]).
+pub(crate) type SecondRound<'a, const M: usize, P> =
+    &'a mut dyn FnMut(&mut P, Option<Candidate<M>>) -> Vec<SVector<f64, M>>;
+
 /// What a multi-start does besides its first pass over the seeds.
 pub(crate) struct After<'a, const M: usize, P> {
     /// Where a start is set aside, stage by stage (see [`DEFER`]): a first
@@ -190,7 +195,7 @@ pub(crate) struct After<'a, const M: usize, P> {
     /// is none. Their first pass runs before any start set aside is
     /// resumed, so a goal that only the second round's seeds reach does not
     /// wait for the first round's slow starts (see `seeds::Window`).
-    pub second: Option<&'a mut dyn FnMut(&mut P, Option<Candidate<M>>) -> Vec<SVector<f64, M>>>,
+    pub second: Option<SecondRound<'a, M, P>>,
 }
 
 impl<const M: usize, P> After<'_, M, P> {
