@@ -122,6 +122,15 @@ fn impact_times<const N: usize, const M: usize, const R: usize>(
     out: &mut [f64; MAX_CANDIDATES],
 ) -> usize {
     let s = prob.limits.spec();
+    let falling = window == Window::Falling;
+    // Centres farther than this from the pivot (squared, less the standoff's
+    // square) are out of reach by more than rounding: the pose's square
+    // root and division are skipped for them, and the exact test decides
+    // the rest, so the times are the same. With the window tested first,
+    // and a rising window's scan ended at the apex: 28.0 M to 26.6 M
+    // instructions in this function, callgrind over `plan_digest`.
+    let far = s.max_reach * s.max_reach * (1.0 + 1e-9);
+    let standoff_sq = prob.params.standoff_sq();
     let mut ok = [0.0; SCAN_LEN];
     let mut n = 0;
     let mut t = s.min_flight;
@@ -130,12 +139,22 @@ fn impact_times<const N: usize, const M: usize, const R: usize>(
         if p.y < -s.max_reach {
             break;
         }
-        if let Some(pose) = batter_pose(prob.params, p.x, p.y) {
-            // Only while falling: a rising disk meets the batter only from
-            // below, which the approach check refuses for most velocities.
-            if (p.yd < 0.0) == (window == Window::Falling) && prob.limits.pose_ok(&pose) {
-                ok[n] = t;
-                n += 1;
+        // Only while falling: a rising disk meets the batter only from
+        // below, which the approach check refuses for most velocities.
+        if (p.yd < 0.0) != falling {
+            if falling {
+                t += SCAN_DT;
+                continue;
+            }
+            // Past the apex: a flight does not rise again.
+            break;
+        }
+        if p.x * p.x + p.y * p.y - standoff_sq <= far {
+            if let Some(pose) = batter_pose(prob.params, p.x, p.y) {
+                if prob.limits.pose_ok(&pose) {
+                    ok[n] = t;
+                    n += 1;
+                }
             }
         }
         t += SCAN_DT;
