@@ -514,3 +514,43 @@ fn a_goal_a_rising_disk_makes_is_reached_by_the_second_round() {
     assert_eq!(q.controls, p.controls);
     assert_eq!(q.evaluations, p.evaluations);
 }
+
+/// A one-bat's starts stop when an iteration lowers the merit by less than
+/// 1e-8 of it (`stall`): its plans are still minima, no feasible step of
+/// 1e-3 or 1e-4 along any control lowering the objective by more than
+/// 1e-6 of it.
+#[test]
+fn one_bat_plans_are_local_minima() {
+    for req in flatland_core::plan::benchset::drops(20, 7) {
+        let p = plan(&req).unwrap();
+        assert!(p.feasible);
+        for i in 0..p.controls.len() {
+            for h in [1e-3, -1e-3, 1e-4, -1e-4] {
+                let mut u = p.controls.clone();
+                u[i] += h;
+                let Ok(t) = simulate(&req.params, &req.state, &u) else {
+                    continue;
+                };
+                let feasible = t.impacts.len() == 1
+                    && req
+                        .limits
+                        .violations(flight_times(&u), &t.impacts, &req.params)
+                        .is_empty();
+                if !feasible {
+                    continue;
+                }
+                let g = flatland_core::objective(
+                    &p.weights,
+                    req.params.gyration_sq(),
+                    &t.final_state,
+                    &req.goal,
+                );
+                assert!(
+                    g >= p.objective * (1.0 - 1e-6),
+                    "control {i} by {h}: {g} below the plan's {}",
+                    p.objective
+                );
+            }
+        }
+    }
+}

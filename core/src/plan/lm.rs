@@ -210,7 +210,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
         j = j_new;
         cost = c_new;
         merit = merit_new;
-        if decrease <= 1e-12 * merit && merit > TARGET {
+        if decrease <= prob.stall() * merit && merit > TARGET {
             return done(u, cost, iterations, Termination::Converged);
         }
     }

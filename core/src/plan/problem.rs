@@ -424,6 +424,17 @@ impl<const N: usize, const M: usize, const R: usize> Task<M, R> for Problem<'_, 
     fn max_step(&self, i: usize) -> f64 {
         trust_step(i)
     }
+    /// A one-bat's goal is never exact (three controls for five weighted
+    /// terms), so each of its starts runs until it stalls, and its last
+    /// iterations at 1e-12 bought almost nothing: at 1e-8, `flatland
+    /// bench`'s 200 one-bat goals take 17 % fewer evaluations (108,795 to
+    /// 90,277) and no objective grows by more than 2.3e-7 of itself. Two
+    /// bats and more keep 1e-12: at 1e-10 already, one exact plan of
+    /// 1,206 over `plan_digest 200` of six seeds was lost (case 108 of
+    /// seed 67).
+    fn stall(&self) -> f64 {
+        if N == 1 { 1e-8 } else { 1e-12 }
+    }
 }
 
 /// Steps tried, in trust steps, to bring an infeasible warm seed back

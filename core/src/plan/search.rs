@@ -42,6 +42,11 @@ pub(crate) trait Task<const M: usize, const R: usize> {
     /// Largest change of control `i` in one iteration (a trust region: the
     /// maps through impacts are strongly nonlinear).
     fn max_step(&self, i: usize) -> f64;
+    /// An iteration that lowers the merit by at most this fraction of it
+    /// ends a start as converged (unless it is exact).
+    fn stall(&self) -> f64 {
+        1e-12
+    }
 }
 
 /// Residual rows computed on dual numbers, split into values and the
