@@ -18,8 +18,8 @@ use super::search::{Candidate, Task};
 /// the paper's exactness threshold, so exact plans are exact with margin.
 pub(super) const TARGET: f64 = 1e-12;
 
-/// Where a start is set aside: at iteration `at` of the first phase, when
-/// its merit is still above `above` (see `search::DEFER`).
+/// Where a start is set aside: at iteration `at` of the first phase (of this
+/// run of it), when its merit is still above `above` (see `search::DEFER`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Cut {
     pub at: u64,
@@ -34,20 +34,20 @@ pub(super) fn run<const M: usize, const R: usize, P: Task<M, R>>(
     max_iterations: usize,
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
-    run_cut(prob, u0, max_iterations, None, stop)
+    run_cut(prob, u0, max_iterations, &[], stop)
 }
 
-/// [`run`], set aside at `cut` when given: the result is then the iterate
-/// there, marked `deferred`, and the second phase is not run.
+/// [`run`], set aside at the first of `cuts` it meets: the result is then
+/// the iterate there, marked `deferred`, and the second phase is not run.
 pub(super) fn run_cut<const M: usize, const R: usize, P: Task<M, R>>(
     prob: &mut P,
     u0: SVector<f64, M>,
     max_iterations: usize,
-    cut: Option<Cut>,
+    cuts: &[Cut],
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
     prob.set_margins(true);
-    let first = phase(prob, u0, max_iterations, cut, stop);
+    let first = phase(prob, u0, max_iterations, cuts, stop);
     if first.as_ref().is_some_and(|c| c.deferred) {
         prob.set_margins(false);
         return first;
@@ -70,7 +70,7 @@ pub(super) fn run_cut<const M: usize, const R: usize, P: Task<M, R>>(
     {
         return Some(first);
     }
-    let second = phase(prob, first.u, max_iterations, None, stop)?;
+    let second = phase(prob, first.u, max_iterations, &[], stop)?;
     let iterations = first.iterations + second.iterations;
     Some(Candidate {
         iterations,
@@ -86,7 +86,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
     prob: &mut P,
     u0: SVector<f64, M>,
     max_iterations: usize,
-    cut: Option<Cut>,
+    cuts: &[Cut],
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
     let (mut cost, _) = prob.eval_feasible(&u0)?;
@@ -116,7 +116,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
         if stop() {
             return done(u, cost, iterations, Termination::Stopped);
         }
-        if cut.is_some_and(|c| iterations == c.at && merit > c.above) {
+        if cuts.iter().any(|c| iterations == c.at && merit > c.above) {
             return done(u, cost, iterations, Termination::MaxIterations).map(|c| Candidate {
                 deferred: true,
                 interior: false,

@@ -194,7 +194,7 @@ pub(crate) struct After<'a, const M: usize, P> {
     /// pass cuts at `defer[0]`, the resumption of what it set aside at
     /// `defer[1]`, and so on; the stage after the last runs every start to
     /// its end. Empty: every start runs to its end at once.
-    pub defer: &'a [lm::Cut],
+    pub defer: &'static [&'static [lm::Cut]],
     /// The seeds of a second round, asked for (with the best candidate so
     /// far) when the first pass ends without a decision; empty when there
     /// is none. Their first pass runs before any start set aside is
@@ -230,7 +230,7 @@ pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
     let After { defer, second } = after;
-    let first_cut = defer.first().copied();
+    let first_cut = defer.first().copied().unwrap_or(&[]);
     let mut rule = StartRule::new();
     let mut aside = Vec::new();
     // One first pass over `seeds`; true when the search ends there.
@@ -266,7 +266,7 @@ pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
         if aside.is_empty() {
             break;
         }
-        let cut = defer.get(stage).copied();
+        let cut = defer.get(stage).copied().unwrap_or(&[]);
         let mut pass = |prob: &mut P, aside: &mut Vec<SVector<f64, M>>| {
             for u in core::mem::take(aside) {
                 if prob.exhausted() || stop() {
@@ -289,33 +289,41 @@ pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
     rule.best
 }
 
-/// The disk's deferral (`multi_start`'s `defer`): a start whose merit is
-/// above 10 after 20 iterations, and then, resumed, one still above 0.1
-/// after 20 more. Traced on `plan_digest 200 11` (755 starts): the starts
-/// that end inexact take 86 % of the iterations; 391 of their 517 still
-/// running at iteration 20 are above 10 there, against 32 of the 150 that
-/// end exact. Set aside rather than dropped, so a goal that only such a
-/// start reaches is still reached, after the others.
+/// The disk's deferral (`multi_start`'s `defer`), by stage. A first pass
+/// sets aside a start whose merit is above 10 after 20 iterations, or above
+/// 3 after 40; resumed, one still above 0.1 after 20 more is set aside
+/// again; the third stage runs the rest to their ends.
 ///
-/// The second stage was chosen on traces of every start of 200 goals of
-/// seeds 11, 23 and 31, each start run to its end, replayed under each
-/// schedule; seeds 41, 53 and 67 were the check. Against the first stage
-/// alone the replay kept the same exact plans and moved the 198th-largest
-/// plan's evaluations from 19,366, 30,907 and 23,595 to 21,150, 20,449
-/// and 23,902 (check: 10,525, 34,546, 22,381 to 10,525, 30,401, 16,375).
-pub(crate) const DEFER: &[lm::Cut] = &[
-    lm::Cut {
-        at: 20,
-        above: 10.0,
-    },
-    lm::Cut { at: 20, above: 0.1 },
+/// The first cut was traced on `plan_digest 200 11` (755 starts): the
+/// starts that end inexact take 86 % of the iterations; 391 of their 517
+/// still running at iteration 20 are above 10 there, against 32 of the 150
+/// that end exact. Set aside rather than dropped, so a goal that only such
+/// a start reaches is still reached, after the others.
+///
+/// The others were chosen on traces of every start of 200 goals of seeds
+/// 11, 23 and 31, each start run to its end, replayed under each schedule;
+/// seeds 41, 53 and 67 were the check. Against the first cut alone, the
+/// replay kept the same exact plans, moved the 198th-largest plan's
+/// evaluations from 19,366, 30,907 and 23,595 to 21,058, 20,050 and
+/// 23,595 (check: 10,525, 34,546, 22,381 to 9,679, 30,401, 15,572), and
+/// Figure 9's from 5,084 to 4,254: its first start, which ends inexact,
+/// was at merit 4.0 at iteration 40 and ran 265.
+pub(crate) const DEFER: &[&[lm::Cut]] = &[
+    &[
+        lm::Cut {
+            at: 20,
+            above: 10.0,
+        },
+        lm::Cut { at: 40, above: 3.0 },
+    ],
+    &[lm::Cut { at: 20, above: 0.1 }],
 ];
 
 /// One start as a pool's threads run it: Levenberg–Marquardt from a seed on
 /// a problem of the thread's own, set aside at the cut it is given (see
 /// `lm::run_cut`), polling the stop it is given; returns the result and the
 /// start's tally (its evaluations and refusals).
-pub(crate) type StartFn<const M: usize, X> = dyn Fn(SVector<f64, M>, Option<lm::Cut>, &mut dyn FnMut() -> bool) -> (Option<Candidate<M>>, X)
+pub(crate) type StartFn<const M: usize, X> = dyn Fn(SVector<f64, M>, &[lm::Cut], &mut dyn FnMut() -> bool) -> (Option<Candidate<M>>, X)
     + Send
     + Sync;
 
@@ -358,8 +366,9 @@ impl<const M: usize, X> Board<M, X> {
 struct Shared<const M: usize, X> {
     seeds: Vec<SVector<f64, M>>,
     run: Arc<StartFn<M, X>>,
-    /// Where this round's starts are set aside (`multi_start`'s `defer`).
-    cut: Option<lm::Cut>,
+    /// Where this round's starts are set aside (a stage of `multi_start`'s
+    /// `defer`).
+    cut: &'static [lm::Cut],
     board: Mutex<Board<M, X>>,
     changed: Condvar,
     /// `Board::cancel`, readable without the lock by running starts.
@@ -465,7 +474,7 @@ where
     X: Send + 'static,
 {
     let After { defer, second } = after;
-    let first_cut = defer.first().copied();
+    let first_cut = defer.first().copied().unwrap_or(&[]);
     let mut seeds = seeds;
     let mut rule = StartRule::new();
     let mut aside = Vec::new();
@@ -498,7 +507,7 @@ where
         if !open || aside.is_empty() {
             break;
         }
-        let cut = defer.get(stage).copied();
+        let cut = defer.get(stage).copied().unwrap_or(&[]);
         let resumed = core::mem::take(&mut aside);
         (rule, open) = round.run(prob, resumed, cut, rule, &mut absorb, &mut aside);
     }
@@ -521,7 +530,7 @@ impl<const M: usize, X: Send + 'static> Round<'_, '_, M, X> {
         &mut self,
         prob: &mut P,
         seeds: Vec<SVector<f64, M>>,
-        cut: Option<lm::Cut>,
+        cut: &'static [lm::Cut],
         rule: StartRule<M>,
         absorb: &mut impl FnMut(&mut P, X),
         aside: &mut Vec<SVector<f64, M>>,
@@ -668,7 +677,11 @@ mod tests {
 
     /// `multi_start` from the seeds `v` on one thread, with the second
     /// round's seeds `later`: its answer and the evaluations spent.
-    fn one_thread(v: &[f64], later: &[f64], defer: &[lm::Cut]) -> (Candidate<1>, u64) {
+    fn one_thread(
+        v: &[f64],
+        later: &[f64],
+        defer: &'static [&'static [lm::Cut]],
+    ) -> (Candidate<1>, u64) {
         let mut p = Slow::default();
         let mut second = |_: &mut Slow, _| seeds(later);
         let after = After {
