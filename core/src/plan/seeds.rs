@@ -73,7 +73,13 @@ impl<const M: usize> Seeds<M> {
         }
         // A better seed near this one: this one adds no basin. Worse ones
         // near it give way to it (see SEED_APART).
-        let near = |a: &[f64; M]| (0..M).all(|i| (a[i] - u[i]).abs() <= SEED_APART * trust_step(i));
+        // Last control first: seeds of one branch share their first bats,
+        // so their last flights tell them apart soonest.
+        let near = |a: &[f64; M]| {
+            (0..M)
+                .rev()
+                .all(|i| (a[i] - u[i]).abs() <= SEED_APART * trust_step(i))
+        };
         let mut k = 0;
         while self.apart && k < self.len {
             if near(&self.items[k].1) {
