@@ -24,6 +24,7 @@
 //! This is the only place the planner uses threads; it allocates once per
 //! plan (the shared board), never in the optimiser's loops.
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
@@ -101,6 +102,8 @@ impl Pool {
         struct Shared<R, F> {
             board: Mutex<Board<R>>,
             changed: Condvar,
+            /// Moved (under the lock) when the last index is done.
+            version: AtomicU64,
             f: F,
         }
         impl<R, F: Fn(usize) -> R> Shared<R, F> {
@@ -119,6 +122,7 @@ impl Pool {
                     b.done[i] = Some(r);
                     b.left -= 1;
                     if b.left == 0 {
+                        self.version.fetch_add(1, Ordering::Release);
                         self.changed.notify_all();
                     }
                 }
@@ -131,18 +135,17 @@ impl Pool {
                 left: n,
             }),
             changed: Condvar::new(),
+            version: AtomicU64::new(0),
             f,
         });
         let theirs = Arc::clone(&shared);
         self.offer(n.saturating_sub(1), move || theirs.work());
         shared.work();
-        let mut b = relock(&shared.board);
-        while b.left > 0 {
-            b = shared
-                .changed
-                .wait(b)
-                .unwrap_or_else(PoisonError::into_inner);
-        }
+        let mut b = watch_wait(
+            (&shared.board, &shared.changed, &shared.version),
+            None,
+            |b| b.left == 0,
+        );
         b.done
             .iter_mut()
             .map(|r| match r.take() {
@@ -203,6 +206,46 @@ pub(crate) fn relock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 /// across plans that come this close; it costs at most this much of a
 /// core after the last plan.
 pub const WATCH: Duration = Duration::from_micros(500);
+
+/// Lock `m` and wait until `ready` (given the locked value, which it may
+/// change) is true, woken by `changed`, which is notified after `version`
+/// is moved under the lock. For up to [`WATCH`] the caller spins on
+/// `version` instead of sleeping: it waits here for a helper's last piece
+/// of work, often a few µs off, and a sleeping thread took 34 to 110 µs to
+/// wake on this machine. With `tick`, `ready` is also asked at least that
+/// often (a caller's deadline is polled there).
+pub(crate) fn watch_wait<'a, T>(
+    (m, changed, version): (&'a Mutex<T>, &Condvar, &AtomicU64),
+    tick: Option<Duration>,
+    mut ready: impl FnMut(&mut T) -> bool,
+) -> MutexGuard<'a, T> {
+    let since = Instant::now();
+    let mut b = relock(m);
+    loop {
+        if ready(&mut b) {
+            return b;
+        }
+        let now = Instant::now();
+        if now.duration_since(since) <= WATCH {
+            // Read under the lock: a change after it moves `version`.
+            let seen = version.load(Ordering::Acquire);
+            drop(b);
+            let until = (since + WATCH).min(now + tick.unwrap_or(WATCH));
+            while version.load(Ordering::Acquire) == seen && Instant::now() <= until {
+                std::hint::spin_loop();
+            }
+            b = relock(m);
+        } else {
+            b = match tick {
+                Some(d) => match changed.wait_timeout(b, d) {
+                    Ok((g, _)) => g,
+                    Err(e) => e.into_inner().0,
+                },
+                None => changed.wait(b).unwrap_or_else(PoisonError::into_inner),
+            };
+        }
+    }
+}
 
 /// How a thread watches for its next message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -7,7 +7,7 @@
 //! `M` is the number of controls, `R` the number of residual rows (the
 //! objective's six, then margin rows that keep a plan off its limits).
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 
 use nalgebra::{SMatrix, SVector};
@@ -371,6 +371,9 @@ struct Shared<const M: usize, X> {
     cut: &'static [lm::Cut],
     board: Mutex<Board<M, X>>,
     changed: Condvar,
+    /// Moved (under the lock) each time a start is done: what the caller
+    /// watches (`pool::watch_wait`).
+    version: AtomicU64,
     /// `Board::cancel`, readable without the lock by running starts.
     cancel: AtomicBool,
 }
@@ -442,6 +445,7 @@ impl<const M: usize, X> Drop for SlotGuard<'_, M, X> {
                 self.shared.cancel.store(true, Ordering::Relaxed);
             }
         }
+        self.shared.version.fetch_add(1, Ordering::Release);
         self.shared.changed.notify_all();
     }
 }
@@ -554,24 +558,27 @@ impl<const M: usize, X: Send + 'static> Round<'_, '_, M, X> {
                 first: rule,
             }),
             changed: Condvar::new(),
+            version: AtomicU64::new(0),
             cancel: AtomicBool::new(false),
         });
         let helper = Arc::clone(&shared);
         self.pool.offer(n - 1, move || helper.work(&mut || false));
         shared.work(stop);
-        let mut b = shared.lock();
-        while b.decided.is_none() && b.in_flight > 0 {
-            // The caller's stop is still polled while helpers finish.
-            let (g, _) = shared
-                .changed
-                .wait_timeout(b, std::time::Duration::from_micros(200))
-                .unwrap_or_else(std::sync::PoisonError::into_inner);
-            b = g;
-            if b.decided.is_none() && !b.cancel && stop() {
-                b.cancel = true;
-                shared.cancel.store(true, Ordering::Relaxed);
-            }
-        }
+        // The caller's stop is still polled while helpers finish.
+        let mut b = super::pool::watch_wait(
+            (&shared.board, &shared.changed, &shared.version),
+            Some(std::time::Duration::from_micros(200)),
+            |b| {
+                if b.decided.is_some() || b.in_flight == 0 {
+                    return true;
+                }
+                if !b.cancel && stop() {
+                    b.cancel = true;
+                    shared.cancel.store(true, Ordering::Relaxed);
+                }
+                false
+            },
+        );
         let decided = b.decided;
         let counted = decided.map_or(n, |k| k + 1);
         let mut rule = rule;
