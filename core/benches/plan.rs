@@ -60,7 +60,7 @@ fn bench_plan(c: &mut Criterion) {
         b.iter(|| plan_with(black_box(&fig9), &mut || false, &pool))
     });
     // A goal only the second round of seeds reaches (a bat on a rising
-    // disk): the whole first round, then the second.
+    // disk): the first round's first pass, then the second round.
     let rising = benchset::reachable(101, 3, 11).remove(100).request;
     g.bench_function("three_bat_cold_fast_second_round_helper", |b| {
         b.iter(|| plan_with(black_box(&rising), &mut || false, &pool))
