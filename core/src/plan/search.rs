@@ -230,19 +230,20 @@ pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
     let After { defer, second } = after;
-    let first_cut = defer.first().copied().unwrap_or(&[]);
     let mut rule = StartRule::new();
     let mut aside = Vec::new();
-    // One first pass over `seeds`; true when the search ends there.
+    // One pass over `starts`, each cut at `cut` and set aside onto `aside`
+    // there; true when the search ends in it.
     let mut pass = |prob: &mut P,
-                    seeds: &mut dyn Iterator<Item = SVector<f64, M>>,
+                    starts: &mut dyn Iterator<Item = SVector<f64, M>>,
+                    cut: &[lm::Cut],
                     rule: &mut StartRule<M>,
                     aside: &mut Vec<SVector<f64, M>>| {
-        for seed in seeds {
+        for u in starts {
             if prob.exhausted() || stop() {
                 return true;
             }
-            let c = lm::run_cut(prob, seed, max_iterations, first_cut, stop);
+            let c = lm::run_cut(prob, u, max_iterations, cut, stop);
             if let Some(c) = c.filter(|c| c.deferred) {
                 aside.push(c.u);
             }
@@ -252,13 +253,20 @@ pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
         }
         false
     };
+    let first_cut = defer.first().copied().unwrap_or(&[]);
     let mut seeds = seeds;
-    if pass(prob, &mut seeds, &mut rule, &mut aside) {
+    if pass(prob, &mut seeds, first_cut, &mut rule, &mut aside) {
         return rule.best;
     }
     if let Some(second) = second {
         let more = second(prob, rule.best);
-        if pass(prob, &mut more.into_iter(), &mut rule, &mut aside) {
+        if pass(
+            prob,
+            &mut more.into_iter(),
+            first_cut,
+            &mut rule,
+            &mut aside,
+        ) {
             return rule.best;
         }
     }
@@ -267,22 +275,8 @@ pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
             break;
         }
         let cut = defer.get(stage).copied().unwrap_or(&[]);
-        let mut pass = |prob: &mut P, aside: &mut Vec<SVector<f64, M>>| {
-            for u in core::mem::take(aside) {
-                if prob.exhausted() || stop() {
-                    return true;
-                }
-                let c = lm::run_cut(prob, u, max_iterations, cut, stop);
-                if let Some(c) = c.filter(|c| c.deferred) {
-                    aside.push(c.u);
-                }
-                if rule.take(c) {
-                    return true;
-                }
-            }
-            false
-        };
-        if pass(prob, &mut aside) {
+        let resumed = core::mem::take(&mut aside);
+        if pass(prob, &mut resumed.into_iter(), cut, &mut rule, &mut aside) {
             break;
         }
     }
