@@ -96,6 +96,16 @@ proptest! {
     /// The dual-number Jacobian of the apex (through the touchdown time:
     /// the quadratic root for d = 0, the implicit function theorem for
     /// d != 0) matches Richardson-extrapolated central differences.
+    ///
+    /// Near a hop that barely compresses or barely rises the apex is
+    /// steep and curved, and a step of 1e-4 carries a truncation error
+    /// above the tolerance (CI, 2026-12-15: d apex.x / d alpha1 = -511.962
+    /// by the dual; -511.944 at h = 1e-4, -511.9618 at h = 1e-6). So the
+    /// differences are taken at h = 1e-4, 1e-5 and 1e-6 (each against its
+    /// half step), and the test asks that they reach the dual's value at
+    /// one of them: a wrong derivative stays wrong at every step, while
+    /// the rounding error at 1e-6 (about 1e-16 |apex| / h, 1e-8 here) is
+    /// far under the tolerance.
     #[test]
     fn jacobian_through_touchdown_matches_differences(
         d in prop_oneof![Just(0.0), -3.0..3.0f64],
@@ -131,13 +141,21 @@ proptest! {
                 // Only where the same stones are landed on both sides.
                 (sa == stones && sb == stones).then(|| core::array::from_fn(|k| (a[k] - b[k]) / (2.0 * h)))
             };
-            let (Some(d1), Some(d2)) = (diff(1e-4), diff(5e-5)) else { continue };
+            let richardson = |h: f64| -> Option<[f64; 6]> {
+                let (d1, d2) = (diff(h)?, diff(0.5 * h)?);
+                Some(core::array::from_fn(|k| (4.0 * d2[k] - d1[k]) / 3.0))
+            };
+            let estimates: Vec<[f64; 6]> = [1e-4, 1e-5, 1e-6].into_iter().filter_map(richardson).collect();
+            if estimates.is_empty() {
+                continue;
+            }
             for k in 0..6 {
-                let rich = (4.0 * d2[k] - d1[k]) / 3.0;
                 let exact = apex[k].eps[i];
+                let tol = 1e-5 * (1.0 + exact.abs());
+                let rich: Vec<f64> = estimates.iter().map(|e| e[k]).collect();
                 prop_assert!(
-                    (rich - exact).abs() <= 1e-5 * (1.0 + exact.abs()),
-                    "d apex[{k}] / d u[{i}]: dual {exact}, differences {rich} (d = {d})"
+                    rich.iter().any(|r| (r - exact).abs() <= tol),
+                    "d apex[{k}] / d u[{i}]: dual {exact}, differences {rich:?} at h = 1e-4, 1e-5, 1e-6 (d = {d})"
                 );
             }
         }
