@@ -29,6 +29,14 @@ fn files(ext: &str) -> Vec<PathBuf> {
     out
 }
 
+/// The strings of a JSON list.
+fn strings(v: &serde_json::Value) -> impl Iterator<Item = &str> {
+    v.as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(serde_json::Value::as_str)
+}
+
 #[test]
 fn every_zenoh_config_loads_with_the_lease_and_size_limit() {
     let all = files("json5");
@@ -58,6 +66,31 @@ fn every_zenoh_config_loads_with_the_lease_and_size_limit() {
             "{}",
             p.display()
         );
+        // QUIC only: zenoh's tls/ link can crash a node when a link closes
+        // under traffic (deploy/README.md, "Why QUIC").
+        assert_eq!(
+            get("transport/link/protocols"),
+            "[\"quic\"]",
+            "{}",
+            p.display()
+        );
+        for k in ["listen/endpoints", "connect/endpoints"] {
+            // A list, or zenoh's default per mode ({router: [..], ..}):
+            // then the node's own mode's.
+            let v: serde_json::Value = serde_json::from_str(&get(k)).unwrap();
+            let mode: String = serde_json::from_str(&get("mode")).unwrap();
+            let eps: Vec<&str> = match &v {
+                serde_json::Value::Object(m) => {
+                    m.get(&mode).into_iter().flat_map(strings).collect()
+                }
+                v => strings(v).collect(),
+            };
+            assert!(
+                eps.iter().all(|e| e.starts_with("quic/")),
+                "{}: {k}: {eps:?}",
+                p.display()
+            );
+        }
         if get("mode") == "\"router\"" {
             assert_eq!(get("access_control/enabled"), "true", "{}", p.display());
             assert_eq!(

@@ -1,5 +1,5 @@
 //! The secure layout of deploy/workstation-rig/, as shipped: its router
-//! config (mutual TLS, user/password, access control) and its node configs,
+//! config (QUIC with mutual TLS, user/password, access control) and its node configs,
 //! with only the paths, the port and the passwords replaced. Certificates
 //! come from `flatland certs`. Every session is on 127.0.0.1, multicast
 //! off, a free port per test, every await under a timeout.
@@ -15,7 +15,7 @@
 
 mod common;
 
-use common::free_port;
+use common::free_udp_port;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -113,9 +113,9 @@ fn router_config(
     set(
         &mut c,
         "listen/endpoints",
-        &format!("[\"tls/127.0.0.1:{port}\"]"),
+        &format!("[\"quic/127.0.0.1:{port}\"]"),
     );
-    let eps = connect.map_or(String::new(), |p| format!("\"tls/127.0.0.1:{p}\""));
+    let eps = connect.map_or(String::new(), |p| format!("\"quic/127.0.0.1:{p}\""));
     set(&mut c, "connect/endpoints", &format!("[{eps}]"));
     let (pem, key) = (format!("{name}.pem"), format!("{name}.key"));
     for (k, f) in [
@@ -178,7 +178,7 @@ fn node_config(pki: &Pki, port: u16, n: &Node) -> zenoh::Config {
     set(
         &mut c,
         "connect/endpoints",
-        &format!("[\"tls/127.0.0.1:{port}\"]"),
+        &format!("[\"quic/127.0.0.1:{port}\"]"),
     );
     set(
         &mut c,
@@ -252,7 +252,7 @@ struct Site {
 impl Site {
     async fn start(tag: &str) -> Self {
         let pki = Pki::new(tag);
-        let port = free_port();
+        let port = free_udp_port();
         let router = open(router_config(&pki, LAYOUT2, "router", port, None))
             .await
             .unwrap();
@@ -628,7 +628,7 @@ async fn two_sites_carry_what_is_allowed_and_nothing_else() {
         server: flatland_server::ServerConfig,
     }
     let pki = Pki::new("sites");
-    let (pa, pb) = (free_port(), free_port());
+    let (pa, pb) = (free_udp_port(), free_udp_port());
     let router_b = open(router_config(&pki, LAYOUT3, "router-b", pb, None))
         .await
         .unwrap();

@@ -6,8 +6,10 @@
 //! counts for a profile.
 //!
 //! `cargo run --release -p flatland-core --example plan_digest [N] [SEED]
-//! [HELPERS]` (default: `flatland bench`'s set, 40 goals of seed 7, on one
-//! thread; HELPERS threads of a `Pool` besides it must print the same).
+//! [HELPERS] [CASE]` (default: `flatland bench`'s set, 40 goals of seed 7,
+//! on one thread; HELPERS threads of a `Pool` besides it must print the
+//! same). With CASE (`figure9`, `case17`), only that plan: a hard plan's
+//! profile on its own.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -18,6 +20,7 @@ fn main() {
     let n: usize = args.next().map_or(40, |a| a.parse().expect("N"));
     let seed: u64 = args.next().map_or(7, |a| a.parse().expect("SEED"));
     let helpers: usize = args.next().map_or(0, |a| a.parse().expect("HELPERS"));
+    let only: Option<String> = args.next();
     let pool = Pool::new(helpers).expect("helper threads");
     let fig9 = benchset::figure9();
     let mut all: u64 = 0xcbf2_9ce4_8422_2325;
@@ -28,7 +31,7 @@ fn main() {
             .enumerate()
             .map(|(i, c)| (format!("case{i}"), c.request)),
     );
-    for (name, req) in cases {
+    for (name, req) in cases.filter(|(name, _)| only.as_ref().is_none_or(|o| o == name)) {
         let (digest, line) = match plan_with(&req, &mut || false, &pool) {
             Ok(p) => {
                 let mut h: u64 = 0xcbf2_9ce4_8422_2325;

@@ -36,6 +36,15 @@ pub fn flatland(args: &[&str], stdin: Option<&str>) -> Output {
     out
 }
 
+/// A UDP port free on 127.0.0.1 now (a QUIC listener's).
+pub fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
 /// A TCP port free on 127.0.0.1 now.
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
