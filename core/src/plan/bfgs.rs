@@ -141,6 +141,7 @@ pub(super) fn run<const N: usize, const M: usize, const R: usize>(
         interior: false,
         deferred: false,
         iterations,
+        lambda: 0.0,
         termination,
     })
 }

@@ -26,6 +26,41 @@ pub(crate) struct Cut {
     pub above: f64,
 }
 
+/// The damping a start begins with.
+const LAMBDA0: f64 = 1e-3;
+
+/// Where a start begins: a seed, or a start set aside (see `search::DEFER`)
+/// and now resumed, with the iterations it has run and its damping where it
+/// stopped. A resumed start keeps its damping (before, each stage began
+/// again at 1e-3), and a plan's `iterations` counts every stage of its start
+/// (before, only the last). Each stage may still run `max_iterations`: the
+/// cut stages stop at 20 and 40, so the bound matters in the last one.
+///
+/// Measured on `plan_digest 200` of seeds 11, 23, 31, 41, 53 and 67: 1,197
+/// exact plans of 1,206 and 6,199,854 evaluations, against 1,196 and
+/// 6,226,294 with the damping reset at each stage. With one bound of
+/// `max_iterations` over every stage as well: 1,196 and 6,207,298.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Start<const M: usize> {
+    /// The iterate.
+    pub u: SVector<f64, M>,
+    /// First-phase iterations run so far.
+    pub iterations: u64,
+    /// The damping there.
+    pub lambda: f64,
+}
+
+impl<const M: usize> Start<M> {
+    /// A fresh start from the seed `u`.
+    pub fn seed(u: SVector<f64, M>) -> Self {
+        Self {
+            u,
+            iterations: 0,
+            lambda: LAMBDA0,
+        }
+    }
+}
+
 /// Run from a feasible `u0`; `None` when `u0` cannot be evaluated or breaks a
 /// limit.
 pub(super) fn run<const M: usize, const R: usize, P: Task<M, R>>(
@@ -34,20 +69,21 @@ pub(super) fn run<const M: usize, const R: usize, P: Task<M, R>>(
     max_iterations: usize,
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
-    run_cut(prob, u0, max_iterations, &[], stop)
+    run_cut(prob, Start::seed(u0), max_iterations, &[], stop)
 }
 
-/// [`run`], set aside at the first of `cuts` it meets: the result is then
-/// the iterate there, marked `deferred`, and the second phase is not run.
+/// [`run`] from `start`, set aside at the first of `cuts` it meets: the
+/// result is then the iterate there, marked `deferred` (resumed with
+/// [`Candidate::resume`]), and the second phase is not run.
 pub(super) fn run_cut<const M: usize, const R: usize, P: Task<M, R>>(
     prob: &mut P,
-    u0: SVector<f64, M>,
+    start: Start<M>,
     max_iterations: usize,
     cuts: &[Cut],
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
     prob.set_margins(true);
-    let first = phase(prob, u0, max_iterations, cuts, stop);
+    let first = phase(prob, start, max_iterations, cuts, stop);
     if first.as_ref().is_some_and(|c| c.deferred) {
         prob.set_margins(false);
         return first;
@@ -70,7 +106,7 @@ pub(super) fn run_cut<const M: usize, const R: usize, P: Task<M, R>>(
     {
         return Some(first);
     }
-    let second = phase(prob, first.u, max_iterations, &[], stop)?;
+    let second = phase(prob, Start::seed(first.u), max_iterations, &[], stop)?;
     let iterations = first.iterations + second.iterations;
     Some(Candidate {
         iterations,
@@ -82,45 +118,54 @@ pub(super) fn run_cut<const M: usize, const R: usize, P: Task<M, R>>(
     })
 }
 
+/// One phase from `start`, for at most `max_iterations` (and `cuts`)
+/// counted from it; the candidate counts the iterations `start` had run.
 fn phase<const M: usize, const R: usize, P: Task<M, R>>(
     prob: &mut P,
-    u0: SVector<f64, M>,
+    start: Start<M>,
     max_iterations: usize,
     cuts: &[Cut],
     stop: &mut dyn FnMut() -> bool,
 ) -> Option<Candidate<M>> {
+    let Start {
+        u: u0,
+        iterations: spent,
+        mut lambda,
+    } = start;
     let (mut cost, _) = prob.eval_feasible(&u0)?;
     let (mut r, mut j) = prob.residuals_jacobian(&u0)?;
     let mut u = u0;
     let mut merit = r.norm_squared();
-    let mut lambda = 1e-3;
     let mut iterations = 0;
-    let done = |u, cost, iterations, termination| {
+    let done = |u, cost, iterations, lambda, termination| {
         Some(Candidate {
             u,
             cost,
             feasible: true,
             interior: true,
             deferred: false,
-            iterations,
+            iterations: spent + iterations,
+            lambda,
             termination,
         })
     };
     while iterations < max_iterations as u64 {
         if merit <= TARGET {
-            return done(u, cost, iterations, Termination::Exact);
+            return done(u, cost, iterations, lambda, Termination::Exact);
         }
         if prob.exhausted() {
-            return done(u, cost, iterations, Termination::Budget);
+            return done(u, cost, iterations, lambda, Termination::Budget);
         }
         if stop() {
-            return done(u, cost, iterations, Termination::Stopped);
+            return done(u, cost, iterations, lambda, Termination::Stopped);
         }
         if cuts.iter().any(|c| iterations == c.at && merit > c.above) {
-            return done(u, cost, iterations, Termination::MaxIterations).map(|c| Candidate {
-                deferred: true,
-                interior: false,
-                ..c
+            return done(u, cost, iterations, lambda, Termination::MaxIterations).map(|c| {
+                Candidate {
+                    deferred: true,
+                    interior: false,
+                    ..c
+                }
             });
         }
         iterations += 1;
@@ -163,7 +208,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
             }
             let u_try = prob.project(&(u + step));
             if (u_try - u).norm() <= 1e-13 * (1.0 + u.norm()) {
-                return done(u, cost, iterations, Termination::Converged);
+                return done(u, cost, iterations, lambda, Termination::Converged);
             }
             match prob.eval_step(&u_try) {
                 Some((c, mt)) if mt < merit => {
@@ -198,10 +243,10 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
             }
         }
         let Some((u_new, c_new)) = accepted else {
-            return done(u, cost, iterations, Termination::Converged);
+            return done(u, cost, iterations, lambda, Termination::Converged);
         };
         let Some((r_new, j_new)) = prob.residuals_jacobian(&u_new) else {
-            return done(u, cost, iterations, Termination::Converged);
+            return done(u, cost, iterations, lambda, Termination::Converged);
         };
         let merit_new = r_new.norm_squared();
         let decrease = merit - merit_new;
@@ -211,7 +256,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
         cost = c_new;
         merit = merit_new;
         if decrease <= prob.stall() * merit && merit > TARGET {
-            return done(u, cost, iterations, Termination::Converged);
+            return done(u, cost, iterations, lambda, Termination::Converged);
         }
     }
     let term = if merit <= TARGET {
@@ -219,5 +264,5 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
     } else {
         Termination::MaxIterations
     };
-    done(u, cost, iterations, term)
+    done(u, cost, iterations, lambda, term)
 }

@@ -421,7 +421,8 @@ pub struct Plan {
     pub final_state: DiskState,
     /// Model evaluations spent (with derivatives counted as one each).
     pub evaluations: u64,
-    /// Optimiser iterations.
+    /// Optimiser iterations of the start that gave the plan (over every
+    /// stage, when it was set aside and resumed).
     pub iterations: u64,
     /// Why the search stopped.
     pub termination: Termination,

@@ -126,8 +126,23 @@ pub(crate) struct Candidate<const M: usize> {
     /// Set aside part way by a multi-start's first pass (see [`DEFER`]):
     /// the iterate there, to be resumed if no start is decided without it.
     pub deferred: bool,
+    /// Iterations run (over every stage of a start set aside).
     pub iterations: u64,
+    /// The optimiser's damping at the end (what a start set aside resumes
+    /// with).
+    pub lambda: f64,
     pub termination: Termination,
+}
+
+impl<const M: usize> Candidate<M> {
+    /// Where a start set aside goes on from.
+    pub fn resume(&self) -> lm::Start<M> {
+        lm::Start {
+            u: self.u,
+            iterations: self.iterations,
+            lambda: self.lambda,
+        }
+    }
 }
 
 /// Keep the better of two candidates: feasible first, then lower cost.
@@ -235,17 +250,17 @@ pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
     // One pass over `starts`, each cut at `cut` and set aside onto `aside`
     // there; true when the search ends in it.
     let mut pass = |prob: &mut P,
-                    starts: &mut dyn Iterator<Item = SVector<f64, M>>,
+                    starts: &mut dyn Iterator<Item = lm::Start<M>>,
                     cut: &[lm::Cut],
                     rule: &mut StartRule<M>,
-                    aside: &mut Vec<SVector<f64, M>>| {
-        for u in starts {
+                    aside: &mut Vec<lm::Start<M>>| {
+        for start in starts {
             if prob.exhausted() || stop() {
                 return true;
             }
-            let c = lm::run_cut(prob, u, max_iterations, cut, stop);
+            let c = lm::run_cut(prob, start, max_iterations, cut, stop);
             if let Some(c) = c.filter(|c| c.deferred) {
-                aside.push(c.u);
+                aside.push(c.resume());
             }
             if rule.take(c) {
                 return true;
@@ -254,7 +269,7 @@ pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
         false
     };
     let first_cut = defer.first().copied().unwrap_or(&[]);
-    let mut seeds = seeds;
+    let mut seeds = seeds.map(lm::Start::seed);
     if pass(prob, &mut seeds, first_cut, &mut rule, &mut aside) {
         return rule.best;
     }
@@ -262,7 +277,7 @@ pub(crate) fn multi_start<const M: usize, const R: usize, P: Task<M, R>>(
         let more = second(prob, rule.best);
         if pass(
             prob,
-            &mut more.into_iter(),
+            &mut more.into_iter().map(lm::Start::seed),
             first_cut,
             &mut rule,
             &mut aside,
@@ -317,7 +332,7 @@ pub(crate) const DEFER: &[&[lm::Cut]] = &[
 /// a problem of the thread's own, set aside at the cut it is given (see
 /// `lm::run_cut`), polling the stop it is given; returns the result and the
 /// start's tally (its evaluations and refusals).
-pub(crate) type StartFn<const M: usize, X> = dyn Fn(SVector<f64, M>, &[lm::Cut], &mut dyn FnMut() -> bool) -> (Option<Candidate<M>>, X)
+pub(crate) type StartFn<const M: usize, X> = dyn Fn(lm::Start<M>, &[lm::Cut], &mut dyn FnMut() -> bool) -> (Option<Candidate<M>>, X)
     + Send
     + Sync;
 
@@ -358,7 +373,7 @@ impl<const M: usize, X> Board<M, X> {
 }
 
 struct Shared<const M: usize, X> {
-    seeds: Vec<SVector<f64, M>>,
+    seeds: Vec<lm::Start<M>>,
     run: Arc<StartFn<M, X>>,
     /// Where this round's starts are set aside (a stage of `multi_start`'s
     /// `defer`).
@@ -477,8 +492,8 @@ where
     let mut rule = StartRule::new();
     let mut aside = Vec::new();
     if let Some(seed) = seeds.next() {
-        let c = lm::run_cut(prob, seed, max_iterations, first_cut, stop);
-        aside.extend(c.filter(|c| c.deferred).map(|c| c.u));
+        let c = lm::run_cut(prob, lm::Start::seed(seed), max_iterations, first_cut, stop);
+        aside.extend(c.filter(|c| c.deferred).map(|c| c.resume()));
         if stop() || rule.take(c) {
             return rule.best;
         }
@@ -491,7 +506,7 @@ where
     };
     let (mut rule, mut open) = round.run(
         prob,
-        seeds.collect(),
+        seeds.map(lm::Start::seed).collect(),
         first_cut,
         rule,
         &mut absorb,
@@ -499,6 +514,7 @@ where
     );
     if let Some(second) = second.filter(|_| open) {
         let more = second(prob, rule.best);
+        let more = more.into_iter().map(lm::Start::seed).collect();
         (rule, open) = round.run(prob, more, first_cut, rule, &mut absorb, &mut aside);
     }
     for stage in 1.. {
@@ -527,11 +543,11 @@ impl<const M: usize, X: Send + 'static> Round<'_, '_, M, X> {
     fn run<const R: usize, P: Task<M, R>>(
         &mut self,
         prob: &mut P,
-        seeds: Vec<SVector<f64, M>>,
+        seeds: Vec<lm::Start<M>>,
         cut: &'static [lm::Cut],
         rule: StartRule<M>,
         absorb: &mut impl FnMut(&mut P, X),
-        aside: &mut Vec<SVector<f64, M>>,
+        aside: &mut Vec<lm::Start<M>>,
     ) -> (StartRule<M>, bool) {
         let n = seeds.len();
         if n == 0 {
@@ -581,7 +597,7 @@ impl<const M: usize, X: Send + 'static> Round<'_, '_, M, X> {
                 match decided {
                     Some(_) => {
                         if let Some(c) = c.filter(|c| c.deferred) {
-                            aside.push(c.u);
+                            aside.push(c.resume());
                         }
                         rule.take(c);
                     }
@@ -735,14 +751,30 @@ mod tests {
     #[test]
     fn a_resumed_start_still_far_is_set_aside_again() {
         // From 0 the start is at 0.2 at the first cut (merit 64) and at 0.4
-        // at the second (merit 36 > 0.1): set aside twice, it ends from
-        // 0.4, 60 iterations on. With the first stage alone it ends from
-        // 0.2, 80 iterations on.
-        let (c, _) = one_thread(&[0.0, 5.0], &[], DEFER);
-        let (d, _) = one_thread(&[0.0, 5.0], &[], &DEFER[..1]);
-        assert!(c.cost <= lm::TARGET && d.cost <= lm::TARGET);
-        assert!((55..=65).contains(&c.iterations), "{c:?}");
-        assert!((75..=85).contains(&d.iterations), "{d:?}");
+        // at the second (merit 36 > 0.1): set aside twice, it ends exact
+        // from 0.4, its iterations counted over the three stages.
+        let mut p = Slow::default();
+        let seed = lm::Start::seed(SVector::<f64, 1>::new(0.0));
+        let a = lm::run_cut(&mut p, seed, 200, DEFER[0], &mut || false).unwrap();
+        assert!(
+            a.deferred && a.iterations == 20 && (a.u[0] - 0.2).abs() < 1e-9,
+            "{a:?}"
+        );
+        let b = lm::run_cut(&mut p, a.resume(), 200, DEFER[1], &mut || false).unwrap();
+        assert!(
+            b.deferred && b.iterations == 40 && (b.u[0] - 0.4).abs() < 1e-9,
+            "{b:?}"
+        );
+        let c = lm::run_cut(&mut p, b.resume(), 200, &[], &mut || false).unwrap();
+        assert!(!c.deferred && c.cost <= lm::TARGET, "{c:?}");
+        // Set aside and resumed, it goes on as if it had not been: the same
+        // iterations to the same end as a start never set aside, in the
+        // multi-start too.
+        let straight = lm::run(&mut p, SVector::<f64, 1>::new(0.0), 200, &mut || false).unwrap();
+        assert_eq!(c.iterations, straight.iterations);
+        assert!((c.u[0] - straight.u[0]).abs() < 1e-12);
+        let (m, _) = one_thread(&[0.0, 5.0], &[], DEFER);
+        assert_eq!((m.iterations, m.u), (c.iterations, c.u));
     }
 
     #[test]
