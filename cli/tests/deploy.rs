@@ -74,11 +74,11 @@ fn every_zenoh_config_loads_with_the_lease_and_size_limit() {
             "{}",
             p.display()
         );
+        let mode: String = serde_json::from_str(&get("mode")).unwrap();
         for k in ["listen/endpoints", "connect/endpoints"] {
             // A list, or zenoh's default per mode ({router: [..], ..}):
             // then the node's own mode's.
             let v: serde_json::Value = serde_json::from_str(&get(k)).unwrap();
-            let mode: String = serde_json::from_str(&get("mode")).unwrap();
             let eps: Vec<&str> = match &v {
                 serde_json::Value::Object(m) => {
                     m.get(&mode).into_iter().flat_map(strings).collect()
