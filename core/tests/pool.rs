@@ -138,14 +138,19 @@ fn a_stop_that_fires_ends_a_pooled_search_with_its_best_so_far() {
 #[test]
 fn a_request_with_an_evaluation_budget_plans_as_one_thread_does() {
     let pool = Pool::new(1).unwrap();
-    let mut r = requests()[1].clone();
-    r.max_evaluations = Some(6_000);
-    let one = plan(&r);
-    assert_eq!(
-        fingerprint(&one),
-        fingerprint(&plan_with(&r, &mut || false, &pool))
-    );
-    assert!(one.unwrap().evaluations <= 6_000 + 100);
+    // An unreachable goal: every start runs, then the second round. Its
+    // seed tree keeps to the budget too (at 10,000 it once ran over by 698).
+    for budget in [2_000, 6_000, 10_000] {
+        let mut r = requests()[1].clone();
+        r.max_evaluations = Some(budget);
+        let one = plan(&r);
+        assert_eq!(
+            fingerprint(&one),
+            fingerprint(&plan_with(&r, &mut || false, &pool))
+        );
+        let spent = one.unwrap().evaluations;
+        assert!(spent <= budget + 100, "{spent} of {budget}");
+    }
 }
 
 #[test]

@@ -26,6 +26,33 @@ pub(crate) struct Cut {
     pub above: f64,
 }
 
+/// An iteration whose full step a limit refused, and whose shortened step
+/// lowered the merit by at most this fraction of it, ends its start as
+/// converged (unless it is exact): the start is pressed against a limit
+/// that its descent points through, and what is left of its run is steps of
+/// micrometres along the edge, each refused first (traced on `plan_digest
+/// 200` of seed 23: a start at merit 70 spent 400 iterations so, its merit
+/// falling by 1e-7 of itself each). Without this, only `Task::stall` (1e-12
+/// of the merit) or the damping's ceiling ended such a start.
+///
+/// Chosen over `plan_digest 200` of seeds 11, 23, 31, 41, 53 and 67 (one
+/// thread; instructions by callgrind, over the six, on a build that read
+/// the threshold at run time), and checked on seeds 71, 83, 97 and 101:
+///
+/// | at | exact of 1,206 | plans unchanged | instructions | check: exact of 804 |
+/// |---|---|---|---|---|
+/// | off | 1,197 | 1,206 | 100 % | 797 |
+/// | 1e-4 | 1,197 | 1,200 | 96.6 % | - |
+/// | 1e-3 | 1,197 | 1,197 | 96.2 % | 797 (802 unchanged) |
+/// | 1e-2 | 1,198 | 1,193 | 95.2 % | 796 |
+///
+/// As built, 7,715 M instructions over the six before, 7,430 M after.
+/// `flatland bench`'s 40 goals plan the same (digest `c3466da502874db6`) in
+/// 185,755 evaluations rather than 187,974, Figure 9 the same in 4,136
+/// rather than 4,254, and a goal no start reaches (`core/tests/pool.rs`)
+/// in 10,336 rather than 18,030.
+const STUCK: f64 = 1e-3;
+
 /// The damping a start begins with.
 const LAMBDA0: f64 = 1e-3;
 
@@ -182,6 +209,8 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
             g += row.transpose() * r[k];
         }
         let mut accepted = None;
+        // A limit refused a trial step of this iteration (see STUCK).
+        let mut refused = false;
         while lambda < 1e12 {
             let mut m = a;
             for i in 0..M {
@@ -221,6 +250,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
                 // A limit refused the step: back off along it first, so the
                 // iterate may come close to the limit rather than stall.
                 None => {
+                    refused = true;
                     let mut frac = 0.5;
                     for _ in 0..3 {
                         let u_short = prob.project(&(u + step * frac));
@@ -255,7 +285,8 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
         j = j_new;
         cost = c_new;
         merit = merit_new;
-        if decrease <= prob.stall() * merit && merit > TARGET {
+        let stalled = decrease <= prob.stall() * merit || (refused && decrease <= STUCK * merit);
+        if stalled && merit > TARGET {
             return done(u, cost, iterations, lambda, Termination::Converged);
         }
     }

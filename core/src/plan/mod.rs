@@ -207,6 +207,10 @@ pub struct PlanRequest {
     /// Previous solution, if any.
     pub warm: Option<WarmStart>,
     /// Most model evaluations (plain or with derivatives); `None`: unlimited.
+    /// Kept to within about one optimiser iteration's evaluations: the seed
+    /// trees share out what is left of it, evenly over their branches, before
+    /// they grow (so a budget near what the search needs gives other seeds
+    /// than none would).
     pub max_evaluations: Option<u64>,
     /// Search sizes.
     pub options: PlannerOptions,

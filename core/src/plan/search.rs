@@ -688,6 +688,58 @@ mod tests {
         }
     }
 
+    /// One control, residual u - 2, feasible only up to 1: descent points
+    /// through the limit, and the best feasible plan is its edge.
+    #[derive(Default)]
+    struct Edge {
+        evaluations: u64,
+    }
+
+    impl Task<1, 1> for Edge {
+        fn set_margins(&mut self, _: bool) {}
+        fn eval_feasible(&mut self, u: &SVector<f64, 1>) -> Option<(f64, f64)> {
+            self.evaluations += 1;
+            let r = u[0] - 2.0;
+            (u[0] <= 1.0).then_some((r * r, r * r))
+        }
+        fn residuals_jacobian(
+            &mut self,
+            u: &SVector<f64, 1>,
+        ) -> Option<(SVector<f64, 1>, SMatrix<f64, 1, 1>)> {
+            self.evaluations += 1;
+            Some((
+                SVector::<f64, 1>::new(u[0] - 2.0),
+                SMatrix::<f64, 1, 1>::new(1.0),
+            ))
+        }
+        fn project(&self, u: &SVector<f64, 1>) -> SVector<f64, 1> {
+            *u
+        }
+        fn exhausted(&self) -> bool {
+            false
+        }
+        fn max_step(&self, _: usize) -> f64 {
+            10.0
+        }
+    }
+
+    #[test]
+    fn a_start_pressed_against_a_limit_ends() {
+        // Every full step from below 1 crosses the limit; the shortened
+        // ones near it lower the merit by ever less (about 2 (1 - u) of it).
+        // Ended once that is under lm::STUCK: 6 iterations, 70 evaluations,
+        // against 24 and 210 when only the damping's ceiling ends it.
+        let mut p = Edge::default();
+        let c = lm::run(&mut p, SVector::<f64, 1>::new(0.5), 200, &mut || false).unwrap();
+        assert_eq!(c.termination, Termination::Converged, "{c:?}");
+        assert!(c.u[0] <= 1.0 && c.u[0] > 0.99, "{c:?}");
+        assert!(
+            c.iterations <= 10 && p.evaluations <= 100,
+            "{c:?} {}",
+            p.evaluations
+        );
+    }
+
     fn seeds(v: &[f64]) -> Vec<SVector<f64, 1>> {
         v.iter().map(|&x| SVector::<f64, 1>::new(x)).collect()
     }

@@ -303,8 +303,16 @@ pub(super) fn fast_seeds<const N: usize, const M: usize, const R: usize>(
         return seeds;
     }
     let (params, limits, goal, weights) = (*prob.params, *prob.limits, prob.goal, prob.weights);
+    // A request's evaluation budget, shared out evenly over the branches
+    // before any runs (so the seeds do not depend on which thread runs
+    // which); a branch whose share is spent grows no further. Unbounded
+    // (u64::MAX) for a request without one.
+    let share = match prob.budget {
+        u64::MAX => u64::MAX,
+        b => b.saturating_sub(prob.evaluations) / (n * n_w) as u64,
+    };
     let branches = pool.map(n * n_w, move |b| {
-        let mut q = Problem::<N, M, R>::from_parts(&params, &limits, z0, goal, weights, u64::MAX);
+        let mut q = Problem::<N, M, R>::from_parts(&params, &limits, z0, goal, weights, share);
         let mut seeds = Seeds::apart(starts);
         let ((t, rose), w) = (times[b / n_w], rates[b % n_w]);
         let pre = flight(q.params, &z0, t);
@@ -363,6 +371,9 @@ impl Tree<'_> {
         seeds: &mut Seeds<M>,
     ) {
         let s = prob.limits.spec();
+        if prob.exhausted() {
+            return;
+        }
         if depth == N {
             if self.round == Window::Rising && !rose {
                 return;
