@@ -178,3 +178,10 @@ fn hopper_plans_are_the_same_on_a_pool() {
         );
     }
 }
+
+#[test]
+fn warm_up_makes_its_plans_on_a_pool_and_alone() {
+    // Figure 9, a one-bat cold and warm, a hopper plan: all valid requests.
+    assert_eq!(flatland_core::plan::warm_up(&Pool::new(1).unwrap()), 4);
+    assert_eq!(flatland_core::plan::warm_up(&Pool::sequential()), 4);
+}

@@ -340,6 +340,10 @@ pub async fn run(
                     );
                     Pool::sequential()
                 });
+                // Before the first query (which waits in the queue
+                // meanwhile): its thread and helpers touch the planner's
+                // code and memory here, not in a rig's first plan.
+                flatland_core::plan::warm_up(&pool);
                 worker(&rx, &shared, &pool);
             })
             .map_err(|e| ServerError::Config(format!("cannot start a worker thread: {e}")))?;

@@ -480,6 +480,33 @@ pub fn plan_with(
     }
 }
 
+/// Plan a few built-in requests on `pool` and drop the plans: a service's
+/// planning thread calls it once, before its first query, so that query
+/// does not pay for the first touch of the planner's code and memory by the
+/// thread and its helpers. Measured (`flatland serve`, then Figure 9 asked
+/// for through it): see the README's "How the server works". Returns how
+/// many of the plans were made (all of them: the requests are valid).
+///
+/// The requests: Figure 9 (three bats, cold), a one-bat drop cold and then
+/// warm 1 ms on (the rig loop's replan), and a three-hop hopper plan.
+pub fn warm_up(pool: &Pool) -> usize {
+    let mut made = 0;
+    made += usize::from(plan_with(&benchset::figure9(), &mut || false, pool).is_ok());
+    if let Some(one) = benchset::drops(1, 1).first() {
+        if let Ok(p) = plan_with(one, &mut || false, pool) {
+            made += 1;
+            let mut next = one.clone();
+            next.state = crate::model::flight(&next.params, &next.state, 0.001);
+            next.warm = Some(WarmStart::from_plan(&p, 0.001));
+            made += usize::from(plan_with(&next, &mut || false, pool).is_ok());
+        }
+    }
+    if let Some(hop) = benchset::hop_flat(1, 3, 1).first() {
+        made += usize::from(hop::plan_hops_with(&hop.request, &mut || false, pool).is_ok());
+    }
+    made
+}
+
 fn validate(req: &PlanRequest) -> Result<(), PlanError> {
     if !(1..=MAX_BATS).contains(&req.bats) {
         return Err(PlanError::InvalidBats(req.bats));
