@@ -1,5 +1,6 @@
 //! `flatland bench rtt`: round trips through zenoh on loopback, in one run:
-//! a bare query echo, warm one-bat plans, cold three-bat plans, and warm
+//! a bare query echo and warm one-bat plans (interleaved, one of each a
+//! round), cold three-bat plans, and warm
 //! plans per second with concurrent clients. The planner and the clients
 //! run in this process on their own sessions, connected over TCP on
 //! 127.0.0.1.
@@ -154,10 +155,14 @@ async fn measure(rounds: usize, clients: usize, seconds: f64) -> anyhow::Result<
     planner.wait_for_planner(Duration::from_secs(10)).await?;
     let t = Duration::from_secs(5);
 
-    // Bare echo, with a payload the size of a plan request.
+    // Bare echo, with a payload the size of a plan request, and warm
+    // one-bat plans on one stream, the state moving 1 ms along its flight
+    // per query, as a controller replanning every tick. The two are
+    // interleaved, an echo then a plan each round, so that both see the
+    // machine alike: timed one after the other, a spell of noise in either
+    // moved the ratio by 0.1 and more between runs.
     let payload = juggle([15.0, 60.0, 0.0, 0.0, 0.0, 0.0], 0.0, "bench").encode_to_vec();
-    let mut echo_us = Vec::with_capacity(rounds);
-    for i in 0..rounds + 50 {
+    let echo_once = || async {
         let start = Instant::now();
         let replies = sessions[0]
             .get("flatland-bench/echo")
@@ -166,19 +171,19 @@ async fn measure(rounds: usize, clients: usize, seconds: f64) -> anyhow::Result<
             .await
             .map_err(zerr)?;
         let _ = replies.recv_async().await;
-        if i >= 50 {
-            echo_us.push(start.elapsed().as_secs_f64() * 1e6);
-        }
+        Ok::<f64, anyhow::Error>(start.elapsed().as_secs_f64() * 1e6)
+    };
+    for _ in 0..50 {
+        echo_once().await?;
     }
-
-    // Warm one-bat: one stream, the state moving 1 ms along its flight per
-    // query, as a controller replanning every tick.
     let params = flatland_core::Params::paper();
     let mut z = flatland_core::DiskState::from_array([15.0, 60.0, 0.0, 0.0, 0.0, 0.0]);
+    let mut echo_us = Vec::with_capacity(rounds);
     let mut warm_us = Vec::with_capacity(rounds);
     let mut hits = 0usize;
     let _ = planner.plan(&juggle(z.to_array(), 0.0, "bench"), t).await?;
     for k in 1..=rounds {
+        echo_us.push(echo_once().await?);
         // Stay within the first flight: restart the stream every 500 ticks.
         let stamp = (k % 500) as f64 * 0.001;
         if k % 500 == 0 {
