@@ -31,9 +31,10 @@ pub(crate) struct Cut {
 /// converged (unless it is exact): the start is pressed against a limit
 /// that its descent points through, and what is left of its run is steps of
 /// micrometres along the edge, each refused first (traced on `plan_digest
-/// 200` of seed 23: a start at merit 70 spent 400 iterations so, its merit
-/// falling by 1e-7 of itself each). Without this, only `Task::stall` (1e-12
-/// of the merit) or the damping's ceiling ended such a start.
+/// 200 11`: case 73's start resumed at iteration 40 ran to the bound, 440,
+/// at merit 1,610, its merit falling by a median 5e-8 of itself each
+/// iteration after the first such one). Without this, only `Task::stall`
+/// (1e-12 of the merit) or the damping's ceiling ended such a start.
 ///
 /// Chosen over `plan_digest 200` of seeds 11, 23, 31, 41, 53 and 67 (one
 /// thread; instructions by callgrind, over the six, on a build that read
