@@ -652,20 +652,48 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
 
-    /// One control, one residual 10 (u - 1), feasible below 3, and a trust
-    /// step of 0.01: from 0 a start needs about 100 iterations, and its
-    /// merit is still 64 at iteration 20, so `DEFER` sets it aside.
-    #[derive(Default)]
-    struct Slow {
+    /// One control, one residual `slope (u - root)`, feasible below
+    /// `limit`, and a trust step of `step`.
+    struct Line {
+        slope: f64,
+        root: f64,
+        limit: f64,
+        step: f64,
         evaluations: u64,
     }
 
-    impl Task<1, 1> for Slow {
+    impl Line {
+        /// Residual 10 (u - 1), feasible below 3, trust step 0.01: from 0 a
+        /// start needs about 100 iterations, and its merit is still 64 at
+        /// iteration 20, so `DEFER` sets it aside.
+        fn slow() -> Self {
+            Self {
+                slope: 10.0,
+                root: 1.0,
+                limit: 3.0,
+                step: 0.01,
+                evaluations: 0,
+            }
+        }
+        /// Residual u - 2, feasible only below 1: descent points through the
+        /// limit, and the best feasible plan is its edge.
+        fn edge() -> Self {
+            Self {
+                slope: 1.0,
+                root: 2.0,
+                limit: 1.0,
+                step: 10.0,
+                evaluations: 0,
+            }
+        }
+    }
+
+    impl Task<1, 1> for Line {
         fn set_margins(&mut self, _: bool) {}
         fn eval_feasible(&mut self, u: &SVector<f64, 1>) -> Option<(f64, f64)> {
             self.evaluations += 1;
-            let r = 10.0 * (u[0] - 1.0);
-            (u[0] < 3.0).then_some((r * r, r * r))
+            let r = self.slope * (u[0] - self.root);
+            (u[0] < self.limit).then_some((r * r, r * r))
         }
         fn residuals_jacobian(
             &mut self,
@@ -673,8 +701,8 @@ mod tests {
         ) -> Option<(SVector<f64, 1>, SMatrix<f64, 1, 1>)> {
             self.evaluations += 1;
             Some((
-                SVector::<f64, 1>::new(10.0 * (u[0] - 1.0)),
-                SMatrix::<f64, 1, 1>::new(10.0),
+                SVector::<f64, 1>::new(self.slope * (u[0] - self.root)),
+                SMatrix::<f64, 1, 1>::new(self.slope),
             ))
         }
         fn project(&self, u: &SVector<f64, 1>) -> SVector<f64, 1> {
@@ -684,42 +712,7 @@ mod tests {
             false
         }
         fn max_step(&self, _: usize) -> f64 {
-            0.01
-        }
-    }
-
-    /// One control, residual u - 2, feasible only up to 1: descent points
-    /// through the limit, and the best feasible plan is its edge.
-    #[derive(Default)]
-    struct Edge {
-        evaluations: u64,
-    }
-
-    impl Task<1, 1> for Edge {
-        fn set_margins(&mut self, _: bool) {}
-        fn eval_feasible(&mut self, u: &SVector<f64, 1>) -> Option<(f64, f64)> {
-            self.evaluations += 1;
-            let r = u[0] - 2.0;
-            (u[0] <= 1.0).then_some((r * r, r * r))
-        }
-        fn residuals_jacobian(
-            &mut self,
-            u: &SVector<f64, 1>,
-        ) -> Option<(SVector<f64, 1>, SMatrix<f64, 1, 1>)> {
-            self.evaluations += 1;
-            Some((
-                SVector::<f64, 1>::new(u[0] - 2.0),
-                SMatrix::<f64, 1, 1>::new(1.0),
-            ))
-        }
-        fn project(&self, u: &SVector<f64, 1>) -> SVector<f64, 1> {
-            *u
-        }
-        fn exhausted(&self) -> bool {
-            false
-        }
-        fn max_step(&self, _: usize) -> f64 {
-            10.0
+            self.step
         }
     }
 
@@ -729,7 +722,7 @@ mod tests {
         // ones near it lower the merit by ever less (about 2 (1 - u) of it).
         // Ended once that is under lm::STUCK: 6 iterations, 70 evaluations,
         // against 24 and 210 when only the damping's ceiling ends it.
-        let mut p = Edge::default();
+        let mut p = Line::edge();
         let c = lm::run(&mut p, SVector::<f64, 1>::new(0.5), 200, &mut || false).unwrap();
         assert_eq!(c.termination, Termination::Converged, "{c:?}");
         assert!(c.u[0] <= 1.0 && c.u[0] > 0.99, "{c:?}");
@@ -751,8 +744,8 @@ mod tests {
         later: &[f64],
         defer: &'static [&'static [lm::Cut]],
     ) -> (Candidate<1>, u64) {
-        let mut p = Slow::default();
-        let mut second = |_: &mut Slow, _| seeds(later);
+        let mut p = Line::slow();
+        let mut second = |_: &mut Line, _| seeds(later);
         let after = After {
             defer,
             second: Some(&mut second),
@@ -763,14 +756,14 @@ mod tests {
 
     /// The same on `pool`, with [`DEFER`].
     fn pooled(v: &[f64], later: &[f64], pool: &crate::plan::Pool) -> (Candidate<1>, u64) {
-        let mut p = Slow::default();
+        let mut p = Line::slow();
         let run = || -> Arc<StartFn<1, u64>> {
             Arc::new(|u, cut, stop| {
-                let mut q = Slow::default();
+                let mut q = Line::slow();
                 (lm::run_cut(&mut q, u, 200, cut, stop), q.evaluations)
             })
         };
-        let mut second = |_: &mut Slow, _| seeds(later);
+        let mut second = |_: &mut Line, _| seeds(later);
         let c = multi_start_pooled(
             &mut p,
             seeds(v).into_iter(),
@@ -805,7 +798,7 @@ mod tests {
         // From 0 the start is at 0.2 at the first cut (merit 64) and at 0.4
         // at the second (merit 36 > 0.1): set aside twice, it ends exact
         // from 0.4, its iterations counted over the three stages.
-        let mut p = Slow::default();
+        let mut p = Line::slow();
         let seed = lm::Start::seed(SVector::<f64, 1>::new(0.0));
         let a = lm::run_cut(&mut p, seed, 200, DEFER[0], &mut || false).unwrap();
         assert!(
