@@ -34,6 +34,11 @@ pub struct BridgeConfig {
     pub prefix: String,
     /// Control loop rate, Hz.
     pub tick_hz: f64,
+    /// The loop thread's `SCHED_FIFO` priority, 1 to 99; 0 asks for the
+    /// normal policy. Refused (not root, no `CAP_SYS_NICE`, no rtprio
+    /// limit), the loop runs at the normal policy and warns once
+    /// ([`crate::realtime`]); [`crate::LoopReport::scheduling`] says which.
+    pub realtime_priority: u8,
     /// Estimates per second (at most one per camera frame, and predicted
     /// ones when frames are missing).
     pub estimate_hz: f64,
@@ -66,6 +71,7 @@ impl Default for BridgeConfig {
             rig: "sim".into(),
             prefix: "flatland".into(),
             tick_hz: 1000.0,
+            realtime_priority: 50,
             estimate_hz: 60.0,
             status_hz: 50.0,
             lost_after: 0.5,
@@ -107,6 +113,13 @@ impl BridgeConfig {
         .all(|v| v.is_finite() && *v > 0.0)
         {
             return Err("tick_hz, estimate_hz, status_hz and lost_after must be > 0".into());
+        }
+        if self.realtime_priority > crate::realtime::MAX_PRIORITY {
+            return Err(format!(
+                "realtime_priority {} is above {} (0: normal scheduling)",
+                self.realtime_priority,
+                crate::realtime::MAX_PRIORITY
+            ));
         }
         self.controller.validate()?;
         self.pose.validate().map_err(|e| e.to_string())?;
@@ -535,6 +548,25 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
     use flatland_proto::{TablePlace, TablePose as WirePose};
+
+    #[test]
+    fn realtime_priority_is_one_to_99_or_0_for_none() {
+        assert_eq!(BridgeConfig::default().realtime_priority, 50);
+        for p in [0, 1, 99] {
+            let cfg = BridgeConfig {
+                realtime_priority: p,
+                ..BridgeConfig::default()
+            };
+            assert!(cfg.validate().is_ok(), "{p}");
+        }
+        let cfg = BridgeConfig {
+            realtime_priority: 100,
+            ..BridgeConfig::default()
+        };
+        let e = cfg.validate().unwrap_err();
+        assert!(e.contains("realtime_priority 100"), "{e}");
+        assert!(BridgeCore::new(cfg, 0.0, Joint::default()).is_err());
+    }
 
     /// A bridge for the right batter (pivot 150, facing -x) of a rally with
     /// the paper's batter at the origin.

@@ -83,6 +83,9 @@ pub struct HopperNodeConfig {
     pub controller: HopControllerConfig,
     /// Loop rate, Hz.
     pub tick_hz: f64,
+    /// The loop thread's `SCHED_FIFO` priority (0: normal), as the
+    /// batter's [`crate::BridgeConfig::realtime_priority`].
+    pub realtime_priority: u8,
 }
 
 impl Default for HopperNodeConfig {
@@ -92,6 +95,7 @@ impl Default for HopperNodeConfig {
             id: "hopper1".into(),
             controller: HopControllerConfig::default(),
             tick_hz: 1000.0,
+            realtime_priority: 50,
         }
     }
 }
@@ -135,9 +139,12 @@ pub async fn run_hopper<R: HopperRobot>(
     goal: HopGoal,
     shutdown: impl Future<Output = ()>,
 ) -> Result<HopperNodeReport, BridgeError> {
-    if !(cfg.tick_hz.is_finite() && cfg.tick_hz > 0.0) || cfg.id.is_empty() {
+    if !(cfg.tick_hz.is_finite() && cfg.tick_hz > 0.0)
+        || cfg.id.is_empty()
+        || cfg.realtime_priority > crate::realtime::MAX_PRIORITY
+    {
         return Err(BridgeError::Config(
-            "tick_hz must be > 0 and the id not empty".into(),
+            "tick_hz must be > 0, the id not empty and realtime_priority at most 99".into(),
         ));
     }
     let zerr = |e: zenoh::Error| BridgeError::Zenoh(e.to_string());
@@ -189,9 +196,11 @@ pub async fn run_hopper<R: HopperRobot>(
     let stop = Arc::new(AtomicBool::new(false));
     let stop_loop = Arc::clone(&stop);
     let period = 1.0 / cfg.tick_hz;
+    let (priority, name) = (cfg.realtime_priority, format!("flatland-hop-{}", cfg.id));
     let handle = std::thread::Builder::new()
-        .name(format!("flatland-hop-{}", cfg.id))
+        .name(name.clone())
         .spawn(move || {
+            crate::realtime::raise_current_thread_logged(priority, &name);
             hop_loop(
                 &mut robot, ctrl, period, &ask_tx, &answer_rx, &out_tx, &stop_loop,
             )

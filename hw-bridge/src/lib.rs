@@ -8,7 +8,8 @@
 //! - [`Controller`]: the section 4.4 cubic to the next planned bat, PD with
 //!   feedforward, the motor's limits, and the watchdog hold.
 //! - [`BridgeCore`]: one tick of all of it, without I/O; [`run`] puts it on
-//!   zenoh with its 1 kHz loop on a thread of its own.
+//!   zenoh with its 1 kHz loop on a thread of its own, under `SCHED_FIFO`
+//!   where the system grants it ([`realtime`]).
 //! - [`SimTable`]: a table shared by two batters, a [`Rig`] per batter for
 //!   a bridge each; [`rally`] is the two-rig scenario (`flatland demo
 //!   --rally`): both bridges on their own sessions, RALLY goals, passes
@@ -36,6 +37,7 @@ pub mod hopper_node;
 pub mod hopper_sim;
 pub mod node;
 pub mod rally;
+pub mod realtime;
 pub mod rig;
 pub mod sim;
 pub mod traj;
@@ -52,6 +54,7 @@ pub use hopper_node::{
 pub use hopper_sim::{BodyEstimate, HopperLog, HopperSensor, HopperSim, HopperSimConfig};
 pub use node::{BridgeError, LoopReport, Spread, run};
 pub use rally::{Pass, RallyRun, RallyScenario, Restart, RestartReport, passes_of, rally};
+pub use realtime::Scheduling;
 pub use rig::{Frame, Joint, Rig, RigFault};
 pub use sim::{PartnerBatter, SimConfig, SimLog, SimRig, SimTable, TableRig};
 pub use udp::{UdpRig, UdpRigConfig};

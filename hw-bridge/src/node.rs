@@ -65,6 +65,8 @@ impl Spread {
 pub struct LoopReport {
     /// Ticks run.
     pub ticks: u64,
+    /// How the loop's thread was scheduled (`BridgeConfig::realtime_priority`).
+    pub scheduling: crate::Scheduling,
     /// |wall-clock interval between ticks - the tick period|, us.
     pub tick_jitter_us: Spread,
     /// Rig time from publishing an estimate to the tick that applied the
@@ -190,9 +192,20 @@ pub async fn run<R: Rig + 'static>(
     let joint = rig.joint().unwrap_or_default();
     let core = BridgeCore::new(cfg.clone(), now, joint).map_err(BridgeError::Config)?;
     tracing::info!(rig = %cfg.rig, estimate = %cfg.key("estimate"), plan = %cfg.key("plan"), "bridge running");
+    let (priority, name) = (
+        cfg.realtime_priority,
+        format!("flatland-bridge-{}", cfg.rig),
+    );
     let handle = std::thread::Builder::new()
-        .name(format!("flatland-bridge-{}", cfg.rig))
-        .spawn(move || control_loop(&mut rig, core, &plan_rx, &goal_rx, &out_tx, &stop_loop))
+        .name(name.clone())
+        .spawn(move || {
+            let scheduling = crate::realtime::raise_current_thread_logged(priority, &name);
+            let report = control_loop(&mut rig, core, &plan_rx, &goal_rx, &out_tx, &stop_loop);
+            LoopReport {
+                scheduling,
+                ..report
+            }
+        })
         .map_err(|e| BridgeError::Config(format!("cannot start the loop thread: {e}")))?;
     shutdown.await;
     stop.store(true, Ordering::Relaxed);

@@ -398,6 +398,10 @@ fn udp_peers(
     let mut rig = SimRig::new(sim).unwrap();
     let log = rig.log();
     let handle = std::thread::spawn(move || {
+        // The lab's driver and camera are not on the test's CPU: like the
+        // bridge's loop, this thread asks for SCHED_FIFO (and runs on
+        // without it).
+        flatland_bridge::realtime::raise_current_thread(50);
         let mut buf = [0u8; 512];
         let (mut t, mut seq, mut frame_seq) = (0.0, 0u64, 0u64);
         while !stop.load(std::sync::atomic::Ordering::Relaxed) {
