@@ -35,10 +35,12 @@ pub struct BridgeConfig {
     /// Control loop rate, Hz.
     pub tick_hz: f64,
     /// The loop thread's `SCHED_FIFO` priority, 1 to 99; 0 asks for the
-    /// normal policy. Refused (not root, no `CAP_SYS_NICE`, no rtprio
-    /// limit), the loop runs at the normal policy and warns once
+    /// normal policy; none (the default) takes the rig's
+    /// ([`crate::Rig::default_realtime_priority`]: 50 for the UDP rig, 0
+    /// for a simulated one). Refused (not root, no `CAP_SYS_NICE`, no
+    /// rtprio limit), the loop runs at the normal policy and warns once
     /// ([`crate::realtime`]); [`crate::LoopReport::scheduling`] says which.
-    pub realtime_priority: u8,
+    pub realtime_priority: Option<u8>,
     /// Estimates per second (at most one per camera frame, and predicted
     /// ones when frames are missing).
     pub estimate_hz: f64,
@@ -71,7 +73,7 @@ impl Default for BridgeConfig {
             rig: "sim".into(),
             prefix: "flatland".into(),
             tick_hz: 1000.0,
-            realtime_priority: 50,
+            realtime_priority: None,
             estimate_hz: 60.0,
             status_hz: 50.0,
             lost_after: 0.5,
@@ -114,10 +116,12 @@ impl BridgeConfig {
         {
             return Err("tick_hz, estimate_hz, status_hz and lost_after must be > 0".into());
         }
-        if self.realtime_priority > crate::realtime::MAX_PRIORITY {
+        if let Some(p) = self
+            .realtime_priority
+            .filter(|p| *p > crate::realtime::MAX_PRIORITY)
+        {
             return Err(format!(
-                "realtime_priority {} is above {} (0: normal scheduling)",
-                self.realtime_priority,
+                "realtime_priority {p} is above {} (0: normal scheduling)",
                 crate::realtime::MAX_PRIORITY
             ));
         }
@@ -551,16 +555,18 @@ mod tests {
 
     #[test]
     fn realtime_priority_is_one_to_99_or_0_for_none() {
-        assert_eq!(BridgeConfig::default().realtime_priority, 50);
+        assert_eq!(BridgeConfig::default().realtime_priority, None);
         for p in [0, 1, 99] {
             let cfg = BridgeConfig {
-                realtime_priority: p,
+                realtime_priority: Some(p),
                 ..BridgeConfig::default()
             };
             assert!(cfg.validate().is_ok(), "{p}");
         }
+        let parsed: BridgeConfig = serde_json::from_str(r#"{"realtime_priority": 20}"#).unwrap();
+        assert_eq!(parsed.realtime_priority, Some(20));
         let cfg = BridgeConfig {
-            realtime_priority: 100,
+            realtime_priority: Some(100),
             ..BridgeConfig::default()
         };
         let e = cfg.validate().unwrap_err();

@@ -49,6 +49,13 @@ pub trait HopperRobot: Send + 'static {
     fn next_estimate(&mut self) -> Option<BodyEstimate>;
     /// The next foot-switch closing (a touchdown's time), if any.
     fn next_contact(&mut self) -> Option<f64>;
+    /// The loop thread's `SCHED_FIFO` priority when the config names none:
+    /// 50 for a robot (its physics does not wait for the loop); the
+    /// simulator says 0, as the batter's simulated rigs do
+    /// ([`crate::Rig::default_realtime_priority`]).
+    fn default_realtime_priority(&self) -> u8 {
+        50
+    }
 }
 
 impl HopperRobot for HopperSim {
@@ -70,6 +77,9 @@ impl HopperRobot for HopperSim {
     fn next_contact(&mut self) -> Option<f64> {
         HopperSim::next_contact(self)
     }
+    fn default_realtime_priority(&self) -> u8 {
+        0
+    }
 }
 
 /// The node's settings.
@@ -83,9 +93,10 @@ pub struct HopperNodeConfig {
     pub controller: HopControllerConfig,
     /// Loop rate, Hz.
     pub tick_hz: f64,
-    /// The loop thread's `SCHED_FIFO` priority (0: normal), as the
+    /// The loop thread's `SCHED_FIFO` priority (0: normal; none: the
+    /// robot's, [`HopperRobot::default_realtime_priority`]), as the
     /// batter's [`crate::BridgeConfig::realtime_priority`].
-    pub realtime_priority: u8,
+    pub realtime_priority: Option<u8>,
 }
 
 impl Default for HopperNodeConfig {
@@ -95,7 +106,7 @@ impl Default for HopperNodeConfig {
             id: "hopper1".into(),
             controller: HopControllerConfig::default(),
             tick_hz: 1000.0,
-            realtime_priority: 50,
+            realtime_priority: None,
         }
     }
 }
@@ -141,7 +152,9 @@ pub async fn run_hopper<R: HopperRobot>(
 ) -> Result<HopperNodeReport, BridgeError> {
     if !(cfg.tick_hz.is_finite() && cfg.tick_hz > 0.0)
         || cfg.id.is_empty()
-        || cfg.realtime_priority > crate::realtime::MAX_PRIORITY
+        || cfg
+            .realtime_priority
+            .is_some_and(|p| p > crate::realtime::MAX_PRIORITY)
     {
         return Err(BridgeError::Config(
             "tick_hz must be > 0, the id not empty and realtime_priority at most 99".into(),
@@ -196,7 +209,10 @@ pub async fn run_hopper<R: HopperRobot>(
     let stop = Arc::new(AtomicBool::new(false));
     let stop_loop = Arc::clone(&stop);
     let period = 1.0 / cfg.tick_hz;
-    let (priority, name) = (cfg.realtime_priority, format!("flatland-hop-{}", cfg.id));
+    let priority = cfg
+        .realtime_priority
+        .unwrap_or_else(|| robot.default_realtime_priority());
+    let name = format!("flatland-hop-{}", cfg.id);
     let handle = std::thread::Builder::new()
         .name(name.clone())
         .spawn(move || {

@@ -192,10 +192,10 @@ pub async fn run<R: Rig + 'static>(
     let joint = rig.joint().unwrap_or_default();
     let core = BridgeCore::new(cfg.clone(), now, joint).map_err(BridgeError::Config)?;
     tracing::info!(rig = %cfg.rig, estimate = %cfg.key("estimate"), plan = %cfg.key("plan"), "bridge running");
-    let (priority, name) = (
-        cfg.realtime_priority,
-        format!("flatland-bridge-{}", cfg.rig),
-    );
+    let priority = cfg
+        .realtime_priority
+        .unwrap_or_else(|| rig.default_realtime_priority());
+    let name = format!("flatland-bridge-{}", cfg.rig);
     let handle = std::thread::Builder::new()
         .name(name.clone())
         .spawn(move || {

@@ -52,4 +52,13 @@ pub trait Rig: Send {
     fn next_frame(&mut self) -> Option<Frame>;
     /// Apply `torque` (N m) until the next command.
     fn command(&mut self, torque: f64);
+    /// The loop thread's `SCHED_FIFO` priority when the bridge's config
+    /// names none ([`crate::BridgeConfig::realtime_priority`]): 50 for a
+    /// rig whose physics does not wait for the loop (hardware). The
+    /// simulated rigs say 0: their physics advances in the loop's own
+    /// calls, and on a shared test machine a real-time thread would be
+    /// testing the machine's scheduler, not the bridge.
+    fn default_realtime_priority(&self) -> u8 {
+        50
+    }
 }

@@ -768,6 +768,10 @@ impl Rig for SimRig {
     fn command(&mut self, torque: f64) {
         self.world.command(0, torque);
     }
+
+    fn default_realtime_priority(&self) -> u8 {
+        0
+    }
 }
 
 /// A table shared by two batters, each driven by its own bridge on its own
@@ -865,6 +869,10 @@ impl Rig for TableRig {
     fn command(&mut self, torque: f64) {
         let i = self.batter;
         self.with(|w| w.command(i, torque));
+    }
+
+    fn default_realtime_priority(&self) -> u8 {
+        0
     }
 }
 

@@ -340,10 +340,11 @@ pub async fn run(
                     );
                     Pool::sequential()
                 });
-                // Before the first query (which waits in the queue
-                // meanwhile): its thread and helpers touch the planner's
-                // code and memory here, not in a rig's first plan.
-                flatland_core::plan::warm_up(&pool);
+                // No `plan::warm_up` here: with it, the redundancy test of
+                // a killed planner's rig failed in 4 of about 20 runs (the
+                // rig held for want of a plan from its start), against 0
+                // of 16 without; its gain through the service was below
+                // this machine's noise (README, "How the server works").
                 worker(&rx, &shared, &pool);
             })
             .map_err(|e| ServerError::Config(format!("cannot start a worker thread: {e}")))?;

@@ -480,12 +480,13 @@ pub fn plan_with(
     }
 }
 
-/// Plan a few built-in requests on `pool` and drop the plans: a service's
-/// planning thread calls it once, before its first query, so that query
+/// Plan a few built-in requests on `pool` and drop the plans: a planning
+/// thread may call it once, before its first real request, so that request
 /// does not pay for the first touch of the planner's code and memory by the
-/// thread and its helpers. Measured (`flatland serve`, then Figure 9 asked
-/// for through it): see the README's "How the server works". Returns how
-/// many of the plans were made (all of them: the requests are valid).
+/// thread and its helpers (`examples/first_plan.rs` measures it; the
+/// README's "How the server works" says why `flatland serve`'s workers no
+/// longer call it). Returns how many of the plans were made (all of them:
+/// the requests are valid).
 ///
 /// The requests: Figure 9 (three bats, cold), a one-bat drop cold and then
 /// warm 1 ms on (the rig loop's replan), and a three-hop hopper plan.
