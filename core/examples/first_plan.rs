@@ -1,8 +1,9 @@
 //! Time a fresh process's first plans: Figure 9 ten times on a pool of one
 //! helper (a service's query worker on two cores), after `plan::warm_up` or
 //! not. The first plan of a thread pays for the first touch of the
-//! planner's code and memory, by it and its helper; a service warms each
-//! planning thread up before its first query.
+//! planner's code and memory, by it and its helper, which `warm_up` takes
+//! on instead (the README's "How the server works" says why `flatland
+//! serve` does not call it).
 //!
 //! `cargo run --release -p flatland-core --example first_plan [warm]`,
 //! one process per measurement: prints the ten solve times, µs.

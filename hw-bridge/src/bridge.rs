@@ -116,15 +116,7 @@ impl BridgeConfig {
         {
             return Err("tick_hz, estimate_hz, status_hz and lost_after must be > 0".into());
         }
-        if let Some(p) = self
-            .realtime_priority
-            .filter(|p| *p > crate::realtime::MAX_PRIORITY)
-        {
-            return Err(format!(
-                "realtime_priority {p} is above {} (0: normal scheduling)",
-                crate::realtime::MAX_PRIORITY
-            ));
-        }
+        crate::realtime::check_priority(self.realtime_priority)?;
         self.controller.validate()?;
         self.pose.validate().map_err(|e| e.to_string())?;
         self.table.validate().map_err(|e| format!("table: {e}"))?;

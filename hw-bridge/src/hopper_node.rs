@@ -150,16 +150,12 @@ pub async fn run_hopper<R: HopperRobot>(
     goal: HopGoal,
     shutdown: impl Future<Output = ()>,
 ) -> Result<HopperNodeReport, BridgeError> {
-    if !(cfg.tick_hz.is_finite() && cfg.tick_hz > 0.0)
-        || cfg.id.is_empty()
-        || cfg
-            .realtime_priority
-            .is_some_and(|p| p > crate::realtime::MAX_PRIORITY)
-    {
+    if !(cfg.tick_hz.is_finite() && cfg.tick_hz > 0.0) || cfg.id.is_empty() {
         return Err(BridgeError::Config(
-            "tick_hz must be > 0, the id not empty and realtime_priority at most 99".into(),
+            "tick_hz must be > 0 and the id not empty".into(),
         ));
     }
+    crate::realtime::check_priority(cfg.realtime_priority).map_err(BridgeError::Config)?;
     let zerr = |e: zenoh::Error| BridgeError::Zenoh(e.to_string());
     let key = |what: &str| format!("{}/hopper/{}/{what}", cfg.prefix, cfg.id);
     let estimate_pub = session

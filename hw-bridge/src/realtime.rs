@@ -39,10 +39,14 @@ pub enum Scheduling {
     },
 }
 
-impl Scheduling {
-    /// Whether the thread runs under `SCHED_FIFO`.
-    pub fn is_realtime(&self) -> bool {
-        matches!(self, Self::Fifo(_))
+/// A config's `realtime_priority` (none: the rig's default): at most
+/// [`MAX_PRIORITY`], 0 for the normal policy.
+pub fn check_priority(priority: Option<u8>) -> Result<(), String> {
+    match priority {
+        Some(p) if p > MAX_PRIORITY => Err(format!(
+            "realtime_priority {p} is above {MAX_PRIORITY} (0: normal scheduling)"
+        )),
+        _ => Ok(()),
     }
 }
 
