@@ -162,11 +162,15 @@ async fn measure(rounds: usize, clients: usize, seconds: f64) -> anyhow::Result<
     // machine alike: timed one after the other, a spell of noise in either
     // moved the ratio by 0.1 and more between runs.
     let payload = juggle([15.0, 60.0, 0.0, 0.0, 0.0, 0.0], 0.0, "bench").encode_to_vec();
+    // The echo is queried as the client queries a planner, without
+    // consolidation (see `flatland_client::Planner`), so that the two
+    // round trips differ only by the service's own path.
     let echo_once = || async {
         let start = Instant::now();
         let replies = sessions[0]
             .get("flatland-bench/echo")
             .payload(payload.clone())
+            .consolidation(zenoh::query::ConsolidationMode::None)
             .timeout(t)
             .await
             .map_err(zerr)?;

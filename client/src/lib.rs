@@ -35,7 +35,7 @@ use std::time::{Duration, Instant};
 use flatland_proto::{self as proto, Plan, PlanReply, PlanRequest, plan_error::Code, plan_reply};
 use prost::Message;
 use zenoh::Session;
-use zenoh::query::QueryTarget;
+use zenoh::query::{ConsolidationMode, QueryTarget};
 
 /// A peer session on 127.0.0.1 only, multicast scouting and gossip off,
 /// listening on the `listen` ports and connecting to the `connect` ones:
@@ -491,6 +491,15 @@ impl Planner {
     }
 
     /// One query on `key`; `None` when no planner replied.
+    ///
+    /// Without consolidation: zenoh's default for a query (`Auto`, which is
+    /// `Latest` without a time range) holds every reply back until each
+    /// queryable has closed its query, and a planner closes it only after
+    /// its worker has sent the answer. The first answer is all this takes,
+    /// so it is taken as it arrives. Measured with `flatland bench rtt`
+    /// (five runs of each binary, in turn, the echo timed the same way):
+    /// warm one-bat plan over the bare echo, median 1.21 to 1.33 held back,
+    /// 1.13 to 1.24 not.
     async fn attempt(
         &self,
         key: &str,
@@ -502,6 +511,7 @@ impl Planner {
             .get(key)
             .payload(req.encode_to_vec())
             .target(QueryTarget::BestMatching)
+            .consolidation(ConsolidationMode::None)
             .timeout(timeout)
             .await
             .map_err(|e| ClientError::Zenoh(e.to_string()))?;

@@ -53,7 +53,15 @@ def wait_for_planner(session, prefix, timeout):
 def plan(session, prefix, request, timeout):
     """Send one PlanRequest; return the Plan or raise on a PlanError."""
     payload = request.SerializeToString()
-    for reply in session.get(f"{prefix}/planner/plan", payload=payload, timeout=timeout):
+    # No consolidation: zenoh's default holds the reply back until the
+    # planner has closed the query; the first answer is all this needs.
+    replies = session.get(
+        f"{prefix}/planner/plan",
+        payload=payload,
+        timeout=timeout,
+        consolidation=zenoh.ConsolidationMode.NONE,
+    )
+    for reply in replies:
         if reply.ok is None:
             continue
         answer = pb.PlanReply()

@@ -126,6 +126,58 @@ async fn warm_hit_on_a_stream_is_cheaper_and_as_good() {
     server.stop().await;
 }
 
+/// The client takes a planner's answer as it arrives, not when the planner
+/// closes its query (zenoh's default consolidation waits for the close).
+/// A stand-in planner answers at once and keeps the query open until the
+/// client has returned: waiting for the close, the client would return
+/// only at its 60 s attempt timeout, past the test's 20 s guard.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_client_takes_an_answer_before_the_query_closes() {
+    let _turn = shared_turn().await;
+    let port = free_port();
+    let fake = ztimeout!(zenoh::open(zconfig(&[port], &[]))).unwrap();
+    let _alive = ztimeout!(
+        fake.liveliness()
+            .declare_token("flatland/planner/alive/fake")
+    )
+    .unwrap();
+    let held = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let queryable = ztimeout!(fake.declare_queryable("flatland/planner/plan").callback({
+        let held = std::sync::Arc::clone(&held);
+        move |q: zenoh::query::Query| {
+            let plan = pb::Plan {
+                request_id: 5,
+                planner_id: "fake".into(),
+                ..Default::default()
+            };
+            let bytes = pb::plan_reply(plan).encode_to_vec();
+            let _ = zenoh::Wait::wait(q.reply(q.key_expr().clone(), bytes));
+            // Open until the test lets it go.
+            if let Ok(mut h) = held.lock() {
+                h.push(q);
+            }
+        }
+    }))
+    .unwrap();
+    let session = ztimeout!(zenoh::open(zconfig(&[], &[port]))).unwrap();
+    let planner = Planner::connect(
+        session.clone(),
+        ClientConfig {
+            routing: flatland_client::Routing::Shared,
+            attempt_timeout: Duration::from_secs(60),
+            ..ClientConfig::default()
+        },
+    );
+    let plan = ztimeout!(planner.plan(&fig9(), Duration::from_secs(60))).unwrap();
+    assert_eq!((plan.request_id, plan.planner_id.as_str()), (5, "fake"));
+    // The query was still open when the answer was taken.
+    assert_eq!(held.lock().map(|h| h.len()).unwrap(), 1);
+    held.lock().unwrap().clear();
+    drop(queryable);
+    ztimeout!(session.close()).unwrap();
+    ztimeout!(fake.close()).unwrap();
+}
+
 async fn raw_query(session: &zenoh::Session, payload: Vec<u8>) -> pb::PlanReply {
     let replies = ztimeout!(
         session
