@@ -328,6 +328,28 @@ fn warm_replan_keeps_the_plan_and_a_passed_hop_is_dropped() {
     assert_ne!(l.warm, flatland_core::plan::WarmOutcome::Cold);
 }
 
+/// The hopper's warm search alone: a hit is the full planner's plan, bit
+/// for bit; a request with no warm start is nothing.
+#[test]
+fn the_hoppers_warm_search_alone_gives_the_full_planners_hit() {
+    use flatland_core::plan::hop::plan_hops_warm_hit;
+    let mut hits = 0;
+    for c in &hop_flat(5, 3, 3) {
+        assert_eq!(plan_hops_warm_hit(&c.request, &mut || false).unwrap(), None);
+        let p = plan_hops(&c.request).unwrap();
+        let next = hop_perturbed(&c.request, &p, 0.001, 0.1, 1.0);
+        let full = plan_hops(&next).unwrap();
+        match plan_hops_warm_hit(&next, &mut || false).unwrap() {
+            Some(hit) => {
+                hits += 1;
+                assert_eq!(hit, full);
+            }
+            None => assert_ne!(full.warm, flatland_core::plan::WarmOutcome::Hit),
+        }
+    }
+    assert!(hits >= 4, "{hits} of 5 warm hits");
+}
+
 #[test]
 fn real_sin_cos_derivative() {
     let x = Dual::<1>::var(0.3, 0);

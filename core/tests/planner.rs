@@ -243,19 +243,24 @@ fn a_non_finite_final_orientation_is_refused() {
     }
 }
 
+/// A three-bat warm start of the right shape that leads nowhere.
+fn nonsense_warm() -> WarmStart {
+    WarmStart {
+        events: Vec::new(),
+        final_phi: None,
+        controls: vec![0.3, 2.9, 0.3, 2.9, 0.3, 2.9, 0.3],
+        elapsed: 0.0,
+        objective: 0.0,
+    }
+}
+
 #[test]
 fn warm_start_that_misses_falls_back_to_cold() {
     // Seeded with nonsense that still has the right shape: the result must be
     // as good as a cold plan, and say it fell back.
     let cold = fig9_plan();
     let mut r = fig9_request(Method::Fast);
-    r.warm = Some(WarmStart {
-        events: Vec::new(),
-        final_phi: None,
-        controls: vec![0.3, 2.9, 0.3, 2.9, 0.3, 2.9, 0.3],
-        elapsed: 0.0,
-        objective: 0.0,
-    });
+    r.warm = Some(nonsense_warm());
     let p = plan(&r).unwrap();
     assert_eq!(p.warm, WarmOutcome::MissFellBackCold);
     assert!(p.exact && p.feasible);
@@ -269,6 +274,55 @@ fn warm_start_that_misses_falls_back_to_cold() {
         objective: cold.objective,
     });
     assert_eq!(plan(&r).unwrap().warm, WarmOutcome::MissFellBackCold);
+}
+
+/// The warm search alone gives, on a hit, the plan the full planner gives
+/// bit for bit, and on a miss nothing (with no cold search run: the
+/// miss's cost is one local search).
+#[test]
+fn the_warm_search_alone_gives_the_full_planners_hits_and_nothing_else() {
+    let mut cases: Vec<PlanRequest> = perturbed_three_bats()
+        .into_iter()
+        .map(|(_, _, r)| r)
+        .collect();
+    // A one-bat juggle replan, a seed whose first bat has passed and a
+    // nonsense seed: a hit and two misses.
+    let drop = benchset::drops(1, 3).remove(0);
+    let first = plan(&drop).unwrap();
+    cases.push(benchset::perturbed(&drop, &first, 0.001, 0.0, 0.0));
+    let mut passed = benchset::perturbed(&drop, &first, 0.001, 0.0, 0.0);
+    passed.warm.as_mut().unwrap().elapsed = 5.0;
+    cases.push(passed);
+    let mut nonsense = fig9_request(Method::Fast);
+    nonsense.warm = Some(nonsense_warm());
+    cases.push(nonsense);
+    let (mut hits, mut misses) = (0, 0);
+    for r in &cases {
+        let full = plan(r).unwrap();
+        match flatland_core::plan::plan_warm_hit(r, &mut || false).unwrap() {
+            Some(hit) => {
+                hits += 1;
+                assert_eq!(full.warm, WarmOutcome::Hit);
+                assert_eq!(hit, full);
+            }
+            None => {
+                misses += 1;
+                assert_eq!(full.warm, WarmOutcome::MissFellBackCold);
+            }
+        }
+    }
+    assert!(hits >= 19 && misses >= 2, "{hits} hits, {misses} misses");
+    // No warm start: nothing, and an invalid request the planner's error.
+    assert_eq!(
+        flatland_core::plan::plan_warm_hit(&fig9_request(Method::Fast), &mut || false).unwrap(),
+        None
+    );
+    let mut bad = cases[0].clone();
+    bad.state.x = f64::NAN;
+    assert!(matches!(
+        flatland_core::plan::plan_warm_hit(&bad, &mut || false),
+        Err(PlanError::InvalidState(_))
+    ));
 }
 
 #[test]

@@ -3,9 +3,13 @@
 //! [`run`] takes an open zenoh session, a [`ServerConfig`] and a shutdown
 //! future, and serves `<prefix>/planner/plan`: each query's payload is a
 //! `flatland.v1.PlanRequest`, each answer a `PlanReply` (a plan or a typed
-//! error). The zenoh callback does no planning: it stamps the query and
-//! hands it to a bounded queue, answering `OVERLOADED` at once when the
-//! queue is full. A pool of worker threads (one per core by default, less
+//! error). The zenoh callback plans at most a warm hit: a request whose
+//! stream has a cached seed is tried with the warm search alone
+//! (`flatland_core::plan::plan_warm_hit`, one bounded local search, the
+//! same plan a worker would return for it), within a share of one core
+//! ([`ServerConfig::callback_share`]); every other query, and a warm miss,
+//! is stamped and handed to a bounded queue, answered `OVERLOADED` at once
+//! when the queue is full. A pool of worker threads (one per core by default, less
 //! one when the per-rig loop runs here; below the rig loops' priority, see
 //! [`ServerConfig::worker_nice`]) takes
 //! queries from the queue; a query that waited past its deadline is answered
@@ -96,6 +100,18 @@ pub struct ServerConfig {
     /// (`flatland_core::plan::recv_watching`). The cost is up to this much
     /// of a core, at the workers' nice value, after the last query.
     pub worker_watch_us: u64,
+    /// The share of one core (0..=1) that the zenoh callback may spend
+    /// answering warm hits itself, measured as a budget that refills at
+    /// this rate (up to [`CALLBACK_BURST`] of credit); 0: every query goes
+    /// to the workers. A warm hit is one local search, 3 to 30 µs here, and
+    /// handing it to a worker costs a thread wake-up and hand-off of about
+    /// as much again; answered in the callback, a rig's warm replan also
+    /// never waits behind a cold plan in the queue. The callback runs at
+    /// the process's priority, not the workers' nice value, hence the
+    /// bound: a flood of warm queries takes at most this share of a core
+    /// from the rig loops, the rest queues for the workers as before. The
+    /// plans are the same either way, bit for bit.
+    pub callback_share: f64,
     /// Queries waiting for a worker before new ones are answered OVERLOADED.
     pub queue: usize,
     /// Warm-start streams remembered (least recently used dropped first).
@@ -117,6 +133,7 @@ impl Default for ServerConfig {
             worker_nice: 10,
             helpers: -1,
             worker_watch_us: 500,
+            callback_share: 0.25,
             queue: 64,
             cache_size: 1024,
             cache_ttl_s: 10.0,
@@ -174,6 +191,12 @@ impl ServerConfig {
                 self.worker_watch_us
             )));
         }
+        if !(0.0..=1.0).contains(&self.callback_share) {
+            return Err(ServerError::Config(format!(
+                "callback_share {} is outside 0..=1 (a share of one core)",
+                self.callback_share
+            )));
+        }
         if self.queue == 0 || self.cache_size == 0 {
             return Err(ServerError::Config(
                 "queue and cache_size must be >= 1".into(),
@@ -219,6 +242,50 @@ impl ServerConfig {
 
 /// How often a planner publishes its [`proto::PlannerLoad`].
 pub const LOAD_PERIOD: Duration = Duration::from_millis(100);
+
+/// The most credit the callback's warm-hit budget holds
+/// ([`ServerConfig::callback_share`]): after a quiet spell, this much
+/// planning may run in the callback before the share limits it.
+pub const CALLBACK_BURST: Duration = Duration::from_millis(2);
+
+/// The callback's warm-hit budget: credit in seconds of planning, refilled
+/// at `callback_share` seconds a second.
+#[derive(Debug)]
+struct Budget {
+    share: f64,
+    state: Mutex<(Instant, f64)>,
+}
+
+impl Budget {
+    fn new(share: f64) -> Self {
+        Self {
+            share,
+            state: Mutex::new((Instant::now(), CALLBACK_BURST.as_secs_f64() * share)),
+        }
+    }
+
+    /// Whether the callback may plan now (credit left after the refill).
+    fn available(&self) -> bool {
+        if self.share <= 0.0 {
+            return false;
+        }
+        let Ok(mut s) = self.state.lock() else {
+            return false;
+        };
+        let now = Instant::now();
+        let cap = CALLBACK_BURST.as_secs_f64() * self.share;
+        s.1 = (s.1 + now.saturating_duration_since(s.0).as_secs_f64() * self.share).min(cap);
+        s.0 = now;
+        s.1 > 0.0
+    }
+
+    /// Charge `spent` of planning (a hit's or a miss's).
+    fn charge(&self, spent: Duration) {
+        if let Ok(mut s) = self.state.lock() {
+            s.1 -= spent.as_secs_f64();
+        }
+    }
+}
 
 /// A planner's load and counters, as the workers keep them.
 #[derive(Debug, Default)]
@@ -288,6 +355,7 @@ struct Shared {
     planner_id: String,
     cache: Mutex<LruCache<CacheKey, CacheEntry>>,
     load: Load,
+    budget: Budget,
 }
 
 /// Serve plans on `session` until `shutdown` completes. In-flight queries
@@ -320,6 +388,7 @@ pub async fn run(
         planner_id: planner_id.clone(),
         cache: Mutex::new(LruCache::new(cache_cap)),
         load: Load::default(),
+        budget: Budget::new(config.callback_share),
     });
     let (tx, rx) = sync_channel::<Job>(config.queue);
     let rx = Arc::new(Mutex::new(rx));
@@ -438,16 +507,18 @@ fn load_message(shared: &Shared, workers: usize, rigs: Vec<String>) -> proto::Pl
     }
 }
 
-/// The zenoh callback: stamp, queue, or refuse at once.
+/// The zenoh callback: answer a warm hit, else stamp, queue, or refuse at
+/// once.
 fn enqueue(tx: &SyncSender<Job>, query: Query, shared: &Shared) {
+    let received = Instant::now();
+    if shared.budget.available() && answer_warm_hit(&query, received, shared) {
+        return;
+    }
     let planner_id = &shared.planner_id;
     let load = &shared.load;
     // Counted before the send: a worker may take the job at once.
     load.queued.fetch_add(1, Ordering::Relaxed);
-    match tx.try_send(Job {
-        query,
-        received: Instant::now(),
-    }) {
+    match tx.try_send(Job { query, received }) {
         Ok(()) => {}
         Err(TrySendError::Full(job)) => {
             load.queued.fetch_sub(1, Ordering::Relaxed);
@@ -467,6 +538,27 @@ fn enqueue(tx: &SyncSender<Job>, query: Query, shared: &Shared) {
             );
         }
     }
+}
+
+/// In the callback: plan `query` if it is a stream's warm hit and answer
+/// it (`true`); anything else (no stream, no cached seed, a warm miss, a
+/// request that does not decode) is left to a worker (`false`), which
+/// answers it as it always has. The time spent is charged to the budget.
+fn answer_warm_hit(query: &Query, received: Instant, shared: &Shared) -> bool {
+    let Ok(req) = decode(query) else {
+        return false;
+    };
+    if req.stream_id.is_empty() {
+        return false;
+    }
+    let deadline = received + request_deadline(&req, shared);
+    let start = Instant::now();
+    let answer = plan_request(req, deadline, shared, Planning::WarmHitOnly);
+    shared.budget.charge(start.elapsed());
+    let Some(answer) = answer else { return false };
+    shared.load.computed.fetch_add(1, Ordering::Relaxed);
+    reply(query, &answer);
+    true
 }
 
 fn reply(query: &Query, r: &PlanReply) {
@@ -509,18 +601,11 @@ fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared, pool: &Pool) {
 /// invalid or late).
 fn handle(job: &Job, shared: &Shared, pool: &Pool) -> (PlanReply, bool) {
     let id = &shared.planner_id;
-    let bytes = job
-        .query
-        .payload()
-        .map(|p| p.to_bytes().into_owned())
-        .unwrap_or_default();
-    let req = match proto::decode_request(&bytes).and_then(|r| proto::validate_request(&r)) {
+    let req = match decode(&job.query) {
         Ok(r) => r,
         Err(e) => return (proto::error_reply(e.code, e.message, 0, id), false),
     };
-    let deadline = req
-        .deadline
-        .unwrap_or(Duration::from_millis(shared.config.default_deadline_ms));
+    let deadline = request_deadline(&req, shared);
     let waited = job.received.elapsed();
     if waited >= deadline {
         let late = proto::error_reply(
@@ -535,22 +620,51 @@ fn handle(job: &Job, shared: &Shared, pool: &Pool) -> (PlanReply, bool) {
         );
         return (late, false);
     }
-    (
-        plan_request(req, job.received + deadline, shared, pool),
-        true,
-    )
+    let (request_id, received) = (req.request_id, job.received);
+    let answer = plan_request(req, received + deadline, shared, Planning::Full(pool))
+        .unwrap_or_else(|| {
+            // Unreachable: a full plan always answers.
+            proto::error_reply(Code::Internal, "no answer", request_id, id)
+        });
+    (answer, true)
+}
+
+/// A query's request, decoded and validated.
+fn decode(query: &Query) -> Result<ValidRequest, proto::WireError> {
+    let bytes = query
+        .payload()
+        .map(|p| p.to_bytes().into_owned())
+        .unwrap_or_default();
+    proto::decode_request(&bytes).and_then(|r| proto::validate_request(&r))
+}
+
+/// The request's deadline, or the service's default.
+fn request_deadline(req: &ValidRequest, shared: &Shared) -> Duration {
+    req.deadline
+        .unwrap_or(Duration::from_millis(shared.config.default_deadline_ms))
+}
+
+/// How a request is planned.
+#[derive(Clone, Copy)]
+enum Planning<'a> {
+    /// A worker's: warm, falling back to the cold search on `pool`.
+    Full(&'a Pool),
+    /// The callback's: the warm search alone, and only with a cached seed.
+    WarmHitOnly,
 }
 
 /// Plan a validated request, warm when its stream has a seed; stops at
-/// `deadline`, keeping a few percent back to send the answer.
+/// `deadline`, keeping a few percent back to send the answer. `None` only
+/// for [`Planning::WarmHitOnly`], when there is no seed or it missed.
 fn plan_request(
     mut req: ValidRequest,
     deadline: Instant,
     shared: &Shared,
-    pool: &Pool,
-) -> PlanReply {
+    planning: Planning<'_>,
+) -> Option<PlanReply> {
     let id = &shared.planner_id;
     let key = (!req.stream_id.is_empty()).then(|| CacheKey::new(&req.stream_id, &req.core));
+    let mut seeded = false;
     if let Some(k) = &key {
         let ttl = Duration::from_secs_f64(shared.config.cache_ttl_s);
         if let Ok(mut cache) = shared.cache.lock() {
@@ -561,6 +675,7 @@ fn plan_request(
                         elapsed,
                         ..e.warm.clone()
                     });
+                    seeded = true;
                 }
             }
         }
@@ -575,10 +690,15 @@ fn plan_request(
         hit_deadline |= late;
         late
     };
-    let result = req.core.plan_with(&mut stop, pool);
+    let result = match planning {
+        Planning::Full(pool) => req.core.plan_with(&mut stop, pool).map(Some),
+        Planning::WarmHitOnly if seeded => req.core.plan_warm_hit(&mut stop),
+        Planning::WarmHitOnly => Ok(None),
+    };
     let solve_us = start.elapsed().as_secs_f64() * 1e6;
-    match result {
-        Ok(plan) => {
+    Some(match result {
+        Ok(None) => return None,
+        Ok(Some(plan)) => {
             if let (Some(k), true) = (key, plan.feasible()) {
                 remember(shared, k, &plan, req.state_stamp);
             }
@@ -601,7 +721,7 @@ fn plan_request(
             }
         }
         Err(e) => proto::error_reply(proto::error_code(&e), e.to_string(), req.request_id, id),
-    }
+    })
 }
 
 fn remember(shared: &Shared, key: CacheKey, plan: &SystemPlan, state_stamp: f64) {
@@ -621,6 +741,27 @@ fn remember(shared: &Shared, key: CacheKey, plan: &SystemPlan, state_stamp: f64)
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    #[test]
+    fn callback_share_is_checked_and_bounds_the_callbacks_planning() {
+        let with = |callback_share| ServerConfig {
+            callback_share,
+            ..ServerConfig::default()
+        };
+        assert!(with(0.0).validate().is_ok() && with(1.0).validate().is_ok());
+        for bad in [-0.1, 1.5, f64::NAN, f64::INFINITY] {
+            let e = with(bad).validate().unwrap_err().to_string();
+            assert!(e.contains("callback_share"), "{e}");
+        }
+        // 0: the callback never plans.
+        assert!(!Budget::new(0.0).available());
+        // A share has credit at first; spent far beyond what it refills in
+        // a test's lifetime, none.
+        let b = Budget::new(1.0);
+        assert!(b.available());
+        b.charge(Duration::from_secs(3600));
+        assert!(!b.available());
+    }
 
     #[test]
     fn worker_nice_is_checked() {

@@ -386,6 +386,58 @@ async fn a_flood_beyond_the_queue_is_refused_quickly_and_the_planner_survives() 
     server.stop().await;
 }
 
+/// A stream's warm replan is answered in the zenoh callback, so it does
+/// not wait behind a cold plan that holds the only worker; the plan is the
+/// one a worker gives (`callback_share` 0 sends it to the worker, behind
+/// the cold plan).
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_warm_replan_does_not_wait_behind_a_cold_plan() {
+    let _turn = shared_turn().await;
+    let params = flatland_core::Params::paper();
+    let z0 = flatland_core::DiskState::from_array([15.0, 60.0, 0.0, 0.0, 0.0, 0.0]);
+    let z1 = flatland_core::flight(&params, &z0, 0.001).to_array();
+    let mut warm_plans = Vec::new();
+    for share in [0.25, 0.0] {
+        let port = free_port();
+        let config = ServerConfig {
+            workers: 1,
+            helpers: 0,
+            callback_share: share,
+            ..Default::default()
+        };
+        let server = Server::start(port, &[], config).await;
+        let (s, planner) = client(&[port]).await;
+        ztimeout!(planner.wait_for_planner(T)).unwrap();
+        let cold = ztimeout!(planner.plan(&juggle_from(z0.to_array(), 0.0, "rig-a"), T)).unwrap();
+        assert_eq!(cold.warm, pb::WarmOutcome::Cold as i32);
+        // The paper's three-bat: the one worker is busy for a quarter of a
+        // second or more.
+        let mut slow = fig9();
+        slow.method = pb::Method::Paper as i32;
+        slow.deadline_us = 20_000_000;
+        let slow = {
+            let s = s.clone();
+            tokio::spawn(async move { raw_query(&s, slow.encode_to_vec()).await })
+        };
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        let warm = ztimeout!(planner.plan(&juggle_from(z1, 0.001, "rig-a"), T)).unwrap();
+        let slow_pending = !slow.is_finished();
+        let slow = ztimeout!(slow).unwrap();
+        assert!(
+            matches!(slow.result, Some(plan_reply::Result::Plan(_))),
+            "{slow:?}"
+        );
+        assert_eq!(warm.warm, pb::WarmOutcome::Hit as i32);
+        if share > 0.0 {
+            assert!(slow_pending, "the warm replan waited for the cold plan");
+        }
+        warm_plans.push(warm.controls);
+        ztimeout!(s.close()).unwrap();
+        server.stop().await;
+    }
+    assert_eq!(warm_plans[0], warm_plans[1]);
+}
+
 /// Python dependencies of the example, installed once under target/.
 fn python_deps(root: &std::path::Path) -> std::path::PathBuf {
     let deps = root.join("target").join("pydeps");

@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use super::search::{
-    After, Candidate, StartFn, Task, check_warm, clamp, dual_controls, multi_start,
+    After, Candidate, Fallback, StartFn, Task, check_warm, clamp, dual_controls, multi_start,
     multi_start_pooled, split_dual, warm_then_cold,
 };
 use super::seeds::Seeds;
@@ -954,6 +954,7 @@ pub(super) fn solve<const N: usize, const M: usize>(
     req: &HopRequest,
     stop: &mut dyn FnMut() -> bool,
     pool: &super::Pool,
+    fallback: Fallback,
 ) -> Result<HopPlan, PlanError> {
     let mut prob = HopProblem::<N, M>::new(req);
     let opts = &req.options;
@@ -963,6 +964,7 @@ pub(super) fn solve<const N: usize, const M: usize>(
     let (best, warm) = warm_then_cold(
         &mut prob,
         warm,
+        fallback,
         |p, u| {
             let u = p.project(&u);
             lm::run(p, u, opts.max_iterations, &mut { poll })
@@ -1119,14 +1121,43 @@ pub fn plan_hops_with(
     stop: &mut dyn FnMut() -> bool,
     pool: &super::Pool,
 ) -> Result<HopPlan, PlanError> {
+    plan_hops_falling_back(req, stop, pool, Fallback::Cold)
+}
+
+/// The warm search of [`plan_hops_with`] alone: `Ok(Some(plan))` when the
+/// request's warm start hits, the plan that [`plan_hops_with`] returns for
+/// it, bit for bit; `Ok(None)` when there is no warm start or it misses
+/// (no cold search runs). Its cost is bounded by one local search
+/// (`max_iterations`), whatever the request. See [`super::plan_warm_hit`].
+pub fn plan_hops_warm_hit(
+    req: &HopRequest,
+    stop: &mut dyn FnMut() -> bool,
+) -> Result<Option<HopPlan>, PlanError> {
+    if req.warm.is_none() {
+        return Ok(None);
+    }
+    let p = plan_hops_falling_back(req, stop, &super::Pool::sequential(), Fallback::Nothing);
+    match p {
+        Ok(p) => Ok((p.warm == WarmOutcome::Hit).then_some(p)),
+        Err(PlanError::Infeasible(_)) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
+fn plan_hops_falling_back(
+    req: &HopRequest,
+    stop: &mut dyn FnMut() -> bool,
+    pool: &super::Pool,
+    fallback: Fallback,
+) -> Result<HopPlan, PlanError> {
     validate(req)?;
     match req.hops {
-        1 => solve::<1, 2>(req, stop, pool),
-        2 => solve::<2, 4>(req, stop, pool),
-        3 => solve::<3, 6>(req, stop, pool),
-        4 => solve::<4, 8>(req, stop, pool),
-        5 => solve::<5, 10>(req, stop, pool),
-        6 => solve::<6, 12>(req, stop, pool),
+        1 => solve::<1, 2>(req, stop, pool, fallback),
+        2 => solve::<2, 4>(req, stop, pool, fallback),
+        3 => solve::<3, 6>(req, stop, pool, fallback),
+        4 => solve::<4, 8>(req, stop, pool, fallback),
+        5 => solve::<5, 10>(req, stop, pool, fallback),
+        6 => solve::<6, 12>(req, stop, pool, fallback),
         n => Err(PlanError::InvalidHops(n)),
     }
 }

@@ -470,12 +470,46 @@ pub fn plan_with(
     stop: &mut dyn FnMut() -> bool,
     pool: &Pool,
 ) -> Result<Plan, PlanError> {
+    plan_falling_back(req, stop, pool, search::Fallback::Cold)
+}
+
+/// The warm search of [`plan_with`] alone: `Ok(Some(plan))` when the
+/// request's warm start hits, and then the plan is the one [`plan_with`]
+/// returns for the request, bit for bit (a hit returns before any cold
+/// search, so nothing else could change it); `Ok(None)` when the request
+/// has no warm start or it misses, and no cold search runs. Its cost is
+/// bounded by one local search of `max_iterations` (the repair of an
+/// infeasible seed included), whatever the goal: a service may answer warm
+/// hits on a thread that must not block for long, and hand the misses to
+/// its workers. An invalid request is the same error as [`plan_with`]'s.
+pub fn plan_warm_hit(
+    req: &PlanRequest,
+    stop: &mut dyn FnMut() -> bool,
+) -> Result<Option<Plan>, PlanError> {
+    if req.warm.is_none() {
+        return Ok(None);
+    }
+    match plan_falling_back(req, stop, &Pool::sequential(), search::Fallback::Nothing) {
+        Ok(p) => Ok((p.warm == WarmOutcome::Hit).then_some(p)),
+        // The warm seed found nothing feasible: a miss, not a refusal (the
+        // cold search might still plan it).
+        Err(PlanError::Infeasible(_)) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
+fn plan_falling_back(
+    req: &PlanRequest,
+    stop: &mut dyn FnMut() -> bool,
+    pool: &Pool,
+    fallback: search::Fallback,
+) -> Result<Plan, PlanError> {
     validate(req)?;
     match req.bats {
-        1 => problem::solve::<1, 3, 14>(req, stop, pool),
-        2 => problem::solve::<2, 5, 21>(req, stop, pool),
-        3 => problem::solve::<3, 7, 28>(req, stop, pool),
-        4 => problem::solve::<4, 9, 35>(req, stop, pool),
+        1 => problem::solve::<1, 3, 14>(req, stop, pool, fallback),
+        2 => problem::solve::<2, 5, 21>(req, stop, pool, fallback),
+        3 => problem::solve::<3, 7, 28>(req, stop, pool, fallback),
+        4 => problem::solve::<4, 9, 35>(req, stop, pool, fallback),
         n => Err(PlanError::InvalidBats(n)),
     }
 }

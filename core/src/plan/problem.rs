@@ -7,8 +7,8 @@ use nalgebra::{SMatrix, SVector};
 use std::sync::Arc;
 
 use super::search::{
-    After, Candidate, StartFn, Task, clamp, dual_controls, multi_start, multi_start_pooled,
-    warm_then_cold,
+    After, Candidate, Fallback, StartFn, Task, clamp, dual_controls, multi_start,
+    multi_start_pooled, warm_then_cold,
 };
 use super::seeds::Window;
 use super::{Infeasibility, Method, Plan, PlanError, PlanRequest, WarmOutcome, bfgs, lm, seeds};
@@ -513,6 +513,7 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
     req: &PlanRequest,
     stop: &mut dyn FnMut() -> bool,
     pool: &super::Pool,
+    fallback: Fallback,
 ) -> Result<super::Plan, PlanError> {
     let mut prob = Problem::<N, M, R>::new(req);
     let opts = &req.options;
@@ -538,6 +539,7 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
         Method::Fast => warm_then_cold(
             &mut prob,
             warm,
+            fallback,
             |p, u| {
                 p.turn = turn;
                 let u = repair_warm(p, p.project(&u));
@@ -597,6 +599,7 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
         Method::Paper => warm_then_cold(
             &mut prob,
             warm,
+            fallback,
             |p, u| bfgs::run(p, u, opts.paper_max_iterations, &mut { poll }),
             |p| bfgs::paper_cold(p, opts, &mut { poll }),
         ),

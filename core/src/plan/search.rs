@@ -616,16 +616,29 @@ impl<const M: usize, X: Send + 'static> Round<'_, '_, M, X> {
     }
 }
 
+/// What a plan does when its warm start misses (or it has none).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Fallback {
+    /// The cold search: a plan always comes.
+    Cold,
+    /// Nothing: only a warm hit is a plan (`plan_warm_hit`).
+    Nothing,
+}
+
 /// The warm start of section 4.5, for any system: a local search from the
 /// previous solution (already shifted by the system to the new state's
 /// time; `None` when no longer usable), accepted when feasible and at least
 /// as good as the plan it continues (exact stays exact; an inexact plan may
 /// grow by half, plus 1e-6, which covers the change of state since).
 /// Otherwise the cold search runs and the better of the two is returned:
-/// a warm result never silently replaces a better cold one.
+/// a warm result never silently replaces a better cold one. With
+/// [`Fallback::Nothing`] the cold search does not run: a miss returns the
+/// warm candidate (if any) as [`WarmOutcome::MissFellBackCold`], which the
+/// caller discards.
 pub(crate) fn warm_then_cold<const M: usize, P>(
     prob: &mut P,
     warm: Option<(Option<SVector<f64, M>>, f64)>,
+    fallback: Fallback,
     mut local: impl FnMut(&mut P, SVector<f64, M>) -> Option<Candidate<M>>,
     cold: impl FnOnce(&mut P) -> Option<Candidate<M>>,
 ) -> (Option<Candidate<M>>, WarmOutcome) {
@@ -640,6 +653,9 @@ pub(crate) fn warm_then_cold<const M: usize, P>(
             best = better(best, c);
         }
         outcome = WarmOutcome::MissFellBackCold;
+    }
+    if fallback == Fallback::Nothing {
+        return (best, outcome);
     }
     if let Some(c) = cold(prob) {
         best = better(best, c);

@@ -5,8 +5,8 @@
 //! `lm`) know no system. Dispatch on the system happens here, once per
 //! request, never in an inner loop.
 
-use super::hop::{HopPlan, HopRequest, plan_hops_with};
-use super::{Plan, PlanError, PlanRequest, Pool, WarmOutcome, WarmStart, plan_with};
+use super::hop::{HopPlan, HopRequest, plan_hops_warm_hit, plan_hops_with};
+use super::{Plan, PlanError, PlanRequest, Pool, WarmOutcome, WarmStart, plan_warm_hit, plan_with};
 
 /// A request for any system.
 #[derive(Debug, Clone, PartialEq)]
@@ -52,6 +52,19 @@ impl SystemRequest {
         match self {
             Self::Disk(r) => plan_with(r, stop, pool).map(SystemPlan::Disk),
             Self::Hopper(r) => plan_hops_with(r, stop, pool).map(SystemPlan::Hopper),
+        }
+    }
+
+    /// The warm search alone: the plan of [`Self::plan_with`] when the warm
+    /// start hits, `None` when there is none or it misses (see
+    /// [`super::plan_warm_hit`]).
+    pub fn plan_warm_hit(
+        &self,
+        stop: &mut dyn FnMut() -> bool,
+    ) -> Result<Option<SystemPlan>, PlanError> {
+        match self {
+            Self::Disk(r) => plan_warm_hit(r, stop).map(|p| p.map(SystemPlan::Disk)),
+            Self::Hopper(r) => plan_hops_warm_hit(r, stop).map(|p| p.map(SystemPlan::Hopper)),
         }
     }
 
