@@ -406,7 +406,17 @@ async fn a_warm_replan_does_not_wait_behind_a_cold_plan() {
             ..Default::default()
         };
         let server = Server::start(port, &[], config).await;
-        let (s, planner) = client(&[port]).await;
+        let s = ztimeout!(zenoh::open(zconfig(&[], &[port]))).unwrap();
+        // One attempt a query: a warm replan queued behind the cold plan
+        // (share 0) would otherwise be sent again after 500 ms, and the
+        // retry seeded from the first attempt's plan.
+        let planner = Planner::connect(
+            s.clone(),
+            ClientConfig {
+                attempt_timeout: T,
+                ..ClientConfig::default()
+            },
+        );
         ztimeout!(planner.wait_for_planner(T)).unwrap();
         let cold = ztimeout!(planner.plan(&juggle_from(z0.to_array(), 0.0, "rig-a"), T)).unwrap();
         assert_eq!(cold.warm, pb::WarmOutcome::Cold as i32);
