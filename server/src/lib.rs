@@ -321,6 +321,8 @@ fn lower_priority(nice: i32) {
 struct Job {
     query: Query,
     received: Instant,
+    /// Its request, when the callback has decoded it already.
+    request: Option<Result<ValidRequest, proto::WireError>>,
 }
 
 /// The problem a stream solves, all but the state: a cached seed is reused
@@ -511,14 +513,22 @@ fn load_message(shared: &Shared, workers: usize, rigs: Vec<String>) -> proto::Pl
 /// once.
 fn enqueue(tx: &SyncSender<Job>, query: Query, shared: &Shared) {
     let received = Instant::now();
-    if shared.budget.available() && answer_warm_hit(&query, received, shared) {
-        return;
+    let mut request = None;
+    if shared.budget.available() {
+        match answer_warm_hit(&query, received, shared) {
+            None => return,
+            Some(r) => request = Some(r),
+        }
     }
     let planner_id = &shared.planner_id;
     let load = &shared.load;
     // Counted before the send: a worker may take the job at once.
     load.queued.fetch_add(1, Ordering::Relaxed);
-    match tx.try_send(Job { query, received }) {
+    match tx.try_send(Job {
+        query,
+        received,
+        request,
+    }) {
         Ok(()) => {}
         Err(TrySendError::Full(job)) => {
             load.queued.fetch_sub(1, Ordering::Relaxed);
@@ -541,24 +551,31 @@ fn enqueue(tx: &SyncSender<Job>, query: Query, shared: &Shared) {
 }
 
 /// In the callback: plan `query` if it is a stream's warm hit and answer
-/// it (`true`); anything else (no stream, no cached seed, a warm miss, a
-/// request that does not decode) is left to a worker (`false`), which
-/// answers it as it always has. The time spent is charged to the budget.
-fn answer_warm_hit(query: &Query, received: Instant, shared: &Shared) -> bool {
-    let Ok(req) = decode(query) else {
-        return false;
+/// it (`None`); anything else (no stream, no cached seed, a warm miss, a
+/// request that does not decode) is left to a worker, which answers it as
+/// it always has, with the request as decoded here (`Some`). The time
+/// spent is charged to the budget.
+fn answer_warm_hit(
+    query: &Query,
+    received: Instant,
+    shared: &Shared,
+) -> Option<Result<ValidRequest, proto::WireError>> {
+    let req = match decode(query) {
+        Ok(r) if !r.stream_id.is_empty() => r,
+        other => return Some(other),
     };
-    if req.stream_id.is_empty() {
-        return false;
-    }
     let deadline = received + request_deadline(&req, shared);
     let start = Instant::now();
+    // The request is moved into the plan; a miss hands the worker a copy.
+    let kept = req.clone();
     let answer = plan_request(req, deadline, shared, Planning::WarmHitOnly);
     shared.budget.charge(start.elapsed());
-    let Some(answer) = answer else { return false };
+    let Some(answer) = answer else {
+        return Some(Ok(kept));
+    };
     shared.load.computed.fetch_add(1, Ordering::Relaxed);
     reply(query, &answer);
-    true
+    None
 }
 
 fn reply(query: &Query, r: &PlanReply) {
@@ -574,7 +591,7 @@ fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared, pool: &Pool) {
     let watch = Duration::from_micros(shared.config.worker_watch_us);
     let mut answered = Instant::now();
     loop {
-        let job = {
+        let mut job = {
             let Ok(guard) = rx.lock() else { return };
             match recv_watching(&guard, answered, watch, Watching::Yield) {
                 Ok(job) => job,
@@ -584,7 +601,7 @@ fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared, pool: &Pool) {
         let load = &shared.load;
         load.queued.fetch_sub(1, Ordering::Relaxed);
         load.busy.fetch_add(1, Ordering::Relaxed);
-        let (answer, planned) = handle(&job, shared, pool);
+        let (answer, planned) = handle(&mut job, shared, pool);
         load.busy.fetch_sub(1, Ordering::Relaxed);
         let counter = if planned {
             &load.computed
@@ -599,9 +616,10 @@ fn worker(rx: &Mutex<Receiver<Job>>, shared: &Shared, pool: &Pool) {
 
 /// Answer one query; `true` when it was planned (not refused unread,
 /// invalid or late).
-fn handle(job: &Job, shared: &Shared, pool: &Pool) -> (PlanReply, bool) {
+fn handle(job: &mut Job, shared: &Shared, pool: &Pool) -> (PlanReply, bool) {
     let id = &shared.planner_id;
-    let req = match decode(&job.query) {
+    let decoded = job.request.take().unwrap_or_else(|| decode(&job.query));
+    let req = match decoded {
         Ok(r) => r,
         Err(e) => return (proto::error_reply(e.code, e.message, 0, id), false),
     };

@@ -1133,15 +1133,11 @@ pub fn plan_hops_warm_hit(
     req: &HopRequest,
     stop: &mut dyn FnMut() -> bool,
 ) -> Result<Option<HopPlan>, PlanError> {
-    if req.warm.is_none() {
-        return Ok(None);
-    }
-    let p = plan_hops_falling_back(req, stop, &super::Pool::sequential(), Fallback::Nothing);
-    match p {
-        Ok(p) => Ok((p.warm == WarmOutcome::Hit).then_some(p)),
-        Err(PlanError::Infeasible(_)) => Ok(None),
-        Err(e) => Err(e),
-    }
+    super::search::warm_hit(
+        req.warm.is_some(),
+        || plan_hops_falling_back(req, stop, &super::Pool::sequential(), Fallback::Nothing),
+        |p| p.warm,
+    )
 }
 
 fn plan_hops_falling_back(

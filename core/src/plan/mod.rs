@@ -486,16 +486,11 @@ pub fn plan_warm_hit(
     req: &PlanRequest,
     stop: &mut dyn FnMut() -> bool,
 ) -> Result<Option<Plan>, PlanError> {
-    if req.warm.is_none() {
-        return Ok(None);
-    }
-    match plan_falling_back(req, stop, &Pool::sequential(), search::Fallback::Nothing) {
-        Ok(p) => Ok((p.warm == WarmOutcome::Hit).then_some(p)),
-        // The warm seed found nothing feasible: a miss, not a refusal (the
-        // cold search might still plan it).
-        Err(PlanError::Infeasible(_)) => Ok(None),
-        Err(e) => Err(e),
-    }
+    search::warm_hit(
+        req.warm.is_some(),
+        || plan_falling_back(req, stop, &Pool::sequential(), search::Fallback::Nothing),
+        |p| p.warm,
+    )
 }
 
 fn plan_falling_back(

@@ -625,6 +625,26 @@ pub(crate) enum Fallback {
     Nothing,
 }
 
+/// A plan of the warm search alone ([`Fallback::Nothing`]) as a warm hit:
+/// `Some` only for a hit; a miss, no warm start (`has_warm` false, and
+/// `plan` not run) or a warm seed that found nothing feasible is `None`;
+/// any other error is the planner's.
+pub(crate) fn warm_hit<P>(
+    has_warm: bool,
+    plan: impl FnOnce() -> Result<P, super::PlanError>,
+    outcome: impl Fn(&P) -> WarmOutcome,
+) -> Result<Option<P>, super::PlanError> {
+    if !has_warm {
+        return Ok(None);
+    }
+    match plan() {
+        Ok(p) => Ok((outcome(&p) == WarmOutcome::Hit).then_some(p)),
+        // A miss, not a refusal: the cold search might still plan it.
+        Err(super::PlanError::Infeasible(_)) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
 /// The warm start of section 4.5, for any system: a local search from the
 /// previous solution (already shifted by the system to the new state's
 /// time; `None` when no longer usable), accepted when feasible and at least
