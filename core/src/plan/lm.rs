@@ -146,6 +146,40 @@ pub(super) fn run_cut<const M: usize, const R: usize, P: Task<M, R>>(
     })
 }
 
+/// J^T J and J^T r over the rows in use: margin rows are zero unless a
+/// limit is near, so most iterations see only the six objective rows.
+///
+/// Only the lower triangle of J^T J is summed, then mirrored: each entry is
+/// the same sum of the same products, in the same order, as the full outer
+/// products `row^T row` that this replaced (plans bit for bit the same), for
+/// 28 products a row rather than 49 for a three-bat.
+#[inline]
+fn normal_equations<const M: usize, const R: usize>(
+    r: &SVector<f64, R>,
+    j: &nalgebra::SMatrix<f64, R, M>,
+) -> (nalgebra::SMatrix<f64, M, M>, SVector<f64, M>) {
+    let mut a = nalgebra::SMatrix::<f64, M, M>::zeros();
+    let mut g = SVector::<f64, M>::zeros();
+    for k in 0..R {
+        let row: [f64; M] = core::array::from_fn(|i| j[(k, i)]);
+        if r[k] == 0.0 && row.iter().all(|v| *v == 0.0) {
+            continue;
+        }
+        for q in 0..M {
+            for p in q..M {
+                a[(p, q)] += row[p] * row[q];
+            }
+            g[q] += row[q] * r[k];
+        }
+    }
+    for q in 0..M {
+        for p in q + 1..M {
+            a[(q, p)] = a[(p, q)];
+        }
+    }
+    (a, g)
+}
+
 /// One phase from `start`, for at most `max_iterations` (and `cuts`)
 /// counted from it; the candidate counts the iterations `start` had run.
 fn phase<const M: usize, const R: usize, P: Task<M, R>>(
@@ -199,16 +233,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
         iterations += 1;
         // J^T J and J^T r over the rows in use: margin rows are zero unless
         // a limit is near, so most iterations see only the six objective rows.
-        let mut a = nalgebra::SMatrix::<f64, M, M>::zeros();
-        let mut g = SVector::<f64, M>::zeros();
-        for k in 0..j.nrows() {
-            let row = j.row(k);
-            if r[k] == 0.0 && row.iter().all(|v| *v == 0.0) {
-                continue;
-            }
-            a += row.transpose() * row;
-            g += row.transpose() * r[k];
-        }
+        let (a, g) = normal_equations(&r, &j);
         let mut accepted = None;
         // A limit refused a trial step of this iteration (see STUCK).
         let mut refused = false;
