@@ -180,6 +180,84 @@ fn normal_equations<const M: usize, const R: usize>(
     (a, g)
 }
 
+/// The Cholesky factor L of a symmetric positive-definite `m`, written over
+/// its lower triangle (the upper is neither read nor written); false when
+/// `m` is not positive definite (a zero, negative or NaN pivot).
+///
+/// nalgebra's `Cholesky::new` on a fixed-size matrix, step for step: the
+/// same left-looking column updates `m[i][j] += (-m[j][k]) * m[i][k]`
+/// (nalgebra's axpy computes `a x + y`: the same sum, as a floating-point
+/// addition commutes exactly), the same square roots and divisions, so the same factor bit
+/// for bit; in place, with the loops' bounds known, where nalgebra's takes
+/// and returns the matrix by value through views of dynamic size (7 % of a
+/// cold plan's instructions, callgrind over plan_digest's 40 set, before).
+#[inline]
+fn cholesky_in_place<const M: usize>(m: &mut nalgebra::SMatrix<f64, M, M>) -> bool {
+    for j in 0..M {
+        for k in 0..j {
+            let factor = -m[(j, k)];
+            for i in j..M {
+                m[(i, j)] += factor * m[(i, k)];
+            }
+        }
+        let diag = m[(j, j)];
+        // nalgebra refuses a zero pivot, and `try_sqrt` a negative or NaN.
+        if diag == 0.0 || !(diag >= 0.0) {
+            return false;
+        }
+        let denom = diag.sqrt();
+        m[(j, j)] = denom;
+        for i in j + 1..M {
+            m[(i, j)] /= denom;
+        }
+    }
+    true
+}
+
+/// Solve L L^T x = b for the factor of [`cholesky_in_place`]: nalgebra's
+/// `Cholesky::solve` step for step (forward substitution by columns, then
+/// back substitution by nalgebra's dot products), so the same x bit for
+/// bit.
+#[inline]
+fn cholesky_solve<const M: usize>(
+    l: &nalgebra::SMatrix<f64, M, M>,
+    b: &SVector<f64, M>,
+) -> SVector<f64, M> {
+    let mut x = *b;
+    for i in 0..M {
+        let coeff = x[i] / l[(i, i)];
+        x[i] = coeff;
+        for r in i + 1..M {
+            x[r] += (-coeff) * l[(r, i)];
+        }
+    }
+    for i in (0..M).rev() {
+        // nalgebra's dot product: eight running sums while eight or more
+        // terms are left (a nine-control four-bat has eight below its
+        // first pivot), folded in pairs, then the rest in order.
+        let n = M - (i + 1);
+        let mut acc = [0.0; 8];
+        let mut k = 0;
+        while n - k >= 8 {
+            for (t, a) in acc.iter_mut().enumerate() {
+                let r = i + 1 + k + t;
+                *a += l[(r, i)] * x[r];
+            }
+            k += 8;
+        }
+        let mut dot = 0.0;
+        dot += acc[0] + acc[4];
+        dot += acc[1] + acc[5];
+        dot += acc[2] + acc[6];
+        dot += acc[3] + acc[7];
+        for r in i + 1 + k..M {
+            dot += l[(r, i)] * x[r];
+        }
+        x[i] = (x[i] - dot) / l[(i, i)];
+    }
+    x
+}
+
 /// One phase from `start`, for at most `max_iterations` (and `cuts`)
 /// counted from it; the candidate counts the iterations `start` had run.
 fn phase<const M: usize, const R: usize, P: Task<M, R>>(
@@ -195,7 +273,11 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
         mut lambda,
     } = start;
     let (mut cost, _) = prob.eval_feasible(&u0)?;
-    let (mut r, mut j) = prob.residuals_jacobian(&u0)?;
+    let mut r = SVector::<f64, R>::zeros();
+    let mut j = nalgebra::SMatrix::<f64, R, M>::zeros();
+    if !prob.residuals_jacobian_into(&u0, &mut r, &mut j) {
+        return None;
+    }
     let mut u = u0;
     let mut merit = r.norm_squared();
     let mut iterations = 0;
@@ -244,11 +326,11 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
                 // do not see (M > 6 for the three-bat) still get damped.
                 m[(i, i)] += lambda * (a[(i, i)] + 1e-3);
             }
-            let Some(chol) = m.cholesky() else {
+            if !cholesky_in_place(&mut m) {
                 lambda *= 10.0;
                 continue;
-            };
-            let mut step = -chol.solve(&g);
+            }
+            let mut step = -cholesky_solve(&m, &g);
             // Trust region: at most the task's step per control per
             // iteration (the disk: 0.1 s on a flight, 0.25 rad/s on a batter
             // velocity). Gauss-Newton steps in these strongly nonlinear maps
@@ -301,14 +383,14 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
         let Some((u_new, c_new)) = accepted else {
             return done(u, cost, iterations, lambda, Termination::Converged);
         };
-        let Some((r_new, j_new)) = prob.residuals_jacobian(&u_new) else {
+        // In place: a failure returns at once, so the clobbered rows and
+        // Jacobian are never read.
+        if !prob.residuals_jacobian_into(&u_new, &mut r, &mut j) {
             return done(u, cost, iterations, lambda, Termination::Converged);
-        };
-        let merit_new = r_new.norm_squared();
+        }
+        let merit_new = r.norm_squared();
         let decrease = merit - merit_new;
         u = u_new;
-        r = r_new;
-        j = j_new;
         cost = c_new;
         merit = merit_new;
         let stalled = decrease <= prob.stall() * merit || (refused && decrease <= STUCK * merit);
@@ -322,4 +404,111 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
         Termination::MaxIterations
     };
     done(u, cost, iterations, lambda, term)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+    use nalgebra::SMatrix;
+
+    /// A small deterministic generator (the crate has no random numbers).
+    fn uniform(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+
+    /// J^T J + damping, as the optimiser makes them, from a random J of
+    /// `rows` rows with entries spread over `spread` decades.
+    fn damped<const M: usize>(state: &mut u64, rows: usize, spread: f64) -> SMatrix<f64, M, M> {
+        let mut a = SMatrix::<f64, M, M>::zeros();
+        for _ in 0..rows {
+            let row: [f64; M] =
+                core::array::from_fn(|_| uniform(state) * 10f64.powf(spread * uniform(state)));
+            for p in 0..M {
+                for q in 0..M {
+                    a[(p, q)] += row[p] * row[q];
+                }
+            }
+        }
+        let lambda = 10f64.powf(6.0 * uniform(state));
+        for i in 0..M {
+            a[(i, i)] += lambda * (a[(i, i)] + 1e-3);
+        }
+        a
+    }
+
+    fn same_as_nalgebra<const M: usize>(seed: u64) {
+        let mut state = seed;
+        for case in 0..500 {
+            let m = damped::<M>(&mut state, 1 + case % (2 * M), 4.0);
+            let b = SVector::<f64, M>::from_fn(|_, _| uniform(&mut state) * 100.0);
+            let theirs = m.cholesky().unwrap();
+            let mut ours = m;
+            assert!(cholesky_in_place(&mut ours));
+            let (l_theirs, l_ours) = (theirs.l(), ours.lower_triangle());
+            for (x, y) in l_theirs.iter().zip(l_ours.iter()) {
+                assert_eq!(x.to_bits(), y.to_bits(), "factor, {M} by {M}, case {case}");
+            }
+            let (x_theirs, x_ours) = (theirs.solve(&b), cholesky_solve(&ours, &b));
+            for (x, y) in x_theirs.iter().zip(x_ours.iter()) {
+                assert_eq!(
+                    x.to_bits(),
+                    y.to_bits(),
+                    "solution, {M} by {M}, case {case}: {x_theirs} against {x_ours}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_cholesky_factor_and_solution_are_nalgebras_bit_for_bit() {
+        same_as_nalgebra::<3>(1);
+        same_as_nalgebra::<5>(2);
+        same_as_nalgebra::<7>(3);
+        same_as_nalgebra::<9>(4);
+        same_as_nalgebra::<12>(5);
+        same_as_nalgebra::<20>(6);
+    }
+
+    #[test]
+    fn a_matrix_that_is_not_positive_definite_is_refused_as_nalgebra_refuses_it() {
+        let cases = [
+            SMatrix::<f64, 3, 3>::new(1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+            SMatrix::<f64, 3, 3>::new(1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+            SMatrix::<f64, 3, 3>::new(1.0, 0.0, 0.0, 0.0, f64::NAN, 0.0, 0.0, 0.0, 1.0),
+            SMatrix::<f64, 3, 3>::new(-1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+        ];
+        for m in cases {
+            assert!(m.cholesky().is_none());
+            let mut ours = m;
+            assert!(!cholesky_in_place(&mut ours), "{m}");
+        }
+    }
+
+    #[test]
+    fn the_normal_equations_are_the_full_outer_products_bit_for_bit() {
+        let mut state = 9;
+        for case in 0..200 {
+            let mut j = SMatrix::<f64, 28, 7>::from_fn(|_, _| uniform(&mut state) * 50.0);
+            let mut r = SVector::<f64, 28>::from_fn(|_, _| uniform(&mut state));
+            // Rows left zero, as margin rows are away from their limits.
+            for k in (6..28).filter(|k| (k + case) % 3 != 0) {
+                r[k] = 0.0;
+                j.row_mut(k).fill(0.0);
+            }
+            let (a, g) = normal_equations(&r, &j);
+            let (a_full, g_full) = (j.transpose() * j, j.transpose() * r);
+            for (x, y) in a
+                .iter()
+                .zip(a_full.iter())
+                .chain(g.iter().zip(g_full.iter()))
+            {
+                assert_eq!(x.to_bits(), y.to_bits(), "case {case}");
+            }
+        }
+    }
 }

@@ -359,12 +359,26 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
         &mut self,
         u: &SVector<f64, M>,
     ) -> Option<(SVector<f64, R>, SMatrix<f64, R, M>)> {
+        let mut r = SVector::<f64, R>::zeros();
+        let mut j = SMatrix::<f64, R, M>::zeros();
+        self.residuals_jacobian_into(u, &mut r, &mut j)
+            .then_some((r, j))
+    }
+
+    /// [`Self::residuals_jacobian`] into `r` and `j` (see
+    /// `Task::residuals_jacobian_into`).
+    pub fn residuals_jacobian_into(
+        &mut self,
+        u: &SVector<f64, M>,
+        r_out: &mut SVector<f64, R>,
+        j_out: &mut SMatrix<f64, R, M>,
+    ) -> bool {
         self.evaluations += 1;
         let ud = dual_controls(u);
         let z0 = DiskState::<Dual<M>>::lift(&self.z0);
         // Rows go straight into the values and the Jacobian as the model
         // makes them (the same rows as `rows`, without its array of dual
-        // rows or one of dual impacts; `None` when any entry is not finite,
+        // rows or one of dual impacts; false when any entry is not finite,
         // as `split_dual`).
         let mut r = SVector::<f64, R>::zeros();
         let mut j = SMatrix::<f64, R, M>::zeros();
@@ -378,19 +392,22 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
             }
         };
         let margins = self.margins;
-        let zf = forward_each(self.params, &z0, &Self::controls(&ud), |k, imp| {
+        let Ok(zf) = forward_each(self.params, &z0, &Self::controls(&ud), |k, imp| {
             if margins {
                 self.impact_rows(k, imp, ud[2 * (k + 1)], &mut set);
             }
-        })
-        .ok()?;
+        }) else {
+            return false;
+        };
         for (k, v) in self.objective_rows(&zf).into_iter().enumerate() {
             set(k, v);
         }
         if margins {
             self.control_rows(&ud, &mut set);
         }
-        finite.then_some((r, j))
+        *r_out = r;
+        *j_out = j;
+        finite
     }
 
     /// Clamp into the box bounds.
@@ -414,6 +431,14 @@ impl<const N: usize, const M: usize, const R: usize> Task<M, R> for Problem<'_, 
         u: &SVector<f64, M>,
     ) -> Option<(SVector<f64, R>, SMatrix<f64, R, M>)> {
         Problem::residuals_jacobian(self, u)
+    }
+    fn residuals_jacobian_into(
+        &mut self,
+        u: &SVector<f64, M>,
+        r: &mut SVector<f64, R>,
+        j: &mut SMatrix<f64, R, M>,
+    ) -> bool {
+        Problem::residuals_jacobian_into(self, u, r, j)
     }
     fn project(&self, u: &SVector<f64, M>) -> SVector<f64, M> {
         Problem::project(self, u)

@@ -35,6 +35,25 @@ pub(crate) trait Task<const M: usize, const R: usize> {
         &mut self,
         u: &SVector<f64, M>,
     ) -> Option<(SVector<f64, R>, SMatrix<f64, R, M>)>;
+    /// [`Self::residuals_jacobian`] written into `r` and `j`; false (and
+    /// `r`, `j` unspecified) when it is `None`. The optimiser's one call:
+    /// a task that fills them in place saves copying them (a three-bat's
+    /// are 1.8 kB, copied twice an iteration through the `Option`).
+    fn residuals_jacobian_into(
+        &mut self,
+        u: &SVector<f64, M>,
+        r: &mut SVector<f64, R>,
+        j: &mut SMatrix<f64, R, M>,
+    ) -> bool {
+        match self.residuals_jacobian(u) {
+            Some((rv, jv)) => {
+                *r = rv;
+                *j = jv;
+                true
+            }
+            None => false,
+        }
+    }
     /// Clamp `u` into the controls' box.
     fn project(&self, u: &SVector<f64, M>) -> SVector<f64, M>;
     /// The evaluation budget is spent.
