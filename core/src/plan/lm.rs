@@ -149,10 +149,11 @@ pub(super) fn run_cut<const M: usize, const R: usize, P: Task<M, R>>(
 /// J^T J and J^T r over the rows in use: margin rows are zero unless a
 /// limit is near, so most iterations see only the six objective rows.
 ///
-/// Only the lower triangle of J^T J is summed, then mirrored: each entry is
-/// the same sum of the same products, in the same order, as the full outer
-/// products `row^T row` that this replaced (plans bit for bit the same), for
-/// 28 products a row rather than 49 for a three-bat.
+/// Each entry is the same sum of the same products, in the same order, as
+/// the outer products `row^T row` this replaced (plans bit for bit the
+/// same), accumulated in place rather than through a temporary matrix a
+/// row. Summing only the lower triangle and mirroring it ran as many
+/// instructions in the release build (fat LTO): not kept.
 #[inline]
 fn normal_equations<const M: usize, const R: usize>(
     r: &SVector<f64, R>,
@@ -160,21 +161,26 @@ fn normal_equations<const M: usize, const R: usize>(
 ) -> (nalgebra::SMatrix<f64, M, M>, SVector<f64, M>) {
     let mut a = nalgebra::SMatrix::<f64, M, M>::zeros();
     let mut g = SVector::<f64, M>::zeros();
-    for k in 0..R {
-        let row: [f64; M] = core::array::from_fn(|i| j[(k, i)]);
-        if r[k] == 0.0 && row.iter().all(|v| *v == 0.0) {
-            continue;
+    // A row is in use unless its residual and every derivative are zero
+    // (NaN counts as in use), found column by column: J is stored by
+    // columns, so this runs down contiguous memory (testing each row's
+    // entries in turn was 23 % of this function's instructions).
+    let mut used = [false; R];
+    for (k, u) in used.iter_mut().enumerate() {
+        *u = r[k] != 0.0;
+    }
+    for i in 0..M {
+        for (k, u) in used.iter_mut().enumerate() {
+            *u |= j[(k, i)] != 0.0;
         }
+    }
+    for k in (0..R).filter(|&k| used[k]) {
+        let row: [f64; M] = core::array::from_fn(|i| j[(k, i)]);
         for q in 0..M {
-            for p in q..M {
+            for p in 0..M {
                 a[(p, q)] += row[p] * row[q];
             }
             g[q] += row[q] * r[k];
-        }
-    }
-    for q in 0..M {
-        for p in q + 1..M {
-            a[(q, p)] = a[(p, q)];
         }
     }
     (a, g)
