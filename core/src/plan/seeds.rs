@@ -117,11 +117,109 @@ pub(super) enum Window {
     Rising,
 }
 
+/// The times the impact-window scan looks at: `min_flight`, then a
+/// `SCAN_DT` after another, summed a step at a time (as the scan always
+/// summed them, so the times are the same to the bit), up to `SCAN_MAX`.
+/// Made once for a seed tree. `min_flight` > 0 (`LimitsSpec::validate`),
+/// so there are at most `SCAN_LEN` of them.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Grid {
+    t: [f64; SCAN_LEN],
+    len: usize,
+}
+
+impl Grid {
+    pub fn new(min_flight: f64) -> Self {
+        let mut g = Self {
+            t: [0.0; SCAN_LEN],
+            len: 0,
+        };
+        let mut t = min_flight;
+        while t <= SCAN_MAX && g.len < SCAN_LEN {
+            g.t[g.len] = t;
+            g.len += 1;
+            t += SCAN_DT;
+        }
+        g
+    }
+
+    /// A run of the grid's indices `[a, b]` at each of which the disk,
+    /// flying from `z`, is higher than `level` (as `flight` computes its
+    /// height), or `None`.
+    ///
+    /// Proposed from the roots of the height's parabola at `level` plus a
+    /// margin, and proved at its two ends: with gravity along -y the height
+    /// is concave in t, so above `level` plus the margin at both ends it is
+    /// above that between them, and the margin (1e-6 cm, and 1e-9 of the
+    /// terms' size) is far more than the rounding of a computed height.
+    fn above(&self, z: &DiskState, gravity: f64, level: f64) -> Option<(usize, usize)> {
+        if !(gravity < 0.0) || self.len == 0 {
+            return None;
+        }
+        let size = 1.0 + z.y.abs() + SCAN_MAX * z.yd.abs() + SCAN_MAX * SCAN_MAX * gravity.abs();
+        let margin = 1e-6 + 1e-9 * size;
+        let height = |t: f64| flight_height(z, gravity, t);
+        // 0.5 g t^2 + yd t + (y - level - 2 margin) = 0; g < 0, so the
+        // smaller root is (-yd + sqrt(disc)) / g.
+        let c = z.y - (level + 2.0 * margin);
+        let disc = z.yd * z.yd - 2.0 * gravity * c;
+        if !(disc > 0.0) {
+            return None;
+        }
+        let sq = disc.sqrt();
+        let (ta, tb) = ((-z.yd + sq) / gravity, (-z.yd - sq) / gravity);
+        let (t0, last) = (self.t[0], self.len - 1);
+        let index = |t: f64| (t - t0) / SCAN_DT;
+        let a = index(ta).ceil().max(0.0) + 1.0;
+        let b = index(tb).floor().min(last as f64) - 1.0;
+        if !(a <= b) {
+            return None;
+        }
+        let (a, b) = (a as usize, b as usize);
+        (height(self.t[a]) > level + margin && height(self.t[b]) > level + margin).then_some((a, b))
+    }
+}
+
+impl Grid {
+    /// The first of the grid's indices from which on the disk, flying from
+    /// `z`, is farther than `reach` to the side it moves to (as `flight`
+    /// computes x), or the grid's length: found by bisection, x being
+    /// monotone in t.
+    fn beyond(&self, z: &DiskState, reach: f64) -> usize {
+        let out = |i: usize| {
+            let x = z.ballistic(0.0, self.t[i]).x;
+            if z.xd > 0.0 { x > reach } else { x < -reach }
+        };
+        if z.xd == 0.0 || !z.xd.is_finite() || self.len == 0 || !out(self.len - 1) {
+            return self.len;
+        }
+        // out(hi) holds; out(lo - 1) does not (or lo = 0).
+        let (mut lo, mut hi) = (0, self.len - 1);
+        while lo < hi {
+            let mid = lo + (hi - lo) / 2;
+            if out(mid) {
+                hi = mid;
+            } else {
+                lo = mid + 1;
+            }
+        }
+        lo
+    }
+}
+
+/// The height `flight` gives after `t` s from `z`: the same expression, so
+/// the same number.
+#[inline(always)]
+fn flight_height(z: &DiskState, gravity: f64, t: f64) -> f64 {
+    z.ballistic(gravity, t).y
+}
+
 /// Up to `count` flight times >= min_flight at which the disk, flying from
 /// `z`, is where the batter can reach it, in `window`, spread evenly over
 /// that window.
 fn impact_times<const N: usize, const M: usize, const R: usize>(
     prob: &Problem<'_, N, M, R>,
+    grid: &Grid,
     z: &DiskState,
     count: usize,
     window: Window,
@@ -137,10 +235,32 @@ fn impact_times<const N: usize, const M: usize, const R: usize>(
     // instructions in this function, callgrind over `plan_digest`.
     let far = s.max_reach * s.max_reach * (1.0 + 1e-9);
     let standoff_sq = prob.params.standoff_sq();
+    // The times at which the disk is above every point the batter reaches
+    // are passed over without computing the flight: none of them is kept,
+    // none ends the scan (the disk is above -max_reach, and a rising
+    // window's scan that would end at a falling one among them ends at the
+    // next time after them, which falls too), so the times kept are the
+    // same. Most of a scan is such times: the disk high above the batter.
+    let reach = (far + standoff_sq).sqrt();
+    let skip = grid.above(z, prob.params.gravity(), reach);
+    // And the scan ends where the disk has moved sideways out of reach for
+    // good: x is linear in t (and so is its computed value, rounding being
+    // monotone), so past the first time it is beyond `reach` on the side it
+    // moves to, every centre is farther than `reach` from the pivot and
+    // none is kept.
+    let end = grid.beyond(z, reach);
     let mut ok = [0.0; SCAN_LEN];
     let mut n = 0;
-    let mut t = s.min_flight;
-    while t <= SCAN_MAX && n < SCAN_LEN {
+    let mut i = 0;
+    while i < end {
+        if let Some((a, b)) = skip {
+            if i == a {
+                i = b + 1;
+                continue;
+            }
+        }
+        let t = grid.t[i];
+        i += 1;
         let p = flight(prob.params, z, t);
         if p.y < -s.max_reach {
             break;
@@ -149,7 +269,6 @@ fn impact_times<const N: usize, const M: usize, const R: usize>(
         // below, which the approach check refuses for most velocities.
         if (p.yd < 0.0) != falling {
             if falling {
-                t += SCAN_DT;
                 continue;
             }
             // Past the apex: a flight does not rise again.
@@ -163,7 +282,6 @@ fn impact_times<const N: usize, const M: usize, const R: usize>(
                 }
             }
         }
-        t += SCAN_DT;
     }
     spread(&ok[..n], count, out)
 }
@@ -276,10 +394,12 @@ pub(super) fn fast_seeds<const N: usize, const M: usize, const R: usize>(
     }
     let mut seeds = Seeds::apart(starts);
     let z0 = prob.z0;
+    let grid = Grid::new(s.min_flight);
     if N == 1 {
         let mut u = [0.0; M];
         let tree = Tree {
             n_t,
+            grid: &grid,
             rates: &rates[..n_w],
             round: Window::Falling,
         };
@@ -291,7 +411,14 @@ pub(super) fn fast_seeds<const N: usize, const M: usize, const R: usize>(
     let mut n = 0;
     for window in tree_windows(round) {
         let mut t = [0.0; MAX_CANDIDATES];
-        let k = impact_times(prob, &z0, window_count(n_t, *window), *window, &mut t);
+        let k = impact_times(
+            prob,
+            &grid,
+            &z0,
+            window_count(n_t, *window),
+            *window,
+            &mut t,
+        );
         for &ti in &t[..k] {
             times[n] = (ti, *window == Window::Rising);
             n += 1;
@@ -324,6 +451,7 @@ pub(super) fn fast_seeds<const N: usize, const M: usize, const R: usize>(
                 u[1] = w;
                 let tree = Tree {
                     n_t,
+                    grid: &grid,
                     rates: &rates[..n_w],
                     round,
                 };
@@ -354,6 +482,7 @@ fn tree_windows(round: Window) -> &'static [Window] {
 /// What every level of one seed tree shares.
 struct Tree<'r> {
     n_t: usize,
+    grid: &'r Grid,
     rates: &'r [f64],
     round: Window,
 }
@@ -409,6 +538,7 @@ impl Tree<'_> {
             let mut times = [0.0; MAX_CANDIDATES];
             let n = impact_times(
                 prob,
+                self.grid,
                 z,
                 window_count(self.n_t, *window),
                 *window,
@@ -463,3 +593,150 @@ fn window_count(n_t: usize, window: Window) -> usize {
         Window::Rising => n_t.min(RISING_TIMES),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small deterministic generator (the crate has no random numbers).
+    fn uniform(state: &mut u64, lo: f64, hi: f64) -> f64 {
+        *state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        lo + (hi - lo) * ((*state >> 11) as f64 / (1u64 << 53) as f64)
+    }
+
+    /// The grid's times are the scan's own: a step summed at a time.
+    #[test]
+    fn the_grid_is_the_scans_times() {
+        for min_flight in [0.2, 0.013, 1.7, 3.99] {
+            let g = Grid::new(min_flight);
+            let mut t = min_flight;
+            let mut k = 0;
+            while t <= SCAN_MAX {
+                assert_eq!(g.t[k].to_bits(), t.to_bits());
+                k += 1;
+                t += SCAN_DT;
+            }
+            assert_eq!(g.len, k);
+        }
+    }
+
+    /// What the scan passes over is what it would have kept nothing of:
+    /// every time in `above`'s run is higher than the level, and from
+    /// `beyond` on every time is past the reach on the side the disk moves
+    /// to, while the time before is not. Over flights of every kind,
+    /// against the heights and sideways positions `flight` computes.
+    #[test]
+    fn the_times_passed_over_are_out_of_reach() {
+        let params = crate::params::Params::paper();
+        let g = params.gravity();
+        let grid = Grid::new(0.2);
+        let mut state = 5;
+        let (mut runs, mut ends) = (0, 0);
+        for _ in 0..20_000 {
+            let z = DiskState::from_array([
+                uniform(&mut state, -80.0, 80.0),
+                uniform(&mut state, -60.0, 150.0),
+                0.0,
+                uniform(&mut state, -120.0, 120.0),
+                uniform(&mut state, -150.0, 200.0),
+                0.0,
+            ]);
+            let level = uniform(&mut state, 5.0, 60.0);
+            if let Some((a, b)) = grid.above(&z, g, level) {
+                runs += 1;
+                assert!(a <= b && b < grid.len);
+                for &t in &grid.t[a..=b] {
+                    assert!(flight(&params, &z, t).y > level, "{z:?} {level} {t}");
+                }
+            }
+            let end = grid.beyond(&z, level);
+            let out = |t: f64| {
+                let x = flight(&params, &z, t).x;
+                if z.xd > 0.0 { x > level } else { x < -level }
+            };
+            if end < grid.len {
+                ends += 1;
+                assert!(grid.t[end..grid.len].iter().all(|&t| out(t)));
+            }
+            if end > 0 {
+                assert!(end == grid.len || !out(grid.t[end - 1]));
+            }
+        }
+        // Both shortcuts are taken often enough to be tested.
+        assert!(runs > 2_000 && ends > 2_000, "{runs} runs, {ends} ends");
+    }
+
+    /// The scan as it was, every time computed: what `impact_times` must
+    /// keep, time for time.
+    fn scan_every_time<const N: usize, const M: usize, const R: usize>(
+        prob: &Problem<'_, N, M, R>,
+        z: &DiskState,
+        window: Window,
+    ) -> Vec<f64> {
+        let s = prob.limits.spec();
+        let falling = window == Window::Falling;
+        let far = s.max_reach * s.max_reach * (1.0 + 1e-9);
+        let mut ok = Vec::new();
+        let mut t = s.min_flight;
+        while t <= SCAN_MAX && ok.len() < SCAN_LEN {
+            let p = flight(prob.params, z, t);
+            if p.y < -s.max_reach {
+                break;
+            }
+            if (p.yd < 0.0) != falling {
+                if falling {
+                    t += SCAN_DT;
+                    continue;
+                }
+                break;
+            }
+            if p.x * p.x + p.y * p.y - prob.params.standoff_sq() <= far {
+                if let Some(pose) = batter_pose(prob.params, p.x, p.y) {
+                    if prob.limits.pose_ok(&pose) {
+                        ok.push(t);
+                    }
+                }
+            }
+            t += SCAN_DT;
+        }
+        ok
+    }
+
+    #[test]
+    fn impact_times_keeps_the_times_a_scan_of_every_time_keeps() {
+        let params = crate::params::Params::paper();
+        let limits = crate::limits::LimitsSpec::default().validate().unwrap();
+        let weights = crate::objective::Weights::ONE_BAT;
+        let z0 = DiskState::from_array([15.0, 60.0, 0.0, 0.0, 0.0, 0.0]);
+        let prob = Problem::<1, 3, { super::super::problem::rows_for(1) }>::from_parts(
+            &params, &limits, z0, z0, weights, u64::MAX,
+        );
+        let grid = Grid::new(limits.spec().min_flight);
+        let mut state = 11;
+        let mut kept = 0;
+        for _ in 0..20_000 {
+            let z = DiskState::from_array([
+                uniform(&mut state, -80.0, 80.0),
+                uniform(&mut state, -60.0, 150.0),
+                0.0,
+                uniform(&mut state, -120.0, 120.0),
+                uniform(&mut state, -150.0, 200.0),
+                0.0,
+            ]);
+            for window in [Window::Falling, Window::Rising] {
+                let want = scan_every_time(&prob, &z, window);
+                // All of them (up to MAX_CANDIDATES), in order.
+                let mut out = [0.0; MAX_CANDIDATES];
+                let n = impact_times(&prob, &grid, &z, SCAN_LEN, window, &mut out);
+                let mut spread_want = [0.0; MAX_CANDIDATES];
+                let m = spread(&want, SCAN_LEN, &mut spread_want);
+                assert_eq!(&out[..n], &spread_want[..m], "{z:?} {window:?}");
+                kept += want.len();
+            }
+        }
+        assert!(kept > 10_000, "{kept}");
+    }
+}
+
