@@ -711,7 +711,12 @@ mod tests {
         let weights = crate::objective::Weights::ONE_BAT;
         let z0 = DiskState::from_array([15.0, 60.0, 0.0, 0.0, 0.0, 0.0]);
         let prob = Problem::<1, 3, { super::super::problem::rows_for(1) }>::from_parts(
-            &params, &limits, z0, z0, weights, u64::MAX,
+            &params,
+            &limits,
+            z0,
+            z0,
+            weights,
+            u64::MAX,
         );
         let grid = Grid::new(limits.spec().min_flight);
         let mut state = 11;
@@ -739,4 +744,3 @@ mod tests {
         assert!(kept > 10_000, "{kept}");
     }
 }
-
