@@ -14,7 +14,7 @@ use super::seeds::Window;
 use super::{Infeasibility, Method, Plan, PlanError, PlanRequest, WarmOutcome, bfgs, lm, seeds};
 use crate::dual::Dual;
 use crate::limits::{Limits, flight_times};
-use crate::model::{Controls, Forward, ModelError, forward, forward_each, simulate};
+use crate::model::{Controls, Forward, Impact, ModelError, bat, flight, forward, simulate};
 use crate::objective::{EXACT, Weights, objective, residuals};
 use crate::params::Params;
 use crate::real::Real;
@@ -367,6 +367,16 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
 
     /// [`Self::residuals_jacobian`] into `r` and `j` (see
     /// `Task::residuals_jacobian_into`).
+    ///
+    /// Staged: bat k's flight and impact (and its margin rows, which need
+    /// the next flight's time too) depend on the first 2k + 3 controls
+    /// alone, so they are carried on `Dual<2k + 3>` (3, 5, 7, 9), widened
+    /// with zeros from one bat to the next, rather than on `Dual<M>` from
+    /// the start. Each derivative is computed slot by slot, so the ones
+    /// carried are the same to the bit, and the ones not carried are the
+    /// zeros they were (a sum of signed zeros in J^T J adds to the same
+    /// value): the same plans bit for bit, for a three-bat's first two bats
+    /// on 4 and 6 numbers a dual rather than 8.
     pub fn residuals_jacobian_into(
         &mut self,
         u: &SVector<f64, M>,
@@ -374,45 +384,145 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
         j_out: &mut SMatrix<f64, R, M>,
     ) -> bool {
         self.evaluations += 1;
-        let ud = dual_controls(u);
-        let z0 = DiskState::<Dual<M>>::lift(&self.z0);
+        // The model's own refusals of the state and the controls
+        // (`forward_each`'s checks), decided on the values.
+        if !self.z0.is_finite() || (0..M).any(|i| !u[i].is_finite() || (i % 2 == 0 && u[i] <= 0.0))
+        {
+            return false;
+        }
         // Rows go straight into the values and the Jacobian as the model
         // makes them (the same rows as `rows`, without its array of dual
         // rows or one of dual impacts; false when any entry is not finite,
         // as `split_dual`).
-        let mut r = SVector::<f64, R>::zeros();
-        let mut j = SMatrix::<f64, R, M>::zeros();
-        let mut finite = true;
-        let mut set = |k: usize, v: Dual<M>| {
-            finite &= v.re.is_finite();
-            r[k] = v.re;
-            for i in 0..M {
-                finite &= v.eps[i].is_finite();
-                j[(k, i)] = v.eps[i];
-            }
+        let mut rows = Rows {
+            r: SVector::<f64, R>::zeros(),
+            j: SMatrix::<f64, R, M>::zeros(),
+            finite: true,
         };
-        let margins = self.margins;
-        let Ok(zf) = forward_each(self.params, &z0, &Self::controls(&ud), |k, imp| {
-            if margins {
-                self.impact_rows(k, imp, ud[2 * (k + 1)], &mut set);
-            }
-        }) else {
+        let start = (DiskState::<Dual<3>>::lift(&self.z0), Dual::<3>::cst(0.0));
+        let Some(z) = self.dual_bats(u, start, &mut rows) else {
             return false;
         };
+        let ud = dual_controls(u);
+        let zf = flight(self.params, &z, ud[2 * N]);
         for (k, v) in self.objective_rows(&zf).into_iter().enumerate() {
-            set(k, v);
+            rows.put(k, v);
         }
-        if margins {
-            self.control_rows(&ud, &mut set);
+        if self.margins {
+            self.control_rows(&ud, &mut |k, v| rows.put(k, v));
         }
-        *r_out = r;
-        *j_out = j;
-        finite
+        *r_out = rows.r;
+        *j_out = rows.j;
+        rows.finite
+    }
+
+    /// The N bats of the derivative pass, bat k on `Dual<2k + 3>` (see
+    /// [`Self::residuals_jacobian_into`]), from the start state and time on
+    /// `Dual<3>`; the state after the last bat, on `Dual<M>`, or `None`
+    /// when the model refuses a bat.
+    #[inline(always)]
+    fn dual_bats(
+        &self,
+        u: &SVector<f64, M>,
+        (z, now): (DiskState<Dual<3>>, Dual<3>),
+        rows: &mut Rows<R, M>,
+    ) -> Option<DiskState<Dual<M>>> {
+        let (z, now) = self.dual_bat::<3>(0, u, z, now, rows)?;
+        if N == 1 {
+            return Some(widen_state(&z));
+        }
+        let (z, now) = self.dual_bat::<5>(1, u, widen_state(&z), widen(now), rows)?;
+        if N == 2 {
+            return Some(widen_state(&z));
+        }
+        let (z, now) = self.dual_bat::<7>(2, u, widen_state(&z), widen(now), rows)?;
+        if N == 3 {
+            return Some(widen_state(&z));
+        }
+        const { assert!(N <= 4, "MAX_BATS is 4") };
+        let (z, _) = self.dual_bat::<9>(3, u, widen_state(&z), widen(now), rows)?;
+        Some(widen_state(&z))
+    }
+
+    /// Bat k of the derivative pass on `Dual<K>` (K = 2k + 3): the flight
+    /// to it from `z` at time `now`, the impact, and (margins on) its rows;
+    /// the state after it and the time.
+    #[inline(always)]
+    fn dual_bat<const K: usize>(
+        &self,
+        k: usize,
+        u: &SVector<f64, M>,
+        z: DiskState<Dual<K>>,
+        now: Dual<K>,
+        rows: &mut Rows<R, M>,
+    ) -> Option<(DiskState<Dual<K>>, Dual<K>)> {
+        let var = |i: usize| Dual::<K>::var(u[i], i);
+        let (t, w) = (var(2 * k), var(2 * k + 1));
+        let pre = flight(self.params, &z, t);
+        let out = bat(self.params, &pre, w, k + 1).ok()?;
+        let imp = Impact {
+            time: now + t,
+            theta_dot: w,
+            pose: out.pose,
+            pre,
+            post: out.post,
+            impulse: out.impulse,
+            mode: out.mode,
+        };
+        if self.margins {
+            self.impact_rows(k, &imp, var(2 * (k + 1)), &mut |row, v| rows.put(row, v));
+        }
+        Some((imp.post, imp.time))
     }
 
     /// Clamp into the box bounds.
     pub fn project(&self, u: &SVector<f64, M>) -> SVector<f64, M> {
         clamp(u, &self.lower, &self.upper)
+    }
+}
+
+/// The derivative pass's residual rows and Jacobian as they are filled.
+struct Rows<const R: usize, const M: usize> {
+    r: SVector<f64, R>,
+    j: SMatrix<f64, R, M>,
+    /// Every entry so far is finite.
+    finite: bool,
+}
+
+impl<const R: usize, const M: usize> Rows<R, M> {
+    /// Row `k` from a dual number carrying the first K <= M derivatives
+    /// (the others are zero).
+    #[inline(always)]
+    fn put<const K: usize>(&mut self, k: usize, v: Dual<K>) {
+        self.finite &= v.re.is_finite();
+        self.r[k] = v.re;
+        for i in 0..K.min(M) {
+            self.finite &= v.eps[i].is_finite();
+            self.j[(k, i)] = v.eps[i];
+        }
+    }
+}
+
+/// `d` carrying B derivatives: its first A, then zeros (B >= A where it
+/// is used).
+#[inline(always)]
+fn widen<const A: usize, const B: usize>(d: Dual<A>) -> Dual<B> {
+    let mut eps = [0.0; B];
+    let n = A.min(B);
+    eps[..n].copy_from_slice(&d.eps[..n]);
+    Dual { re: d.re, eps }
+}
+
+/// [`widen`] of every component.
+#[inline(always)]
+fn widen_state<const A: usize, const B: usize>(z: &DiskState<Dual<A>>) -> DiskState<Dual<B>> {
+    DiskState {
+        x: widen(z.x),
+        y: widen(z.y),
+        phi: widen(z.phi),
+        xd: widen(z.xd),
+        yd: widen(z.yd),
+        phid: widen(z.phid),
     }
 }
 
@@ -678,5 +788,64 @@ fn finish<const N: usize, const M: usize, const R: usize>(
         warm,
         method: req.method,
         weights: prob.weights,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+    use crate::plan::benchset::{Rng, reachable};
+    use crate::plan::search::split_dual;
+
+    /// The staged derivative pass against the whole model on `Dual<M>`
+    /// (`rows` over `forward`): the same residuals bit for bit, the same
+    /// derivatives (a zero's sign aside), margins on and off, at each
+    /// reachable case's controls and at perturbed ones, for 1 to 4 bats.
+    fn staged_is_whole<const N: usize, const M: usize, const R: usize>(seed: u64) -> usize {
+        let mut rng = Rng::new(seed);
+        let mut compared = 0;
+        for case in reachable(12, N, seed) {
+            let req = &case.request;
+            let mut prob = Problem::<N, M, R>::new(req);
+            for trial in 0..8 {
+                let u = SVector::<f64, M>::from_fn(|i, _| {
+                    let spread = if trial == 0 { 0.0 } else { 0.05 };
+                    case.truth[i] * (1.0 + spread * (2.0 * rng.unit() - 1.0))
+                });
+                for margins in [false, true] {
+                    prob.set_margins(margins);
+                    let ud = dual_controls(&u);
+                    let z0 = DiskState::<Dual<M>>::lift(&prob.z0);
+                    let whole = forward(prob.params, &z0, &Problem::<N, M, R>::controls(&ud))
+                        .ok()
+                        .and_then(|fwd| split_dual(&prob.rows(&ud, &fwd)));
+                    let staged = prob.residuals_jacobian(&u);
+                    match (whole, staged) {
+                        (None, None) => {}
+                        (Some((rw, jw)), Some((rs, js))) => {
+                            for (a, b) in rw.iter().zip(rs.iter()) {
+                                assert_eq!(a.to_bits(), b.to_bits(), "N {N}, u {u}");
+                            }
+                            for (a, b) in jw.iter().zip(js.iter()) {
+                                assert!(a == b, "N {N}, u {u}: {a} against {b}");
+                            }
+                            compared += 1;
+                        }
+                        (w, s) => panic!("N {N}, u {u}: whole {w:?}, staged {s:?}"),
+                    }
+                }
+            }
+        }
+        compared
+    }
+
+    #[test]
+    fn the_staged_derivative_pass_is_the_whole_models() {
+        assert!(staged_is_whole::<1, 3, { rows_for(1) }>(3) > 100);
+        assert!(staged_is_whole::<2, 5, { rows_for(2) }>(4) > 100);
+        assert!(staged_is_whole::<3, 7, { rows_for(3) }>(5) > 100);
+        assert!(staged_is_whole::<4, 9, { rows_for(4) }>(6) > 100);
     }
 }
