@@ -419,17 +419,16 @@ mod tests {
     use super::*;
     use nalgebra::SMatrix;
 
-    /// A small deterministic generator (the crate has no random numbers).
-    fn uniform(state: &mut u64) -> f64 {
-        *state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (*state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    use crate::plan::benchset::Rng;
+
+    /// Uniform in [-1, 1).
+    fn uniform(rng: &mut Rng) -> f64 {
+        rng.range(-1.0, 1.0)
     }
 
     /// J^T J + damping, as the optimiser makes them, from a random J of
     /// `rows` rows with entries spread over `spread` decades.
-    fn damped<const M: usize>(state: &mut u64, rows: usize, spread: f64) -> SMatrix<f64, M, M> {
+    fn damped<const M: usize>(state: &mut Rng, rows: usize, spread: f64) -> SMatrix<f64, M, M> {
         let mut a = SMatrix::<f64, M, M>::zeros();
         for _ in 0..rows {
             let row: [f64; M] =
@@ -448,7 +447,7 @@ mod tests {
     }
 
     fn same_as_nalgebra<const M: usize>(seed: u64) {
-        let mut state = seed;
+        let mut state = Rng::new(seed);
         for case in 0..500 {
             let m = damped::<M>(&mut state, 1 + case % (2 * M), 4.0);
             let b = SVector::<f64, M>::from_fn(|_, _| uniform(&mut state) * 100.0);
@@ -497,7 +496,7 @@ mod tests {
 
     #[test]
     fn the_normal_equations_are_the_full_outer_products_bit_for_bit() {
-        let mut state = 9;
+        let mut state = Rng::new(9);
         for case in 0..200 {
             let mut j = SMatrix::<f64, 28, 7>::from_fn(|_, _| uniform(&mut state) * 50.0);
             let mut r = SVector::<f64, 28>::from_fn(|_, _| uniform(&mut state));

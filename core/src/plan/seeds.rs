@@ -598,12 +598,19 @@ fn window_count(n_t: usize, window: Window) -> usize {
 mod tests {
     use super::*;
 
-    /// A small deterministic generator (the crate has no random numbers).
-    fn uniform(state: &mut u64, lo: f64, hi: f64) -> f64 {
-        *state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        lo + (hi - lo) * ((*state >> 11) as f64 / (1u64 << 53) as f64)
+    use crate::plan::benchset::Rng;
+
+    /// A flight of any kind: anywhere around the batter, up or down, fast
+    /// or slow.
+    fn any_flight(rng: &mut Rng) -> DiskState {
+        DiskState::from_array([
+            rng.range(-80.0, 80.0),
+            rng.range(-60.0, 150.0),
+            0.0,
+            rng.range(-120.0, 120.0),
+            rng.range(-150.0, 200.0),
+            0.0,
+        ])
     }
 
     /// The grid's times are the scan's own: a step summed at a time.
@@ -632,18 +639,11 @@ mod tests {
         let params = crate::params::Params::paper();
         let g = params.gravity();
         let grid = Grid::new(0.2);
-        let mut state = 5;
+        let mut rng = Rng::new(5);
         let (mut runs, mut ends) = (0, 0);
         for _ in 0..20_000 {
-            let z = DiskState::from_array([
-                uniform(&mut state, -80.0, 80.0),
-                uniform(&mut state, -60.0, 150.0),
-                0.0,
-                uniform(&mut state, -120.0, 120.0),
-                uniform(&mut state, -150.0, 200.0),
-                0.0,
-            ]);
-            let level = uniform(&mut state, 5.0, 60.0);
+            let z = any_flight(&mut rng);
+            let level = rng.range(5.0, 60.0);
             if let Some((a, b)) = grid.above(&z, g, level) {
                 runs += 1;
                 assert!(a <= b && b < grid.len);
@@ -719,17 +719,10 @@ mod tests {
             u64::MAX,
         );
         let grid = Grid::new(limits.spec().min_flight);
-        let mut state = 11;
+        let mut rng = Rng::new(11);
         let mut kept = 0;
         for _ in 0..20_000 {
-            let z = DiskState::from_array([
-                uniform(&mut state, -80.0, 80.0),
-                uniform(&mut state, -60.0, 150.0),
-                0.0,
-                uniform(&mut state, -120.0, 120.0),
-                uniform(&mut state, -150.0, 200.0),
-                0.0,
-            ]);
+            let z = any_flight(&mut rng);
             for window in [Window::Falling, Window::Rising] {
                 let want = scan_every_time(&prob, &z, window);
                 // All of them (up to MAX_CANDIDATES), in order.
