@@ -296,6 +296,9 @@ struct Batter {
     torque: f64,
     /// Frames captured, not yet delivered to this batter's bridge.
     in_flight: VecDeque<(f64, Frame)>,
+    /// Whether a bridge holds this batter's rig: frames are queued only
+    /// for a rig in hand (see [`TableRig`]'s `Drop`).
+    held: bool,
 }
 
 /// The table's physics, camera and log, for one or two batters. Its log
@@ -383,6 +386,7 @@ impl World {
                 omega: 0.0,
                 torque: 0.0,
                 in_flight: VecDeque::new(),
+                held: true,
             });
         }
         let log = SimLog {
@@ -633,7 +637,7 @@ impl World {
                 y: zc.y + ny,
                 phi: zc.phi + np,
             };
-            for b in &mut self.batters {
+            for b in self.batters.iter_mut().filter(|b| b.held) {
                 b.in_flight.push_back((t + cam.latency, frame));
             }
         }
@@ -806,11 +810,18 @@ impl SimTable {
 
     /// The rig of batter `i` (0: the config's own, 1: its partner), for
     /// one bridge; `None` when the table has no such batter. A rig dropped
-    /// and taken again (a bridge restarted) finds the table as it is now.
+    /// and taken again (a bridge restarted) finds the table as it is now:
+    /// the camera frames taken while no rig was held were never sent to it
+    /// (a camera streams to a bridge that is listening; a new bridge opens
+    /// a new stream), so its first frames are the next ones.
     pub fn rig(&self, i: usize) -> Option<TableRig> {
-        (i < self.batters).then(|| TableRig {
-            world: Arc::clone(&self.world),
-            batter: i,
+        (i < self.batters).then(|| {
+            let rig = TableRig {
+                world: Arc::clone(&self.world),
+                batter: i,
+            };
+            rig.with(|w| w.batters[i].held = true);
+            rig
         })
     }
 
@@ -838,6 +849,21 @@ impl TableRig {
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         f(&mut w)
+    }
+}
+
+/// A dropped rig (its bridge stopped) stops the batter's camera stream:
+/// the frames not yet read are gone, and none are queued until the rig is
+/// taken again. Without this a bridge restarted after 4 s got 240 frames of
+/// the flights before it in its first tick.
+impl Drop for TableRig {
+    fn drop(&mut self) {
+        let i = self.batter;
+        self.with(|w| {
+            let b = &mut w.batters[i];
+            b.held = false;
+            b.in_flight.clear();
+        });
     }
 }
 
@@ -1062,6 +1088,19 @@ mod tests {
         }
         assert_eq!(fa, fb);
         assert!(fa.len() >= 58 && (fa[0].x - 120.0).abs() < 1e-9);
+        // A bridge restarted: the frames of the time no rig was held never
+        // reach the new one; it reads from the next frame on.
+        drop(b);
+        a.wait_until(2.0);
+        assert!(a.next_frame().is_some());
+        let mut b = table.rig(1).unwrap();
+        assert!(b.next_frame().is_none());
+        a.wait_until(2.1);
+        let fresh: Vec<Frame> = std::iter::from_fn(|| b.next_frame()).collect();
+        assert!(
+            !fresh.is_empty() && fresh.iter().all(|f| f.stamp > 2.0),
+            "{fresh:?}"
+        );
         // The batter the disk hit took the kick; the other did not move.
         assert!(a.joint().unwrap().theta.abs() < 1e-4);
         // A one-batter rig refuses a partner; a shared table must run in

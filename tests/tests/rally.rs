@@ -39,7 +39,29 @@ async fn run(sc: &RallyScenario, wall: u64) -> RallyRun {
     let _ = ztimeout!(a.close());
     let _ = ztimeout!(b.close());
     server.stop().await;
+    // Shown when a test fails: every bat as the table saw it, and each
+    // bridge's loop figures, to tell a slow machine from a wrong plan.
     eprintln!("{}", summary(&r));
+    for m in &r.log.impacts {
+        eprintln!(
+            "bat t {:.3} batter {} theta {:.3} rate {:.2} along {:.1} {} pre ({:.1}, {:.1}; {:.1}, {:.1}) post ({:.1}, {:.1})",
+            m.time,
+            m.batter,
+            m.theta,
+            m.theta_dot,
+            m.along,
+            m.mode,
+            m.pre.x,
+            m.pre.y,
+            m.pre.xd,
+            m.pre.yd,
+            m.post.xd,
+            m.post.yd
+        );
+    }
+    for l in &r.loops {
+        eprintln!("loop {l:?}");
+    }
     r
 }
 
