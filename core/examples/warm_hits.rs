@@ -3,8 +3,9 @@
 //! rows), with the previous plan's final orientation and without it
 //! (orientations compared mod 2 pi), and why each miss missed.
 //!
-//! `cargo run --release -p flatland-core --example warm_hits [N SEED]`
-//! (defaults: 200 of seed 11).
+//! `cargo run --release -p flatland-core --example warm_hits [N SEED DX DV]`
+//! (defaults: 200 of seed 11, DX = 0.1 cm, DV = 1 cm/s): larger DX and DV
+//! ask how far a plan can be pushed before its warm start misses.
 
 use flatland_core::limits::flight_times;
 use flatland_core::model::simulate;
@@ -14,13 +15,15 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let arg = |i: usize, d: u64| args.get(i).and_then(|s| s.parse().ok()).unwrap_or(d);
     let (n, seed) = (arg(1, 200) as usize, arg(2, 11));
+    let real = |i: usize, d: f64| args.get(i).and_then(|s| s.parse().ok()).unwrap_or(d);
+    let (dx, dv) = (real(3, 0.1), real(4, 1.0));
     let (mut with, mut without, mut lost, mut total) = (0, 0, 0, 0);
     for (i, c) in benchset::reachable(n, 3, seed).iter().enumerate() {
         let Ok(cold) = plan(&c.request) else {
             println!("case {i}: no cold plan");
             continue;
         };
-        let next = benchset::perturbed(&c.request, &cold, 0.001, 0.1, 1.0);
+        let next = benchset::perturbed(&c.request, &cold, 0.001, dx, dv);
         let mut wrapped = next.clone();
         if let Some(w) = wrapped.warm.as_mut() {
             w.final_phi = None;
