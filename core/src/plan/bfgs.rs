@@ -138,7 +138,6 @@ pub(super) fn run<const N: usize, const M: usize, const R: usize>(
         u,
         cost: f,
         feasible,
-        interior: false,
         deferred: false,
         iterations,
         lambda: 0.0,

@@ -123,8 +123,7 @@ pub(super) fn run_cut<const M: usize, const R: usize, P: Task<M, R>>(
         .and_then(|c| prob.eval_feasible(&c.u))
         .is_some_and(|(cost, merit)| merit > cost * (1.0 + 1e-12));
     prob.set_margins(false);
-    let mut first = first?;
-    first.interior = !margin_active;
+    let first = first?;
     if first.cost <= TARGET
         || !margin_active
         || matches!(
@@ -292,7 +291,6 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
             u,
             cost,
             feasible: true,
-            interior: true,
             deferred: false,
             iterations: spent + iterations,
             lambda,
@@ -313,7 +311,6 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
             return done(u, cost, iterations, lambda, Termination::MaxIterations).map(|c| {
                 Candidate {
                     deferred: true,
-                    interior: false,
                     ..c
                 }
             });

@@ -140,8 +140,6 @@ pub(crate) struct Candidate<const M: usize> {
     pub u: SVector<f64, M>,
     pub cost: f64,
     pub feasible: bool,
-    /// No margin band is entered: the plan keeps clear of every limit.
-    pub interior: bool,
     /// Set aside part way by a multi-start's first pass (see [`DEFER`]):
     /// the iterate there, to be resumed if no start is decided without it.
     pub deferred: bool,
@@ -179,41 +177,49 @@ pub(crate) fn better<const M: usize>(
     }
 }
 
-/// Further starts tried for an interior plan once an exact plan on a
-/// limit's edge is found.
-const EDGE_PATIENCE: usize = 6;
-
-/// When a multi-start stops: the one rule, kept apart so that one thread
-/// and a pool's threads (which replay it over the starts in index order)
-/// decide alike.
+/// When a multi-start stops: at the first exact plan, in the order the
+/// starts are taken. The one rule, kept apart so that one thread and a
+/// pool's threads (which replay it over the starts in index order) decide
+/// alike.
+///
+/// An exact plan in a margin band (see `problem::MARGIN_WEIGHT`) is kept
+/// as it is. Before 2026-12-19, six further starts were tried for an
+/// interior one after an exact plan whose first phase ended in a band;
+/// but a plan polished by the second phase was marked interior wherever
+/// it ended, so those six ran only behind first-phase plans, against the
+/// rule's doc then. Measured on `plan_digest` and `warm_hits` (200 of seeds 11, 23, 31
+/// and 41; warm hits after perturbations of 0.1 cm and 1 cm/s, 0.5 cm and
+/// 5 cm/s, 1 cm and 10 cm/s), the three rules reach the same goals, and
+/// the further starts do not make plans that absorb a perturbation better:
+///
+/// | rule | warm hits of 800, at the three sizes | evaluations, 40 set | 200 of 11 | 200 of 23 |
+/// |---|---|---|---|---|
+/// | six more starts behind first-phase plans (as it was) | 772, 640, 360 | 185,755 | 1,031,242 | 1,039,830 |
+/// | six more behind any plan that ends in a band (as the doc said) | 775, 646, 363 | 197,370 | 1,073,720 | 1,066,797 |
+/// | none (this rule) | 776, 641, 363 | 180,028 | 1,019,146 | 1,025,761 |
+///
+/// Every set reaches as many goals under each rule (1,191 of 1,200 over
+/// 200 of seeds 11, 23, 31, 41, 53 and 67, 793 of 800 over 71, 83, 97
+/// and 101), and the hopper's 120 goals of `plan_digest hop` all end
+/// exact (204,482 evaluations as it was, 196,072 now). The first phase's
+/// margins are what keep a plan off the edges; once a start is exact,
+/// more starts buy time, not robustness: callgrind, `plan_digest`, 40 set
+/// 155.6 M -> 134.9 M instructions, 200 of seed 11 976.3 M -> 935.7 M.
 #[derive(Debug, Clone, Copy)]
 struct StartRule<const M: usize> {
     best: Option<Candidate<M>>,
-    patience: usize,
 }
 
 impl<const M: usize> StartRule<M> {
     fn new() -> Self {
-        Self {
-            best: None,
-            patience: EDGE_PATIENCE,
-        }
+        Self { best: None }
     }
     /// Take the next start's result; true when no further start is run.
     fn take(&mut self, c: Option<Candidate<M>>) -> bool {
         if let Some(c) = c {
             self.best = better(self.best, c);
-            if c.cost <= lm::TARGET && c.interior {
-                return true;
-            }
         }
-        if self.best.is_some_and(|b| b.cost <= lm::TARGET) {
-            if self.patience == 0 {
-                return true;
-            }
-            self.patience -= 1;
-        }
-        false
+        self.best.is_some_and(|b| b.cost <= lm::TARGET)
     }
 }
 
@@ -786,6 +792,96 @@ mod tests {
             "{c:?} {}",
             p.evaluations
         );
+    }
+
+    /// Residual u - 1 and, with the margins on, a margin row of 0.5 that no
+    /// control moves: the first phase ends exact in the objective (at 1)
+    /// but inside a band, as a plan pressed into a margin band does.
+    struct Banded {
+        margins: bool,
+        evaluations: u64,
+    }
+
+    impl Task<1, 2> for Banded {
+        fn set_margins(&mut self, on: bool) {
+            self.margins = on;
+        }
+        fn eval_feasible(&mut self, u: &SVector<f64, 1>) -> Option<(f64, f64)> {
+            self.evaluations += 1;
+            let cost = (u[0] - 1.0).powi(2);
+            Some((cost, cost + if self.margins { 0.25 } else { 0.0 }))
+        }
+        fn residuals_jacobian(
+            &mut self,
+            u: &SVector<f64, 1>,
+        ) -> Option<(SVector<f64, 2>, SMatrix<f64, 2, 1>)> {
+            self.evaluations += 1;
+            let band = if self.margins { 0.5 } else { 0.0 };
+            Some((
+                SVector::<f64, 2>::new(u[0] - 1.0, band),
+                SMatrix::<f64, 2, 1>::new(1.0, 0.0),
+            ))
+        }
+        fn project(&self, u: &SVector<f64, 1>) -> SVector<f64, 1> {
+            *u
+        }
+        fn exhausted(&self) -> bool {
+            false
+        }
+        fn max_step(&self, _: usize) -> f64 {
+            10.0
+        }
+    }
+
+    #[test]
+    fn an_exact_plan_in_a_margin_band_ends_the_multi_start() {
+        fn banded() -> Banded {
+            Banded {
+                margins: false,
+                evaluations: 0,
+            }
+        }
+        let mut one = banded();
+        let alone = lm::run(&mut one, SVector::<f64, 1>::new(0.0), 200, &mut || false).unwrap();
+        assert!(alone.cost <= lm::TARGET, "{alone:?}");
+        // Exact in the objective, its merit still the band's 0.25.
+        one.set_margins(true);
+        let (_, merit) = one.eval_feasible(&alone.u).unwrap();
+        assert!(merit >= 0.25, "{merit}");
+        let alone_evaluations = one.evaluations - 1;
+        // Eight seeds: the first start's plan is taken and no other runs.
+        let mut p = banded();
+        let v = [0.0, 0.5, 2.0, 3.0, -1.0, 4.0, 0.25, 1.5];
+        let c = multi_start(
+            &mut p,
+            seeds(&v).into_iter(),
+            200,
+            After::none(),
+            &mut || false,
+        )
+        .unwrap();
+        assert_eq!(c.u, alone.u);
+        assert_eq!(p.evaluations, alone_evaluations);
+        // A pool replays the rule over the starts in order: the same plan.
+        let pool = crate::plan::Pool::new(2).unwrap();
+        let run = || -> Arc<StartFn<1, u64>> {
+            Arc::new(|u, cut, stop| {
+                let mut q = banded();
+                (lm::run_cut(&mut q, u, 200, cut, stop), q.evaluations)
+            })
+        };
+        let mut q = banded();
+        let cp = multi_start_pooled(
+            &mut q,
+            seeds(&v).into_iter(),
+            200,
+            After::none(),
+            &mut || false,
+            (&pool, run),
+            |p, e| p.evaluations += e,
+        )
+        .unwrap();
+        assert_eq!(cp.u, alone.u);
     }
 
     fn seeds(v: &[f64]) -> Vec<SVector<f64, 1>> {
