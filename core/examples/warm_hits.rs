@@ -11,12 +11,15 @@ use flatland_core::limits::flight_times;
 use flatland_core::model::simulate;
 use flatland_core::plan::{WarmOutcome, benchset, plan};
 
+/// Argument `i` parsed, or `default` when it is absent or unreadable.
+fn arg<T: std::str::FromStr>(args: &[String], i: usize, default: T) -> T {
+    args.get(i).and_then(|s| s.parse().ok()).unwrap_or(default)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let arg = |i: usize, d: u64| args.get(i).and_then(|s| s.parse().ok()).unwrap_or(d);
-    let (n, seed) = (arg(1, 200) as usize, arg(2, 11));
-    let real = |i: usize, d: f64| args.get(i).and_then(|s| s.parse().ok()).unwrap_or(d);
-    let (dx, dv) = (real(3, 0.1), real(4, 1.0));
+    let (n, seed) = (arg(&args, 1, 200usize), arg(&args, 2, 11u64));
+    let (dx, dv) = (arg(&args, 3, 0.1), arg(&args, 4, 1.0));
     let (mut with, mut without, mut lost, mut total) = (0, 0, 0, 0);
     for (i, c) in benchset::reachable(n, 3, seed).iter().enumerate() {
         let Ok(cold) = plan(&c.request) else {
