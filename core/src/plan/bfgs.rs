@@ -141,6 +141,7 @@ pub(super) fn run<const N: usize, const M: usize, const R: usize>(
         deferred: false,
         iterations,
         lambda: 0.0,
+        pressed: false,
         termination,
     })
 }

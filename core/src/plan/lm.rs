@@ -124,8 +124,13 @@ pub(super) fn run_cut<const M: usize, const R: usize, P: Task<M, R>>(
         .is_some_and(|(cost, merit)| merit > cost * (1.0 + 1e-12));
     prob.set_margins(false);
     let first = first?;
+    // A first phase at rest far from exact is in a basin of its own, not
+    // held off the goal by a margin: a polish from there seldom ends exact
+    // (see the disk's `Task::polish_below`). One pressed against a limit
+    // is polished whatever its objective: the margins may be what held it.
     if first.cost <= TARGET
         || !margin_active
+        || (first.cost > prob.polish_below() && !first.pressed)
         || matches!(
             first.termination,
             Termination::Budget | Termination::Stopped
@@ -286,7 +291,9 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
     let mut u = u0;
     let mut merit = r.norm_squared();
     let mut iterations = 0;
-    let done = |u, cost, iterations, lambda, termination| {
+    // A limit refused a trial step of the last iteration that moved.
+    let mut pressed = false;
+    let done = |u, cost, iterations, lambda, pressed, termination| {
         Some(Candidate {
             u,
             cost,
@@ -294,25 +301,32 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
             deferred: false,
             iterations: spent + iterations,
             lambda,
+            pressed,
             termination,
         })
     };
     while iterations < max_iterations as u64 {
         if merit <= TARGET {
-            return done(u, cost, iterations, lambda, Termination::Exact);
+            return done(u, cost, iterations, lambda, pressed, Termination::Exact);
         }
         if prob.exhausted() {
-            return done(u, cost, iterations, lambda, Termination::Budget);
+            return done(u, cost, iterations, lambda, pressed, Termination::Budget);
         }
         if stop() {
-            return done(u, cost, iterations, lambda, Termination::Stopped);
+            return done(u, cost, iterations, lambda, pressed, Termination::Stopped);
         }
         if cuts.iter().any(|c| iterations == c.at && merit > c.above) {
-            return done(u, cost, iterations, lambda, Termination::MaxIterations).map(|c| {
-                Candidate {
-                    deferred: true,
-                    ..c
-                }
+            return done(
+                u,
+                cost,
+                iterations,
+                lambda,
+                pressed,
+                Termination::MaxIterations,
+            )
+            .map(|c| Candidate {
+                deferred: true,
+                ..c
             });
         }
         iterations += 1;
@@ -348,7 +362,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
             }
             let u_try = prob.project(&(u + step));
             if (u_try - u).norm() <= 1e-13 * (1.0 + u.norm()) {
-                return done(u, cost, iterations, lambda, Termination::Converged);
+                return done(u, cost, iterations, lambda, pressed, Termination::Converged);
             }
             match prob.eval_step(&u_try) {
                 Some((c, mt)) if mt < merit => {
@@ -384,21 +398,22 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
             }
         }
         let Some((u_new, c_new)) = accepted else {
-            return done(u, cost, iterations, lambda, Termination::Converged);
+            return done(u, cost, iterations, lambda, pressed, Termination::Converged);
         };
         // In place: a failure returns at once, so the clobbered rows and
         // Jacobian are never read.
         if !prob.residuals_jacobian_into(&u_new, &mut r, &mut j) {
-            return done(u, cost, iterations, lambda, Termination::Converged);
+            return done(u, cost, iterations, lambda, pressed, Termination::Converged);
         }
         let merit_new = r.norm_squared();
         let decrease = merit - merit_new;
         u = u_new;
         cost = c_new;
         merit = merit_new;
+        pressed = refused;
         let stalled = decrease <= prob.stall() * merit || (refused && decrease <= STUCK * merit);
         if stalled && merit > TARGET {
-            return done(u, cost, iterations, lambda, Termination::Converged);
+            return done(u, cost, iterations, lambda, pressed, Termination::Converged);
         }
     }
     let term = if merit <= TARGET {
@@ -406,7 +421,7 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
     } else {
         Termination::MaxIterations
     };
-    done(u, cost, iterations, lambda, term)
+    done(u, cost, iterations, lambda, pressed, term)
 }
 
 #[cfg(test)]
@@ -464,6 +479,106 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// One control, objective residual u - 3 and, with the margins on, a
+    /// margin row 10 u: the first phase comes to rest at u = 3/101 with
+    /// the objective at 8.8, and the objective alone is exact at 3. With
+    /// `limit`, steps past it are refused.
+    struct Resting {
+        margins: bool,
+        limit: Option<f64>,
+        polish_below: f64,
+        evaluations: u64,
+    }
+
+    impl Resting {
+        fn new(limit: Option<f64>, polish_below: f64) -> Self {
+            Self {
+                margins: false,
+                limit,
+                polish_below,
+                evaluations: 0,
+            }
+        }
+    }
+
+    impl Task<1, 2> for Resting {
+        fn set_margins(&mut self, on: bool) {
+            self.margins = on;
+        }
+        fn eval_feasible(&mut self, u: &SVector<f64, 1>) -> Option<(f64, f64)> {
+            self.evaluations += 1;
+            if self.limit.is_some_and(|l| u[0] > l) {
+                return None;
+            }
+            let cost = (u[0] - 3.0).powi(2);
+            let margin = if self.margins {
+                100.0 * u[0] * u[0]
+            } else {
+                0.0
+            };
+            Some((cost, cost + margin))
+        }
+        fn residuals_jacobian(
+            &mut self,
+            u: &SVector<f64, 1>,
+        ) -> Option<(SVector<f64, 2>, SMatrix<f64, 2, 1>)> {
+            self.evaluations += 1;
+            let w = if self.margins { 10.0 } else { 0.0 };
+            Some((
+                SVector::<f64, 2>::new(u[0] - 3.0, w * u[0]),
+                SMatrix::<f64, 2, 1>::new(1.0, w),
+            ))
+        }
+        fn project(&self, u: &SVector<f64, 1>) -> SVector<f64, 1> {
+            *u
+        }
+        fn exhausted(&self) -> bool {
+            false
+        }
+        fn max_step(&self, _: usize) -> f64 {
+            10.0
+        }
+        fn polish_below(&self) -> f64 {
+            self.polish_below
+        }
+    }
+
+    #[test]
+    fn a_first_phase_at_rest_far_from_exact_is_not_polished_but_one_pressed_against_a_limit_is() {
+        let u0 = SVector::<f64, 1>::new(0.0);
+        let run_on = |p: &mut Resting| run(p, u0, 200, &mut || false).unwrap();
+        // At rest: polished, the objective alone reaches its zero; not
+        // polished above 1, the first phase's end is the answer.
+        let mut polished = Resting::new(None, f64::INFINITY);
+        let c = run_on(&mut polished);
+        assert!(c.cost <= TARGET, "{c:?}");
+        let mut kept = Resting::new(None, 1.0);
+        let c = run_on(&mut kept);
+        assert!(!c.pressed, "{c:?}");
+        assert!((c.u[0] - 3.0 / 101.0).abs() < 1e-9, "{c:?}");
+        assert!(c.cost > 8.0, "{c:?}");
+        assert!(kept.evaluations < polished.evaluations);
+        // Below the threshold it is polished as before.
+        let mut low = Resting::new(None, 10.0);
+        assert!(run_on(&mut low).cost <= TARGET);
+        assert_eq!(low.evaluations, polished.evaluations);
+        // Pressed against a limit at 0.02 (short of the rest at 0.0297):
+        // polished whatever the threshold, the same run either way.
+        let mut pressed = Resting::new(Some(0.02), 1.0);
+        let a = run_on(&mut pressed);
+        let mut always = Resting::new(Some(0.02), f64::INFINITY);
+        let b = run_on(&mut always);
+        assert!(a.pressed, "{a:?}");
+        assert!(a.u[0] <= 0.02 && a.cost > 8.0, "{a:?}");
+        assert_eq!(a.u, b.u);
+        assert_eq!(pressed.evaluations, always.evaluations);
+        // ... and the polish did run: the first phase alone is fewer.
+        let mut first_only = Resting::new(Some(0.02), 1.0);
+        first_only.set_margins(true);
+        let _ = phase(&mut first_only, Start::seed(u0), 200, &[], &mut || false);
+        assert!(first_only.evaluations + 1 < pressed.evaluations);
     }
 
     #[test]

@@ -574,6 +574,31 @@ impl<const N: usize, const M: usize, const R: usize> Task<M, R> for Problem<'_, 
     fn stall(&self) -> f64 {
         if N == 1 { 1e-8 } else { 1e-12 }
     }
+    /// Two bats and more: a first phase that comes to rest with its
+    /// objective above 1 is not polished. Traced over every start of
+    /// `plan_digest 200` of seeds 11, 23, 31, 41, 53 and 67 (one thread):
+    /// of the 1,148 second phases that began above 1, four ended exact, and
+    /// all four had begun where a limit refused the first phase's step
+    /// (after 9 to 14 iterations, at objectives of 69 to 12,336); the 517
+    /// that began at rest above 1 took 171,723 evaluations and none ended
+    /// exact. Below 1 a polish pays: from 0.1 to 1, 88 of 302 end exact.
+    /// Measured on the six sets (evaluations; "weighted" counts a seed
+    /// tree's cheap evaluations as a tenth, the largest of each set's
+    /// goals):
+    ///
+    /// | not polished | exact of 1,200 | evaluations | weighted | weighted max, seeds 11, 23, 31, 41, 53, 67 |
+    /// |---|---|---|---|---|
+    /// | none (before) | 1,191 | 5,958,928 | 1,476,299 | 24,004 17,917 22,514 26,712 22,804 15,742 |
+    /// | above 10 | 1,190 | 5,851,029 | 1,365,901 | 20,464 16,544 18,548 16,515 17,341 15,622 |
+    /// | above 1 | 1,190 | 5,748,727 | 1,263,599 | 18,085 14,798 16,735 14,399 14,213 14,880 |
+    /// | above 1, at rest (this) | 1,191 | 5,785,277 | 1,302,648 | 18,921 15,350 17,063 17,318 14,682 14,957 |
+    /// | above 0.3, at rest | 1,167 | 6,127,539 | 1,557,969 | 16,928 16,425 20,590 17,318 14,682 14,957 |
+    ///
+    /// A one-bat's goal is not exact, and its best plan is its answer, so
+    /// every one-bat start is polished.
+    fn polish_below(&self) -> f64 {
+        if N == 1 { f64::INFINITY } else { 1.0 }
+    }
 }
 
 /// Steps tried, in trust steps, to bring an infeasible warm seed back

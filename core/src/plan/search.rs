@@ -66,6 +66,13 @@ pub(crate) trait Task<const M: usize, const R: usize> {
     fn stall(&self) -> f64 {
         1e-12
     }
+    /// A first phase that ends inexact at rest (not pressed against a
+    /// limit) with its objective above this is not polished by the second
+    /// (see `lm::run_cut`). Infinite (every such end polished) unless a
+    /// task's goals are meant to be reached exactly.
+    fn polish_below(&self) -> f64 {
+        f64::INFINITY
+    }
 }
 
 /// Residual rows computed on dual numbers, split into values and the
@@ -148,6 +155,9 @@ pub(crate) struct Candidate<const M: usize> {
     /// The optimiser's damping at the end (what a start set aside resumes
     /// with).
     pub lambda: f64,
+    /// A limit refused a trial step in the last iteration that moved (see
+    /// `lm::STUCK`): the start ended pressed against a limit.
+    pub pressed: bool,
     pub termination: Termination,
 }
 
