@@ -54,6 +54,15 @@ pub(crate) struct Cut {
 /// in 10,336 rather than 18,030.
 const STUCK: f64 = 1e-3;
 
+/// The plateau test's window (see `Task::plateau`): a phase's merit is
+/// compared with its merit this many iterations before, from iteration
+/// [`PLATEAU_FROM`] of the phase on (of each stage of a start set aside
+/// and resumed: a resumed start's window begins again).
+pub(crate) const PLATEAU_SPAN: usize = 20;
+/// See [`PLATEAU_SPAN`].
+pub(crate) const PLATEAU_FROM: u64 = 40;
+const _: () = assert!(PLATEAU_FROM >= PLATEAU_SPAN as u64);
+
 /// The damping a start begins with.
 const LAMBDA0: f64 = 1e-3;
 
@@ -293,6 +302,11 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
     let mut iterations = 0;
     // A limit refused a trial step of the last iteration that moved.
     let mut pressed = false;
+    let plateau = prob.plateau();
+    // The merits of the last PLATEAU_SPAN + 1 iterations, by iteration
+    // modulo that (the start's at 0).
+    let mut recent = [0.0; PLATEAU_SPAN + 1];
+    recent[0] = merit;
     let done = |u, cost, iterations, lambda, pressed, termination| {
         Some(Candidate {
             u,
@@ -407,11 +421,19 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
         }
         let merit_new = r.norm_squared();
         let decrease = merit - merit_new;
+        let k = iterations as usize;
+        let on_plateau = plateau.is_some_and(|f| {
+            iterations >= PLATEAU_FROM
+                && merit_new > f * recent[(k - PLATEAU_SPAN) % (PLATEAU_SPAN + 1)]
+        });
+        recent[k % (PLATEAU_SPAN + 1)] = merit_new;
         u = u_new;
         cost = c_new;
         merit = merit_new;
         pressed = refused;
-        let stalled = decrease <= prob.stall() * merit || (refused && decrease <= STUCK * merit);
+        let stalled = decrease <= prob.stall() * merit
+            || (refused && decrease <= STUCK * merit)
+            || on_plateau;
         if stalled && merit > TARGET {
             return done(u, cost, iterations, lambda, pressed, Termination::Converged);
         }
@@ -579,6 +601,62 @@ mod tests {
         first_only.set_margins(true);
         let _ = phase(&mut first_only, Start::seed(u0), 200, &[], &mut || false);
         assert!(first_only.evaluations + 1 < pressed.evaluations);
+    }
+
+    /// Residual u - 3 with its derivative reported `gain` times too
+    /// large, so each step goes 1/gain of the way: merit falls by about
+    /// 2/gain of itself an iteration.
+    struct Creeping {
+        gain: f64,
+        plateau: Option<f64>,
+    }
+
+    impl Task<1, 1> for Creeping {
+        fn set_margins(&mut self, _: bool) {}
+        fn eval_feasible(&mut self, u: &SVector<f64, 1>) -> Option<(f64, f64)> {
+            let cost = (u[0] - 3.0).powi(2);
+            Some((cost, cost))
+        }
+        fn residuals_jacobian(
+            &mut self,
+            u: &SVector<f64, 1>,
+        ) -> Option<(SVector<f64, 1>, SMatrix<f64, 1, 1>)> {
+            Some((
+                SVector::<f64, 1>::new(u[0] - 3.0),
+                SMatrix::<f64, 1, 1>::new(self.gain),
+            ))
+        }
+        fn project(&self, u: &SVector<f64, 1>) -> SVector<f64, 1> {
+            *u
+        }
+        fn exhausted(&self) -> bool {
+            false
+        }
+        fn max_step(&self, _: usize) -> f64 {
+            10.0
+        }
+        fn plateau(&self) -> Option<f64> {
+            self.plateau
+        }
+    }
+
+    #[test]
+    fn a_start_on_a_plateau_ends_at_the_first_window_that_falls_too_little() {
+        let u0 = SVector::<f64, 1>::new(0.0);
+        let run_on =
+            |gain, plateau| run(&mut Creeping { gain, plateau }, u0, 200, &mut || false).unwrap();
+        // 1e4: merit falls by 0.4 % in 20 iterations, above 0.95 of itself.
+        let ended = run_on(1e4, Some(0.95));
+        assert_eq!(ended.iterations, PLATEAU_FROM, "{ended:?}");
+        assert_eq!(ended.termination, Termination::Converged);
+        // With no plateau test it creeps to its bound.
+        let crept = run_on(1e4, None);
+        assert_eq!(crept.iterations, 200, "{crept:?}");
+        assert_eq!(crept.termination, Termination::MaxIterations);
+        // 1e2: a third in 20 iterations, so the test does not end it.
+        let falling = run_on(1e2, Some(0.95));
+        assert_eq!(falling.iterations, 200, "{falling:?}");
+        assert_eq!(falling.u, run_on(1e2, None).u);
     }
 
     #[test]

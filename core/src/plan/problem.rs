@@ -599,6 +599,34 @@ impl<const N: usize, const M: usize, const R: usize> Task<M, R> for Problem<'_, 
     fn polish_below(&self) -> f64 {
         if N == 1 { f64::INFINITY } else { 1.0 }
     }
+    /// Two bats and more: a start whose merit fell by less than 5 % in its
+    /// last 20 iterations, 40 or more into a phase, ends. Traced over
+    /// every start of `plan_digest 200` of seeds 11, 23, 31, 41, 53 and 67:
+    /// the starts that crawl to their iteration bound sit on plateaus (a
+    /// polish at 0.29 for 180 iterations), while no start that ended exact
+    /// in its first phase had a 20-iteration window falling by less than
+    /// 1 %. Measured on those six sets ("weighted" evaluations count a seed
+    /// tree's as a tenth, as their instructions are: case127 of seed 11,
+    /// callgrind, 380 a tree evaluation against 3,540 an optimiser's; p99 is
+    /// the 12th largest goal of the 1,200) and on seeds 71, 83, 97 and 101:
+    ///
+    /// | fraction (from iteration) | exact of 1,200 | weighted | p99 | mean of the largest 12 | max | of 800: exact, p99, max |
+    /// |---|---|---|---|---|---|---|
+    /// | none (before) | 1,191 | 1,302,648 | 11,382 | 14,477 | 18,921 | 793, 13,643, 26,152 |
+    /// | 0.999 (20) | 1,191 | 1,199,275 | 8,754 | 11,905 | 15,563 | |
+    /// | 0.99 (40) | 1,191 | 1,169,713 | 8,756 | 11,539 | 14,658 | |
+    /// | 0.98 (40) | 1,192 | 1,153,067 | 8,460 | 11,382 | 14,193 | |
+    /// | 0.95 (40), this | 1,192 | 1,116,918 | 7,824 | 10,602 | 13,894 | 794, 9,486, 13,170 |
+    /// | 0.9 (40) | 1,191 | 1,099,263 | 8,406 | 10,011 | 13,368 | 794, 9,229, 12,739 |
+    /// | 0.9 (20) | 1,190 | 1,076,351 | 7,417 | 9,229 | 11,937 | 794, 8,160, 9,748 |
+    /// | 0.8 (40) | 1,189 | 1,097,076 | 8,079 | 9,756 | 12,876 | |
+    /// | 0.5 (40) | 1,183 | 1,124,499 | 8,688 | 9,381 | 10,638 | |
+    ///
+    /// A one-bat runs each start until it stalls (its goal is not exact and
+    /// its best plan is its answer), so it has no plateau test.
+    fn plateau(&self) -> Option<f64> {
+        (N > 1).then_some(0.95)
+    }
 }
 
 /// Steps tried, in trust steps, to bring an infeasible warm seed back

@@ -66,6 +66,14 @@ pub(crate) trait Task<const M: usize, const R: usize> {
     fn stall(&self) -> f64 {
         1e-12
     }
+    /// A start on a plateau ends: from iteration `lm::PLATEAU_FROM` of a
+    /// phase on, an iteration whose merit is still above this fraction of
+    /// the merit `lm::PLATEAU_SPAN` iterations before ends the start as
+    /// converged. `None` (the default): no such test, and a start ends by
+    /// [`Self::stall`], `lm::STUCK` or its iteration bound.
+    fn plateau(&self) -> Option<f64> {
+        None
+    }
     /// A first phase that ends inexact at rest (not pressed against a
     /// limit) with its objective above this is not polished by the second
     /// (see `lm::run_cut`). Infinite (every such end polished) unless a
