@@ -4,7 +4,8 @@
 //! are the same either way (`plan_digest`, tests/pool.rs).
 //!
 //! `cargo run --release -p flatland-core --example pool_ab [N] [SEED]`
-//! (default: 40 goals of seed 7, `flatland bench`'s sets).
+//! (default: 40 goals of seed 7, `flatland bench`'s sets). Last, the
+//! three-bat set's slowest goals, which make its p99 and max.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -59,12 +60,24 @@ fn main() {
         ),
     ];
     println!("set, threads: median / p90 / p99 / max us (cold, best of 3)");
+    let mut slowest = Vec::new();
     for (name, reqs) in &sets {
         let mut t = [Vec::new(), Vec::new()];
         for r in reqs {
             for (k, pool) in pools.iter().enumerate() {
                 t[k].push(best_of_3(r, pool));
             }
+        }
+        if *name == "three-bat" {
+            // The tail's goals by name (`plan_digest N SEED 0 caseI` plans
+            // one alone), slowest with the helper first.
+            let mut by: Vec<usize> = (0..reqs.len()).collect();
+            by.sort_by(|&i, &j| t[1][j].total_cmp(&t[1][i]));
+            slowest = by
+                .into_iter()
+                .take(8)
+                .map(|i| (i, t[0][i], t[1][i]))
+                .collect();
         }
         for (k, v) in t.iter_mut().enumerate() {
             v.sort_by(f64::total_cmp);
@@ -78,5 +91,9 @@ fn main() {
                 v[v.len() - 1]
             );
         }
+    }
+    println!("three-bat, the slowest goals: us on 1 thread, on 2");
+    for (i, one, two) in slowest {
+        println!("case{i}: {one:.1}, {two:.1}");
     }
 }
