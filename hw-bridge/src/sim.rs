@@ -22,14 +22,15 @@
 //! frame by its pose; for one batter at the origin the frames coincide).
 //! [`SimRig`] is a table with one batter, owned by one bridge;
 //! [`SimTable`] hands out a [`Rig`] per batter, for bridges on threads of
-//! their own (real time only: the table runs on the wall clock and each
-//! bridge's commands hold until its next).
+//! their own (real time only: the table runs on the wall clock, in step
+//! with the slower of its bridges' loops, and each bridge's commands hold
+//! until its next).
 //!
 //! Left out, on purpose: the batter's own weight on the tilted table (the
 //! arm is taken as balanced about its pivot) and air-table drag on the disk.
 
 use std::collections::VecDeque;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use flatland_core::TableBounds;
@@ -242,6 +243,10 @@ pub struct SimLog {
     pub frames: u64,
     /// Frames lost to drop-outs and blackouts.
     pub frames_lost: u64,
+    /// Times a shared table went on without a held batter whose bridge had
+    /// not reached the table's time within [`STRAGGLER_LIMIT`] (a hung or
+    /// stopping bridge; 0 in a healthy run).
+    pub left_behind: u64,
     /// True state samples.
     pub samples: Vec<SimSample>,
     /// The disk's true state now.
@@ -299,6 +304,10 @@ struct Batter {
     /// Whether a bridge holds this batter's rig: frames are queued only
     /// for a rig in hand (see [`TableRig`]'s `Drop`).
     held: bool,
+    /// The table time this batter's bridge has reached (the latest its
+    /// `wait_until` asked for); a shared table does not run past it
+    /// ([`SimTable`]).
+    at: f64,
 }
 
 /// The table's physics, camera and log, for one or two batters. Its log
@@ -387,6 +396,7 @@ impl World {
                 torque: 0.0,
                 in_flight: VecDeque::new(),
                 held: true,
+                at: 0.0,
             });
         }
         let log = SimLog {
@@ -439,6 +449,7 @@ impl World {
         shared.limit_hits = o.limit_hits;
         shared.frames = o.frames;
         shared.frames_lost = o.frames_lost;
+        shared.left_behind = o.left_behind;
         shared.disk = o.disk;
         shared.theta = o.theta;
         shared.time = o.time;
@@ -670,6 +681,17 @@ impl World {
         self.share(false);
     }
 
+    /// How far a shared table may run: the earliest time a held batter's
+    /// bridge has reached, leaving out a batter already left behind (its
+    /// `at` before the table's time) until it catches up.
+    fn in_step_until(&self) -> f64 {
+        self.batters
+            .iter()
+            .filter(|b| b.held && b.at + 1e-12 >= self.t)
+            .map(|b| b.at)
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// How long to sleep so that rig time `t` falls at its wall time.
     fn pace(&self, t: f64) -> Option<Duration> {
         if self.cfg.speed <= 0.0 {
@@ -778,14 +800,40 @@ impl Rig for SimRig {
     }
 }
 
+/// How long (wall time) a shared table waits for a bridge that has not
+/// reached the time the other asks for before it goes on without it
+/// ([`SimLog::left_behind`]). Far above a host's stalls (a loop's tick came
+/// up to 63 ms late under a CPU hog on the 2-core test machine), so only a
+/// hung or stopping bridge is left behind.
+pub const STRAGGLER_LIMIT: Duration = Duration::from_millis(500);
+
+/// A shared table's world and the turn its bridges wait on.
+struct Shared {
+    world: Mutex<World>,
+    turn: Condvar,
+}
+
 /// A table shared by two batters, each driven by its own bridge on its own
 /// thread through [`SimTable::rig`]. It runs on the wall clock (`speed`
-/// must be > 0): the physics advances to the latest time any bridge asks
-/// for, under each batter's last command (a motor amplifier holds its
-/// torque until the next), and every frame goes to both bridges.
+/// must be > 0), under each batter's last command (a motor amplifier holds
+/// its torque until the next), and every frame goes to both bridges.
+///
+/// The physics runs in step with the slower of the two loops: a bridge's
+/// `wait_until(t)` advances the table to the earliest time any held
+/// batter's bridge has reached, and waits until the table is at `t`.
+/// Decided here, because with both loops on one host, the table running
+/// to the latest time either asked for let one thread's stall (a host's
+/// scheduling, not the rig) hold that batter's torque for the stall: a
+/// 40 ms stall of one loop every 1.7 s put one pass of twenty 10.3 cm off
+/// its mark, where the others were within 0.4 cm. In step, a stall pauses
+/// the table for both, as it pauses a one-batter [`SimRig`]; the planner
+/// and the network still run on the wall clock. A bridge that has not
+/// caught up within [`STRAGGLER_LIMIT`] is left behind until it does, so
+/// a hung bridge cannot stop the other's table, and a dropped rig is not
+/// waited for.
 #[derive(Clone)]
 pub struct SimTable {
-    world: Arc<Mutex<World>>,
+    world: Arc<Shared>,
     log: Arc<Mutex<SimLog>>,
     params: Params,
     batters: usize,
@@ -804,7 +852,10 @@ impl SimTable {
             log: Arc::clone(&world.log),
             params: world.params,
             batters: world.batters.len(),
-            world: Arc::new(Mutex::new(world)),
+            world: Arc::new(Shared {
+                world: Mutex::new(world),
+                turn: Condvar::new(),
+            }),
         })
     }
 
@@ -820,7 +871,12 @@ impl SimTable {
                 world: Arc::clone(&self.world),
                 batter: i,
             };
-            rig.with(|w| w.batters[i].held = true);
+            rig.with(|w| {
+                let t = w.t;
+                let b = &mut w.batters[i];
+                b.held = true;
+                b.at = t;
+            });
             rig
         })
     }
@@ -838,17 +894,20 @@ impl SimTable {
 
 /// One batter's view of a [`SimTable`].
 pub struct TableRig {
-    world: Arc<Mutex<World>>,
+    world: Arc<Shared>,
     batter: usize,
 }
 
 impl TableRig {
-    fn with<T>(&self, f: impl FnOnce(&mut World) -> T) -> T {
-        let mut w = self
+    fn lock(&self) -> std::sync::MutexGuard<'_, World> {
+        self.world
             .world
             .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        f(&mut w)
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    fn with<T>(&self, f: impl FnOnce(&mut World) -> T) -> T {
+        f(&mut self.lock())
     }
 }
 
@@ -864,6 +923,8 @@ impl Drop for TableRig {
             b.held = false;
             b.in_flight.clear();
         });
+        // A partner waiting for this batter goes on without it.
+        self.world.turn.notify_all();
     }
 }
 
@@ -872,11 +933,43 @@ impl Rig for TableRig {
         self.with(|w| w.t)
     }
 
+    /// In step with the other batter's bridge (see [`SimTable`]).
     fn wait_until(&mut self, t: f64) {
-        let sleep = self.with(|w| {
-            w.advance_to(t);
-            w.pace(t)
-        });
+        let i = self.batter;
+        let limit = Instant::now() + STRAGGLER_LIMIT;
+        let mut w = self.lock();
+        w.batters[i].at = w.batters[i].at.max(t);
+        loop {
+            // Never past this bridge's own time (nor to infinity when no
+            // other held batter is in step).
+            let to = w.in_step_until().min(t);
+            if to > w.t + 1e-12 {
+                w.advance_to(to);
+                self.world.turn.notify_all();
+            }
+            if w.t + 1e-12 >= t {
+                break;
+            }
+            let left = limit.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                w.own.left_behind += 1;
+                tracing::warn!(
+                    batter = i,
+                    t,
+                    "shared table: the other bridge has not reached this time in {STRAGGLER_LIMIT:?}; going on without it"
+                );
+                w.advance_to(t);
+                self.world.turn.notify_all();
+                break;
+            }
+            w = self
+                .world
+                .turn
+                .wait_timeout(w, left)
+                .map_or_else(|p| p.into_inner().0, |(g, _)| g);
+        }
+        let sleep = w.pace(t);
+        drop(w);
         if let Some(d) = sleep {
             std::thread::sleep(d);
         }
@@ -1065,8 +1158,7 @@ mod tests {
         let table = SimTable::new(cfg.clone()).unwrap();
         let (mut a, mut b) = (table.rig(0).unwrap(), table.rig(1).unwrap());
         assert!(table.rig(2).is_none());
-        a.wait_until(1.0);
-        b.wait_until(1.0);
+        both_until(&mut a, &mut b, 1.0);
         let hit = table.log().lock().unwrap().impacts[0];
         let mut single = quiet();
         single.initial = [30.0, 20.0, 0.0, -3.0, 0.0, 0.0];
@@ -1095,7 +1187,7 @@ mod tests {
         assert!(a.next_frame().is_some());
         let mut b = table.rig(1).unwrap();
         assert!(b.next_frame().is_none());
-        a.wait_until(2.1);
+        both_until(&mut a, &mut b, 2.1);
         let fresh: Vec<Frame> = std::iter::from_fn(|| b.next_frame()).collect();
         assert!(
             !fresh.is_empty() && fresh.iter().all(|f| f.stamp > 2.0),
@@ -1107,6 +1199,85 @@ mod tests {
         // real time.
         assert!(SimRig::new(cfg.clone()).is_err());
         assert!(SimTable::new(SimConfig { speed: 0.0, ..cfg }).is_err());
+        assert_eq!(table.log().lock().unwrap().left_behind, 0);
+    }
+
+    /// Both bridges of a shared table to `t`, each on its own thread, in
+    /// 1 ms ticks as a bridge's loop makes them.
+    fn both_until(a: &mut TableRig, b: &mut TableRig, t: f64) {
+        let tick = |r: &mut TableRig| {
+            while r.now() + 1e-9 < t {
+                let next = (r.now() + 1e-3).min(t);
+                r.wait_until(next);
+            }
+        };
+        std::thread::scope(|s| {
+            s.spawn(|| tick(a));
+            tick(b);
+        });
+    }
+
+    #[test]
+    fn a_shared_table_runs_in_step_with_the_slower_bridge() {
+        let cfg = SimConfig {
+            speed: 1e3,
+            initial: [60.0, 30.0, 0.0, 0.0, 0.0, 0.0],
+            partner: Some(PartnerBatter {
+                pose: TablePose::new(150.0, 0.0, -1.0).unwrap(),
+                theta0: 0.0,
+            }),
+            table: TableBounds {
+                x_max: 180.0,
+                ..TableBounds::SIMULATED
+            },
+            ..quiet()
+        };
+        let table = SimTable::new(cfg).unwrap();
+        let (mut a, mut b) = (table.rig(0).unwrap(), table.rig(1).unwrap());
+        // Each loop ticks to 0.3 s; one stalls 40 ms (wall) at 0.1 s, the
+        // other at 0.2 s. After every tick, each finds the table at its own
+        // tick's time: the other never ran it ahead while it was stalled.
+        let run = |r: &mut TableRig, stall_at: u32| {
+            let mut ahead = 0.0_f64;
+            for k in 1..=300 {
+                if k == stall_at {
+                    std::thread::sleep(Duration::from_millis(40));
+                }
+                let t = f64::from(k) * 1e-3;
+                r.wait_until(t);
+                ahead = ahead.max(r.now() - t);
+            }
+            ahead
+        };
+        let (ahead_a, ahead_b) = std::thread::scope(|s| {
+            let h = s.spawn(|| run(&mut a, 100));
+            let ahead_b = run(&mut b, 200);
+            (h.join().unwrap(), ahead_b)
+        });
+        assert!(
+            ahead_a.abs() < 1e-9 && ahead_b.abs() < 1e-9,
+            "{ahead_a} {ahead_b}"
+        );
+        assert_eq!(table.log().lock().unwrap().left_behind, 0);
+        // A held rig whose bridge stops ticking (hung) is waited for up to
+        // STRAGGLER_LIMIT once, then left behind: the other's table goes on
+        // without waiting for it again.
+        for k in 301..=340 {
+            a.wait_until(f64::from(k) * 1e-3);
+        }
+        assert_eq!(table.log().lock().unwrap().left_behind, 1);
+        assert!((a.now() - 0.34).abs() < 1e-9);
+        // Caught up, it is in step again: the table waits for it...
+        b.wait_until(0.34);
+        assert!((b.now() - 0.34).abs() < 1e-9);
+        // ...until its rig is dropped (its bridge stopped): never waited for.
+        drop(b);
+        for k in 341..=400 {
+            a.wait_until(f64::from(k) * 1e-3);
+        }
+        let l = table.log().lock().unwrap().clone();
+        assert_eq!(l.left_behind, 1);
+        assert!((l.time - 0.4).abs() < 1e-9);
     }
 
     #[test]

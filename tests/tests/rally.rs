@@ -12,7 +12,7 @@ use crate::common::{Server, free_port, real_time_turn, zconfig};
 fn summary(r: &RallyRun) -> String {
     let errs: Vec<String> = r.apex_errors_cm.iter().map(|e| format!("{e:.2}")).collect();
     format!(
-        "{} passes, drops {} ({:?}), wrong-batter hits {}, bats {:?}, apex errors [{}] cm, restart {:?}, {:.1} s",
+        "{} passes, drops {} ({:?}), wrong-batter hits {}, bats {:?}, apex errors [{}] cm, restart {:?}, {:.1} s, table left a stalled bridge behind {} times",
         r.passes.len(),
         r.drops,
         r.lost,
@@ -20,7 +20,8 @@ fn summary(r: &RallyRun) -> String {
         r.bats,
         errs.join(", "),
         r.restart,
-        r.time
+        r.time,
+        r.log.left_behind
     )
 }
 
