@@ -474,6 +474,17 @@ impl<const N: usize, const M: usize> Task<M, HOP_ROWS> for HopProblem<'_, N, M> 
     fn max_step(&self, i: usize) -> f64 {
         if i % 2 == 0 { MAX_DALPHA } else { MAX_DE }
     }
+
+    /// The hopper's first start runs alone on the caller: it usually
+    /// decides, and a start on a helper's thread builds its problem from a
+    /// copy of the request. Sharing it was 1 to 5 % slower (200 of seeds 11
+    /// and 23, best of 9, one helper: 3 hops on flat ground median 84.9 and
+    /// 88.9 us alone against 87.3 and 91.0 shared; 4 hops on stones 493.0
+    /// and 789.6 against 502.9 and 829.5), where the disk's was 5 to 18 %
+    /// faster (see `search::multi_start_pooled`).
+    fn share_first_start(&self) -> bool {
+        false
+    }
 }
 
 // ---- seeds ----

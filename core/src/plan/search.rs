@@ -81,6 +81,14 @@ pub(crate) trait Task<const M: usize, const R: usize> {
     fn polish_below(&self) -> f64 {
         f64::INFINITY
     }
+    /// Whether a pooled multi-start offers the helpers its first start's
+    /// followers while that start runs (true), or runs the first start on
+    /// the caller's problem alone and offers the rest only if it does not
+    /// decide (false: for a task whose first start usually decides and
+    /// whose per-thread start is dear to make; see `multi_start_pooled`).
+    fn share_first_start(&self) -> bool {
+        true
+    }
 }
 
 /// Residual rows computed on dual numbers, split into values and the
@@ -506,17 +514,41 @@ impl<const M: usize, X> Drop for SlotGuard<'_, M, X> {
 /// with the same answer: starts are taken in index order and the rule is
 /// replayed over their results in that order (see `pool`).
 ///
-/// The first start runs on the caller's problem alone, as in
-/// [`multi_start`]: most plans end there, and waking a helper (tens of µs
-/// on this machine) and copying the request for it would cost them more
-/// than it buys. Only then are the helpers offered the rest, `run` made
-/// (a start on a problem of the thread's own), and `absorb` given the
-/// caller's problem and the tallies of the starts the answer counts, in
-/// index order: those up to
-/// the deciding start, or, when `stop` fired first, every start done. The
-/// starts set aside by `defer` are resumed as a second round on the pool,
-/// as [`multi_start`] resumes them. Runs on the caller's thread alone when
-/// the pool's helpers are busy.
+/// The starts are made by `run` (a start on a problem of the thread's
+/// own), each taken by whichever thread comes free, and `absorb` is given
+/// the caller's problem and the tallies of the starts the answer counts,
+/// in index order: those up to the deciding start, or, when `stop` fired
+/// first, every start done. The starts set aside by `defer` are resumed as
+/// a second round on the pool, as [`multi_start`] resumes them. Runs on the
+/// caller's thread alone when the pool's helpers are busy.
+///
+/// The first start is shared like the rest unless the task says otherwise
+/// (`Task::share_first_start`) or `stop` has fired before the search
+/// begins; then it runs on the caller's problem alone, and only if it does
+/// not decide is `run` made and are the helpers offered the rest (with
+/// `stop` fired, it ends at once at its seed, a plan marked stopped, and
+/// no helper runs a start). Alone was the rule for every task until 2026-12-20,
+/// on the reasoning that most plans end at the first start and that waking
+/// a helper would cost more than it buys. The seed trees, which run on the
+/// helpers just before, have woken them by then. Measured with both ways
+/// in one binary, each goal planned both ways in alternation (best of 9 or
+/// 15, one helper; 200 goals of each set, the median and the third
+/// largest, us):
+///
+/// | set | alone | shared |
+/// |---|---|---|
+/// | three-bat, seed 11 (best of 15, twice) | 180.2, 2,475; 158.5, 1,893 | 172.2, 2,397; 149.5, 1,740 |
+/// | three-bat, seed 11 (best of 9) | 144.0, 1,730 | 134.4, 1,721 |
+/// | three-bat, seed 23 | 238.9, 1,675 | 220.1, 1,653 |
+/// | three-bat, the 40 set (best of 21) | 192.4, 426 | 157.8, 340 |
+/// | Figure 9, 20 times | 265.5 | 217.8 |
+/// | one-bat, seeds 11 and 23 | 23.4, 23.6 | 21.7, 22.1 |
+/// | hopper, 3 hops flat, seeds 11 and 23 | 84.9, 88.9 | 87.3, 91.0 |
+/// | hopper, 4 hops on stones, seeds 11 and 23 | 493.0, 789.6 | 502.9, 829.5 |
+///
+/// The plans and their evaluations are the same either way. The hopper's
+/// first start usually decides, and its per-thread start copies the
+/// request, so it keeps its first start alone.
 pub(crate) fn multi_start_pooled<const M: usize, const R: usize, P: Task<M, R>, X>(
     prob: &mut P,
     seeds: impl Iterator<Item = SVector<f64, M>>,
@@ -534,7 +566,11 @@ where
     let mut seeds = seeds;
     let mut rule = StartRule::new();
     let mut aside = Vec::new();
-    if let Some(seed) = seeds.next() {
+    // A stop that has fired already: the first start, on the caller alone,
+    // ends at once with its seed (a plan marked stopped), and no helper is
+    // offered a start.
+    let alone = !prob.share_first_start() || stop();
+    if let Some(seed) = alone.then(|| seeds.next()).flatten() {
         let c = lm::run_cut(prob, lm::Start::seed(seed), max_iterations, first_cut, stop);
         aside.extend(c.filter(|c| c.deferred).map(|c| c.resume()));
         if stop() || rule.take(c) {
@@ -739,6 +775,8 @@ mod tests {
         limit: f64,
         step: f64,
         evaluations: u64,
+        /// `Task::share_first_start`.
+        share: bool,
     }
 
     impl Line {
@@ -752,6 +790,7 @@ mod tests {
                 limit: 3.0,
                 step: 0.01,
                 evaluations: 0,
+                share: true,
             }
         }
         /// Residual u - 2, feasible only below 1: descent points through the
@@ -763,6 +802,7 @@ mod tests {
                 limit: 1.0,
                 step: 10.0,
                 evaluations: 0,
+                share: true,
             }
         }
     }
@@ -792,6 +832,9 @@ mod tests {
         }
         fn max_step(&self, _: usize) -> f64 {
             self.step
+        }
+        fn share_first_start(&self) -> bool {
+            self.share
         }
     }
 
@@ -925,8 +968,25 @@ mod tests {
 
     /// The same on `pool`, with [`DEFER`].
     fn pooled(v: &[f64], later: &[f64], pool: &crate::plan::Pool) -> (Candidate<1>, u64) {
-        let mut p = Line::slow();
+        let (c, e, _) = pooled_sharing(v, later, pool, true);
+        (c, e)
+    }
+
+    /// [`pooled`] with the first start shared or not (`share`), and whether
+    /// the helpers' starts were made (`run` called).
+    fn pooled_sharing(
+        v: &[f64],
+        later: &[f64],
+        pool: &crate::plan::Pool,
+        share: bool,
+    ) -> (Candidate<1>, u64, bool) {
+        let mut p = Line {
+            share,
+            ..Line::slow()
+        };
+        let made = core::cell::Cell::new(false);
         let run = || -> Arc<StartFn<1, u64>> {
+            made.set(true);
             Arc::new(|u, cut, stop| {
                 let mut q = Line::slow();
                 (lm::run_cut(&mut q, u, 200, cut, stop), q.evaluations)
@@ -945,7 +1005,33 @@ mod tests {
             (pool, run),
             |p, e| p.evaluations += e,
         );
-        (c.unwrap(), p.evaluations)
+        (c.unwrap(), p.evaluations, made.get())
+    }
+
+    #[test]
+    fn a_first_start_kept_alone_that_decides_makes_no_start_for_the_helpers() {
+        // The first seed converges at once. Kept alone (as the hopper keeps
+        // it), it runs on the caller's problem and decides before any start
+        // is made for a helper; shared (the disk), it is a start of `run`
+        // like the rest. The same answer and evaluations either way, and
+        // as on one thread.
+        let (c, evaluations) = one_thread(&[0.999, 0.0, 0.5], &[], DEFER);
+        assert!(c.cost <= lm::TARGET);
+        let pool = crate::plan::Pool::new(1).unwrap();
+        let (alone, e_alone, made_alone) = pooled_sharing(&[0.999, 0.0, 0.5], &[], &pool, false);
+        assert!(!made_alone);
+        let (shared, e_shared, made_shared) = pooled_sharing(&[0.999, 0.0, 0.5], &[], &pool, true);
+        assert!(made_shared);
+        assert_eq!((alone.u, e_alone), (c.u, evaluations));
+        assert_eq!((shared.u, e_shared), (c.u, evaluations));
+        // A first start that does not decide: the helpers' starts are made
+        // either way, and the answer is still the one thread's.
+        let (c, evaluations) = one_thread(&[5.0, 0.999], &[], DEFER);
+        for share in [false, true] {
+            let (cp, e, made) = pooled_sharing(&[5.0, 0.999], &[], &pool, share);
+            assert!(made);
+            assert_eq!((cp.u, e), (c.u, evaluations), "share {share}");
+        }
     }
 
     #[test]
