@@ -531,9 +531,9 @@ impl<const M: usize, X> Drop for SlotGuard<'_, M, X> {
 /// on the reasoning that most plans end at the first start and that waking
 /// a helper would cost more than it buys. The seed trees, which run on the
 /// helpers just before, have woken them by then. Measured with both ways
-/// in one binary, each goal planned both ways in alternation (best of 9 or
-/// 15, one helper; 200 goals of each set, the median and the third
-/// largest, us):
+/// in one binary, each goal planned both ways in alternation (best of 9 to
+/// 21, one helper; 200 goals of each set unless named; the median, and for
+/// the three-bat the third largest, us):
 ///
 /// | set | alone | shared |
 /// |---|---|---|
