@@ -569,6 +569,29 @@ fn a_goal_a_rising_disk_makes_is_reached_by_the_second_round() {
     assert_eq!(q.evaluations, p.evaluations);
 }
 
+#[test]
+fn a_start_still_falling_after_200_iterations_runs_on_to_an_exact_plan() {
+    // Case 144 of the 200-goal set of seed 11: its winning start falls 3 to
+    // 5 % an iteration all the way (the plateau test never ends it) and is
+    // exact only after 200 iterations, the bound `max_iterations` had until
+    // 2026-12-20; with that bound every start ran and the plan ended at an
+    // objective of 4.9e-6 (see `PlannerOptions::max_iterations`).
+    let c = benchset::reachable(145, 3, 11).remove(144);
+    let p = plan(&c.request).unwrap();
+    assert!(p.exact && p.feasible, "{p:?}");
+    assert!(p.iterations > 200, "{}", p.iterations);
+    let mut bounded = c.request.clone();
+    bounded.options.max_iterations = 200;
+    let q = plan(&bounded).unwrap();
+    assert!(!q.exact && q.objective > 1e-7, "{q:?}");
+    assert!(
+        q.evaluations > p.evaluations,
+        "{} {}",
+        q.evaluations,
+        p.evaluations
+    );
+}
+
 /// A one-bat's starts stop when an iteration lowers the merit by less than
 /// 1e-8 of it (`stall`): its plans are still minima, no feasible step of
 /// 1e-3 or 1e-4 along any control lowering the objective by more than

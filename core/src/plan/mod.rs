@@ -93,7 +93,34 @@ pub struct PlannerOptions {
     pub fast_starts: usize,
     /// Fast: the same for the one-bat.
     pub fast_starts_one: usize,
-    /// Most Levenberg–Marquardt or BFGS iterations per start.
+    /// Most Levenberg–Marquardt iterations per start (per phase, and per
+    /// stage of a start set aside and resumed; the paper's BFGS has
+    /// `paper_max_iterations`). Default 400.
+    ///
+    /// It was 200, chosen before the disk's plateau test (`Task::plateau`)
+    /// ended the starts that crawl. Since then the bound ends only starts
+    /// still falling by more than 5 % in 20 iterations, and some of those
+    /// are a few iterations from exact: traced on `flatland bench
+    /// --cases 200 --seed 11`, case144's third start was at an objective of
+    /// 4.9e-6 at iteration 200, falling 3 to 5 % an iteration, so that goal
+    /// ended inexact after every start had run (21,944 evaluations); with
+    /// 400 it is exact in 5,951. Measured on 200 three-bat goals of each of
+    /// seeds 11, 23, 31, 41, 53 and 67 (one thread, release):
+    ///
+    /// | bound | exact of 1,200 | evaluations | largest of each set |
+    /// |---|---|---|---|
+    /// | 200 | 1,192 | 5,591,671 | 21,944 18,019 20,751 19,554 20,298 18,789 |
+    /// | 300 | 1,195 | 5,535,192 | 15,445 18,304 20,732 18,567 20,298 18,791 |
+    /// | 400 | 1,196 | 5,507,995 | 15,445 12,208 21,307 13,936 20,298 18,791 |
+    /// | 600 | 1,196 | 5,499,736 | 15,445 12,208 21,467 12,764 20,298 18,791 |
+    ///
+    /// On the check seeds 71, 83, 97 and 101, 794 of 800 exact with 200 and
+    /// with 400, in 3,837,214 and 3,825,513 evaluations. The one-bat plans
+    /// the same (its starts run to their end; 0.2 to 0.6 % more
+    /// evaluations over 200 drops of seeds 11 and 23), and so does the
+    /// hopper on flat ground; on stepping stones the same goals are exact
+    /// in 0.03 to 0.1 % more. 400 rather than more: the bound is also the
+    /// longest a start can run, and 600 gains little.
     pub max_iterations: usize,
     /// Paper: points per time dimension of the N >= 2 grid (paper: 10-20).
     pub paper_grid_times: usize,
@@ -122,7 +149,7 @@ impl Default for PlannerOptions {
             fast_rates_multi: 5,
             fast_starts: 32,
             fast_starts_one: 4,
-            max_iterations: 200,
+            max_iterations: 400,
             paper_grid_times: 10,
             paper_grid_rates: 5,
             paper_max_iterations: 300,
