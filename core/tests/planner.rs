@@ -571,9 +571,9 @@ fn a_goal_a_rising_disk_makes_is_reached_by_the_second_round() {
 
 #[test]
 fn a_start_still_falling_after_200_iterations_runs_on_to_an_exact_plan() {
-    // Case 144 of the 200-goal set of seed 11: its winning start falls 3 to
-    // 5 % an iteration all the way (the plateau test never ends it) and is
-    // exact only after 200 iterations, the bound `max_iterations` had until
+    // Case 144 of the 200-goal set of seed 11: its winning start's polish
+    // falls all the way (the plateau test never ends it) and is exact only
+    // at its iteration 385, past 200, the bound `max_iterations` had until
     // 2026-12-20; with that bound every start ran and the plan ended at an
     // objective of 4.9e-6 (see `PlannerOptions::max_iterations`).
     let c = benchset::reachable(145, 3, 11).remove(144);

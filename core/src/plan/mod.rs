@@ -100,11 +100,14 @@ pub struct PlannerOptions {
     /// It was 200, chosen before the disk's plateau test (`Task::plateau`)
     /// ended the starts that crawl. Since then the bound ends only starts
     /// still falling by more than 5 % in 20 iterations, and some of those
-    /// are a few iterations from exact: traced on `flatland bench
-    /// --cases 200 --seed 11`, case144's third start was at an objective of
-    /// 4.9e-6 at iteration 200, falling 3 to 5 % an iteration, so that goal
-    /// ended inexact after every start had run (21,944 evaluations); with
-    /// 400 it is exact in 5,951. Measured on 200 three-bat goals of each of
+    /// are on their way to exact: traced on `flatland bench --cases 200
+    /// --seed 11`, case144 had two starts cut while still falling, its
+    /// third, whose polish (the second phase) went from an objective of 0.21
+    /// to 4.2e-4 in its 200 iterations, and its sixth, whose first phase was
+    /// at 4.9e-6 at iteration 200, falling 3 to 5 % an iteration. So that
+    /// goal ended inexact after every start had run (21,944 evaluations);
+    /// with 400 the third start's polish is exact at its iteration 385, in
+    /// 5,951 evaluations. Measured on 200 three-bat goals of each of
     /// seeds 11, 23, 31, 41, 53 and 67 (one thread, release):
     ///
     /// | bound | exact of 1,200 | evaluations | largest of each set |
