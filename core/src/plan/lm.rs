@@ -199,80 +199,87 @@ fn normal_equations<const M: usize, const R: usize>(
     (a, g)
 }
 
-/// The Cholesky factor L of a symmetric positive-definite `m`, written over
-/// its lower triangle (the upper is neither read nor written); false when
-/// `m` is not positive definite (a zero, negative or NaN pivot).
+/// The factors L D L^T of a symmetric positive-definite `m`, written over
+/// it: L's strict lower triangle over `m`'s (its unit diagonal implied) and
+/// 1 / D over `m`'s diagonal; the upper triangle is neither read nor
+/// written. False when `m` is not positive definite (a pivot that is zero,
+/// negative or NaN).
 ///
-/// nalgebra's `Cholesky::new` on a fixed-size matrix, step for step: the
-/// same left-looking column updates `m[i][j] += (-m[j][k]) * m[i][k]`
-/// (nalgebra's axpy computes `a x + y`: the same sum, as a floating-point
-/// addition commutes exactly), the same square roots and divisions, so the same factor bit
-/// for bit; in place, with the loops' bounds known, where nalgebra's takes
-/// and returns the matrix by value through views of dynamic size (7 % of a
-/// cold plan's instructions, callgrind over plan_digest's 40 set, before).
+/// What an iteration's trials solve with, once per trial (2.3 an
+/// iteration on the tail's goals). Until 2026-12-23 this was nalgebra's
+/// Cholesky L L^T step for step, bit for bit, and its solve: seven square
+/// roots and, in the two triangular solves, fourteen divisions and a dot
+/// product summed term by term, one long chain of dependent operations.
+/// Sampled (`perf record -e cpu-clock` over repeated plans of seed 11's
+/// case73, 2026-12-23), those lines took 12 % of the plan's time while
+/// being 5 % of its instructions. Here the only divisions are the seven
+/// reciprocals of the pivots, the factor is right-looking (each column's
+/// update of the rest is independent work), and both solves go column by
+/// column, so each unknown waits for one multiply-subtract rather than a
+/// division and a sum. Rounding differs from the L L^T factor's in the last
+/// bits, so some plans differ in theirs. Measured on `plan_digest 200`
+/// (one thread) over thirty sets (seeds 11, 23, 31, 41, 53, 67, the check
+/// seeds 71, 83, 97, 101, and twenty more, 107 to 211): every set reaches
+/// the same goals but seed 67, which loses case108 (exact in 4,038
+/// evaluations before, 6.8e-2 after 13,472), a goal known to turn on
+/// rounding (a stall test of 1e-10 lost it too, see `Task::stall`); the
+/// 40 set and Figure 9 stay exact, in 173,642 evaluations against 173,647.
+/// Warm hits (`warm_hits`, 200 of seeds 11, 23, 31, 41) are the same, 779
+/// of 800, and the hopper's sets (`plan_digest hop 200` of seeds 7, 8, 11)
+/// the same 600, 598 and 596 exact. Instructions fall by 0.9 % (callgrind,
+/// `plan_digest 200 11`: 684.1 M to 678.1 M); time, which the chains
+/// set, falls more: seed 11's slowest goals (case182, case73, case22,
+/// case141), planned 20 times each on one thread, binaries alternated,
+/// 6 to 10 % faster (case73 median 3,737 and 3,779 us to 3,449 and 3,375).
 #[inline]
-fn cholesky_in_place<const M: usize>(m: &mut nalgebra::SMatrix<f64, M, M>) -> bool {
+fn ldl_in_place<const M: usize>(m: &mut nalgebra::SMatrix<f64, M, M>) -> bool {
     for j in 0..M {
-        for k in 0..j {
-            let factor = -m[(j, k)];
-            for i in j..M {
-                m[(i, j)] += factor * m[(i, k)];
-            }
-        }
-        let diag = m[(j, j)];
-        // nalgebra refuses a zero pivot, and `try_sqrt` a negative or NaN.
-        if diag == 0.0 || !(diag >= 0.0) {
+        let d = m[(j, j)];
+        if !(d > 0.0) {
             return false;
         }
-        let denom = diag.sqrt();
-        m[(j, j)] = denom;
+        let inv = 1.0 / d;
+        m[(j, j)] = inv;
+        // Column j of L D is what column j holds now; the rest of the
+        // matrix loses L D L^T's part of it: m[p][q] -= l[p] (l[q] d).
+        for q in j + 1..M {
+            let c = m[(q, j)];
+            let l = c * inv;
+            for p in q..M {
+                m[(p, q)] -= m[(p, j)] * l;
+            }
+        }
         for i in j + 1..M {
-            m[(i, j)] /= denom;
+            m[(i, j)] *= inv;
         }
     }
     true
 }
 
-/// Solve L L^T x = b for the factor of [`cholesky_in_place`]: nalgebra's
-/// `Cholesky::solve` step for step (forward substitution by columns, then
-/// back substitution by nalgebra's dot products), so the same x bit for
-/// bit.
+/// Solve L D L^T x = b for the factors of [`ldl_in_place`].
 #[inline]
-fn cholesky_solve<const M: usize>(
-    l: &nalgebra::SMatrix<f64, M, M>,
+fn ldl_solve<const M: usize>(
+    f: &nalgebra::SMatrix<f64, M, M>,
     b: &SVector<f64, M>,
 ) -> SVector<f64, M> {
     let mut x = *b;
-    for i in 0..M {
-        let coeff = x[i] / l[(i, i)];
-        x[i] = coeff;
-        for r in i + 1..M {
-            x[r] += (-coeff) * l[(r, i)];
+    // L y = b, column by column.
+    for k in 0..M {
+        let y = x[k];
+        for i in k + 1..M {
+            x[i] -= f[(i, k)] * y;
         }
     }
-    for i in (0..M).rev() {
-        // nalgebra's dot product: eight running sums while eight or more
-        // terms are left (a nine-control four-bat has eight below its
-        // first pivot), folded in pairs, then the rest in order.
-        let n = M - (i + 1);
-        let mut acc = [0.0; 8];
-        let mut k = 0;
-        while n - k >= 8 {
-            for (t, a) in acc.iter_mut().enumerate() {
-                let r = i + 1 + k + t;
-                *a += l[(r, i)] * x[r];
-            }
-            k += 8;
+    // D z = y.
+    for k in 0..M {
+        x[k] *= f[(k, k)];
+    }
+    // L^T x = z, column by column of L^T (row by row of L).
+    for i in (1..M).rev() {
+        let xi = x[i];
+        for k in 0..i {
+            x[k] -= f[(i, k)] * xi;
         }
-        let mut dot = 0.0;
-        dot += acc[0] + acc[4];
-        dot += acc[1] + acc[5];
-        dot += acc[2] + acc[6];
-        dot += acc[3] + acc[7];
-        for r in i + 1 + k..M {
-            dot += l[(r, i)] * x[r];
-        }
-        x[i] = (x[i] - dot) / l[(i, i)];
     }
     x
 }
@@ -357,11 +364,11 @@ fn phase<const M: usize, const R: usize, P: Task<M, R>>(
                 // do not see (M > 6 for the three-bat) still get damped.
                 m[(i, i)] += lambda * (a[(i, i)] + 1e-3);
             }
-            if !cholesky_in_place(&mut m) {
+            if !ldl_in_place(&mut m) {
                 lambda *= 10.0;
                 continue;
             }
-            let mut step = -cholesky_solve(&m, &g);
+            let mut step = -ldl_solve(&m, &g);
             // Trust region: at most the task's step per control per
             // iteration (the disk: 0.1 s on a flight, 0.25 rad/s on a batter
             // velocity). Gauss-Newton steps in these strongly nonlinear maps
@@ -480,27 +487,43 @@ mod tests {
         a
     }
 
-    fn same_as_nalgebra<const M: usize>(seed: u64) {
+    /// The L D L^T solve against the matrix itself and against nalgebra's
+    /// Cholesky solve: a backward error of a few units in the last place
+    /// (the residual m x - b against the sizes of m x and b), and the same
+    /// solution where the matrix is well conditioned. The upper triangle
+    /// is filled with NaN: it is never read.
+    fn solves_as_nalgebra<const M: usize>(seed: u64) {
         let mut state = Rng::new(seed);
+        let mut close = 0;
         for case in 0..500 {
             let m = damped::<M>(&mut state, 1 + case % (2 * M), 4.0);
             let b = SVector::<f64, M>::from_fn(|_, _| uniform(&mut state) * 100.0);
-            let theirs = m.cholesky().unwrap();
-            let mut ours = m;
-            assert!(cholesky_in_place(&mut ours));
-            let (l_theirs, l_ours) = (theirs.l(), ours.lower_triangle());
-            for (x, y) in l_theirs.iter().zip(l_ours.iter()) {
-                assert_eq!(x.to_bits(), y.to_bits(), "factor, {M} by {M}, case {case}");
+            let mut f = m;
+            for q in 1..M {
+                for p in 0..q {
+                    f[(p, q)] = f64::NAN;
+                }
             }
-            let (x_theirs, x_ours) = (theirs.solve(&b), cholesky_solve(&ours, &b));
-            for (x, y) in x_theirs.iter().zip(x_ours.iter()) {
-                assert_eq!(
-                    x.to_bits(),
-                    y.to_bits(),
-                    "solution, {M} by {M}, case {case}: {x_theirs} against {x_ours}"
+            assert!(ldl_in_place(&mut f), "{M} by {M}, case {case}");
+            let x = ldl_solve(&f, &b);
+            let scale = (m.abs() * x.abs() + b.abs()).max();
+            let backward = (m * x - b).amax() / scale;
+            assert!(
+                backward <= 8.0 * M as f64 * f64::EPSILON,
+                "{M} by {M}, case {case}: backward error {backward:e}"
+            );
+            let theirs = m.cholesky().unwrap().solve(&b);
+            let cond = m.norm() * m.try_inverse().unwrap().norm();
+            if cond < 1e6 {
+                let forward = (x - theirs).amax() / theirs.amax();
+                assert!(
+                    forward <= 1e-9,
+                    "{M} by {M}, case {case}: {x} against {theirs}"
                 );
+                close += 1;
             }
         }
+        assert!(close > 100, "{M} by {M}: {close} well-conditioned cases");
     }
 
     /// One control, objective residual u - 3 and, with the margins on, a
@@ -660,13 +683,13 @@ mod tests {
     }
 
     #[test]
-    fn the_cholesky_factor_and_solution_are_nalgebras_bit_for_bit() {
-        same_as_nalgebra::<3>(1);
-        same_as_nalgebra::<5>(2);
-        same_as_nalgebra::<7>(3);
-        same_as_nalgebra::<9>(4);
-        same_as_nalgebra::<12>(5);
-        same_as_nalgebra::<20>(6);
+    fn the_ldl_solve_has_a_small_backward_error_and_agrees_with_nalgebras() {
+        solves_as_nalgebra::<3>(1);
+        solves_as_nalgebra::<5>(2);
+        solves_as_nalgebra::<7>(3);
+        solves_as_nalgebra::<9>(4);
+        solves_as_nalgebra::<12>(5);
+        solves_as_nalgebra::<20>(6);
     }
 
     #[test]
@@ -680,7 +703,7 @@ mod tests {
         for m in cases {
             assert!(m.cholesky().is_none());
             let mut ours = m;
-            assert!(!cholesky_in_place(&mut ours), "{m}");
+            assert!(!ldl_in_place(&mut ours), "{m}");
         }
     }
 
