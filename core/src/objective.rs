@@ -95,15 +95,42 @@ pub fn residuals<T: Real>(
     zf: &DiskState<T>,
     zg: &DiskState<f64>,
 ) -> [T; 6] {
+    scaled_residuals(&residual_scales(weights, rho2), zf, zg)
+}
+
+/// The factors of [`residuals`]: sqrt(c_i), times rho on the angular
+/// terms. Made once by a planner, which evaluates the residuals thousands
+/// of times for one set of weights (seven square roots a call otherwise).
+#[inline]
+pub fn residual_scales(weights: &Weights, rho2: f64) -> [f64; 6] {
     let c = weights.0;
     let rho = rho2.sqrt();
     [
-        (zf.x - zg.x) * c[0].sqrt(),
-        (zf.y - zg.y) * c[1].sqrt(),
-        wrap_angle(zf.phi - zg.phi) * (c[2].sqrt() * rho),
-        (zf.xd - zg.xd) * c[3].sqrt(),
-        (zf.yd - zg.yd) * c[4].sqrt(),
-        (zf.phid - zg.phid) * (c[5].sqrt() * rho),
+        c[0].sqrt(),
+        c[1].sqrt(),
+        c[2].sqrt() * rho,
+        c[3].sqrt(),
+        c[4].sqrt(),
+        c[5].sqrt() * rho,
+    ]
+}
+
+/// [`residuals`] with its factors made ([`residual_scales`]): the same
+/// numbers bit for bit.
+#[inline(always)]
+pub fn scaled_residuals<T: Real>(
+    scales: &[f64; 6],
+    zf: &DiskState<T>,
+    zg: &DiskState<f64>,
+) -> [T; 6] {
+    let k = scales;
+    [
+        (zf.x - zg.x) * k[0],
+        (zf.y - zg.y) * k[1],
+        wrap_angle(zf.phi - zg.phi) * k[2],
+        (zf.xd - zg.xd) * k[3],
+        (zf.yd - zg.yd) * k[4],
+        (zf.phid - zg.phid) * k[5],
     ]
 }
 

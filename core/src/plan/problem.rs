@@ -15,7 +15,7 @@ use super::{Infeasibility, Method, Plan, PlanError, PlanRequest, WarmOutcome, bf
 use crate::dual::Dual;
 use crate::limits::{Limits, flight_times};
 use crate::model::{Controls, Forward, Impact, ModelError, bat, flight, forward, simulate};
-use crate::objective::{EXACT, Weights, objective, residuals};
+use crate::objective::{EXACT, Weights, objective, residual_scales, scaled_residuals};
 use crate::params::Params;
 use crate::real::Real;
 use crate::state::DiskState;
@@ -79,6 +79,10 @@ pub(super) struct Problem<'a, const N: usize, const M: usize, const R: usize> {
     /// the orientation residual is then phi_f - turn, not wrapped (see
     /// `turn_target`). `None`: phi_f - phi_g mod 2 pi, the objective's own.
     pub turn: Option<f64>,
+    /// The objective residuals' factors (`objective::residual_scales` of
+    /// `weights`), and the orientation row's on one turn (see `turn`).
+    scales: [f64; 6],
+    turn_scale: f64,
     /// cos of the batter-angle limit, and of the limit less its band.
     cos_limit: f64,
     cos_inner: f64,
@@ -146,6 +150,8 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
             upper,
             margins: false,
             turn: None,
+            scales: residual_scales(&weights, params.gyration_sq()),
+            turn_scale: (weights.get()[2] * params.gyration_sq()).sqrt(),
             cos_limit: s.max_abs_theta.min(core::f64::consts::PI).cos(),
             cos_inner: (s.max_abs_theta - THETA_BAND).max(0.0).cos(),
         }
@@ -177,10 +183,9 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
     /// Rows 0 to 5: the objective's residuals at z_f.
     #[inline]
     fn objective_rows<T: Real>(&self, zf: &DiskState<T>) -> [T; 6] {
-        let mut r = residuals(&self.weights, self.params.gyration_sq(), zf, &self.goal);
+        let mut r = scaled_residuals(&self.scales, zf, &self.goal);
         if let Some(t) = self.turn {
-            let scale = (self.weights.get()[2] * self.params.gyration_sq()).sqrt();
-            r[2] = (zf.phi - t) * scale;
+            r[2] = (zf.phi - t) * self.turn_scale;
         }
         r
     }
