@@ -173,7 +173,8 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
         }
         if self.margins {
             for (k, imp) in fwd.impacts.iter().enumerate() {
-                self.impact_rows(k, imp, u[2 * (k + 1)], &mut set);
+                self.impact_rows(k, imp, &mut set);
+                self.table_rows(k, &imp.post, u[2 * (k + 1)], &mut set);
             }
             self.control_rows(u, &mut set);
         }
@@ -190,15 +191,13 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
         r
     }
 
-    /// The margin rows of bat `k` (its angle, reach and approach speed) and
-    /// of the flight after it (`next`, lasting `next` s: the table's x and
-    /// y extent), given to `set` by row; a row left unset is zero.
+    /// The margin rows of bat `k` (its angle, reach and approach speed),
+    /// given to `set` by row; a row left unset is zero.
     #[inline]
     fn impact_rows<T: Real>(
         &self,
         k: usize,
         imp: &crate::model::Impact<T>,
-        next: T,
         set: &mut impl FnMut(usize, T),
     ) {
         let s = self.limits.spec();
@@ -230,12 +229,25 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
                 (vn + APPROACH_BAND) * (MARGIN_WEIGHT / APPROACH_BAND),
             );
         }
+    }
+
+    /// The margin rows of the flight after bat `k`, from its outgoing state
+    /// `post` for `next` s (the table's x and y extent), given to `set` by
+    /// row. Apart from [`Self::impact_rows`] because it alone depends on
+    /// the next flight's time.
+    #[inline]
+    fn table_rows<T: Real>(
+        &self,
+        k: usize,
+        post: &DiskState<T>,
+        next: T,
+        set: &mut impl FnMut(usize, T),
+    ) {
         // The table: flight k + 2 starts at bat k + 1's outgoing state and
         // lasts u[2 (k + 1)] (see `Limits::for_each_violation`).
         let inner = self.limits.table_edges().shrunk(TABLE_BAND);
         let scale = MARGIN_WEIGHT / TABLE_BAND;
-        let [x_lo, x_hi, y_lo, y_hi] =
-            crate::limits::flight_box(&imp.post, next, self.params.gravity());
+        let [x_lo, x_hi, y_lo, y_hi] = crate::limits::flight_box(post, next, self.params.gravity());
         let row = 6 + 3 * N + M + 2 * k;
         let mut side = T::cst(0.0);
         if x_lo.re() < inner.x_min {
@@ -373,15 +385,16 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
     /// [`Self::residuals_jacobian`] into `r` and `j` (see
     /// `Task::residuals_jacobian_into`).
     ///
-    /// Staged: bat k's flight and impact (and its margin rows, which need
-    /// the next flight's time too) depend on the first 2k + 3 controls
-    /// alone, so they are carried on `Dual<2k + 3>` (3, 5, 7, 9), widened
-    /// with zeros from one bat to the next, rather than on `Dual<M>` from
-    /// the start. Each derivative is computed slot by slot, so the ones
+    /// Staged: bat k's flight and impact depend on the first 2k + 2
+    /// controls alone, so they are carried on `Dual<2k + 2>` (2, 4, 6, 8),
+    /// widened with zeros from one bat to the next, rather than on
+    /// `Dual<M>` from the start; the table rows of the flight after bat k,
+    /// which need that flight's time too, on `Dual<2k + 3>` (see
+    /// `dual_bat`). Each derivative is computed slot by slot, so the ones
     /// carried are the same to the bit, and the ones not carried are the
     /// zeros they were (a sum of signed zeros in J^T J adds to the same
-    /// value): the same plans bit for bit, for a three-bat's first two bats
-    /// on 4 and 6 numbers a dual rather than 8.
+    /// value): the same plans bit for bit, for a three-bat's bats on 3, 5
+    /// and 7 numbers a dual rather than 8.
     pub fn residuals_jacobian_into(
         &mut self,
         u: &SVector<f64, M>,
@@ -410,7 +423,7 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
             j: j_out,
             finite: true,
         };
-        let start = (DiskState::<Dual<3>>::lift(&self.z0), Dual::<3>::cst(0.0));
+        let start = (DiskState::<Dual<2>>::lift(&self.z0), Dual::<2>::cst(0.0));
         let Some(z) = self.dual_bats(u, start, &mut rows) else {
             return false;
         };
@@ -425,39 +438,49 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
         rows.finite
     }
 
-    /// The N bats of the derivative pass, bat k on `Dual<2k + 3>` (see
+    /// The N bats of the derivative pass, bat k on `Dual<2k + 2>` (see
     /// [`Self::residuals_jacobian_into`]), from the start state and time on
-    /// `Dual<3>`; the state after the last bat, on `Dual<M>`, or `None`
+    /// `Dual<2>`; the state after the last bat, on `Dual<M>`, or `None`
     /// when the model refuses a bat.
     #[inline(always)]
     fn dual_bats(
         &self,
         u: &SVector<f64, M>,
-        (z, now): (DiskState<Dual<3>>, Dual<3>),
+        (z, now): (DiskState<Dual<2>>, Dual<2>),
         rows: &mut Rows<'_, R, M>,
     ) -> Option<DiskState<Dual<M>>> {
-        let (z, now) = self.dual_bat::<3>(0, u, z, now, rows)?;
+        let (z, now) = self.dual_bat::<2, 3>(0, u, z, now, rows)?;
         if N == 1 {
             return Some(widen_state(&z));
         }
-        let (z, now) = self.dual_bat::<5>(1, u, widen_state(&z), widen(now), rows)?;
+        let (z, now) = self.dual_bat::<4, 5>(1, u, widen_state(&z), widen(now), rows)?;
         if N == 2 {
             return Some(widen_state(&z));
         }
-        let (z, now) = self.dual_bat::<7>(2, u, widen_state(&z), widen(now), rows)?;
+        let (z, now) = self.dual_bat::<6, 7>(2, u, widen_state(&z), widen(now), rows)?;
         if N == 3 {
             return Some(widen_state(&z));
         }
         const { assert!(N <= 4, "MAX_BATS is 4") };
-        let (z, _) = self.dual_bat::<9>(3, u, widen_state(&z), widen(now), rows)?;
+        let (z, _) = self.dual_bat::<8, 9>(3, u, widen_state(&z), widen(now), rows)?;
         Some(widen_state(&z))
     }
 
-    /// Bat k of the derivative pass on `Dual<K>` (K = 2k + 3): the flight
-    /// to it from `z` at time `now`, the impact, and (margins on) its rows;
-    /// the state after it and the time.
+    /// Bat k of the derivative pass on `Dual<K>` (K = 2k + 2, the controls
+    /// up to its own): the flight to it from `z` at time `now`, the impact,
+    /// and (margins on) its rows; the state after it and the time. The
+    /// table rows of the flight after it depend on that flight's time too,
+    /// so they alone are made on `Dual<K1>` (K1 = K + 1) from the outgoing
+    /// state widened.
+    ///
+    /// Until 2026-12-23 the whole bat was carried on `Dual<K1>`, for those
+    /// rows' sake: one derivative more through every operation of the
+    /// flight and the impact, and with the baseline's two-wide vector
+    /// operations an odd width costs a scalar operation more (3, 5, 7:
+    /// two, three, four operations a dual product; 2, 4, 6: one, two,
+    /// three). The same numbers bit for bit.
     #[inline(always)]
-    fn dual_bat<const K: usize>(
+    fn dual_bat<const K: usize, const K1: usize>(
         &self,
         k: usize,
         u: &SVector<f64, M>,
@@ -465,6 +488,7 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
         now: Dual<K>,
         rows: &mut Rows<'_, R, M>,
     ) -> Option<(DiskState<Dual<K>>, Dual<K>)> {
+        const { assert!(K1 == K + 1) };
         let var = |i: usize| Dual::<K>::var(u[i], i);
         let (t, w) = (var(2 * k), var(2 * k + 1));
         let pre = flight(self.params, &z, t);
@@ -479,7 +503,14 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
             mode: out.mode,
         };
         if self.margins {
-            self.impact_rows(k, &imp, var(2 * (k + 1)), &mut |row, v| rows.put(row, v));
+            self.impact_rows(k, &imp, &mut |row, v| rows.put(row, v));
+            let next = 2 * (k + 1);
+            self.table_rows(
+                k,
+                &widen_state::<K, K1>(&imp.post),
+                Dual::<K1>::var(u[next], next),
+                &mut |row, v| rows.put(row, v),
+            );
         }
         Some((imp.post, imp.time))
     }
