@@ -459,11 +459,15 @@ impl Limits {
 
     /// True when a flight of `t` from `z` stays inside the table less its
     /// margin.
+    ///
+    /// [`Self::for_each_table_violation`] reporting nothing, written out:
+    /// the planner asks it of every trial step, and the report's closure
+    /// and array of edges cost more than the four comparisons.
     #[inline]
     pub fn flight_on_table(&self, z: &DiskState, t: f64, gravity: f64) -> bool {
-        let mut ok = true;
-        self.for_each_table_violation(0, z, t, gravity, |_| ok = false);
-        ok
+        let e = &self.edges;
+        let [x_lo, x_hi, y_lo, y_hi] = flight_box(z, t, gravity);
+        x_lo >= e.x_min && x_hi <= e.x_max && y_lo >= e.y_min && y_hi <= e.y_max
     }
 
     /// Call `report` for every limit the plan breaks; `flights` are the N + 1
@@ -537,16 +541,40 @@ impl Limits {
         out
     }
 
-    /// True when nothing is violated.
+    /// True when nothing is violated: [`Self::for_each_violation`]
+    /// reporting nothing, written out with an early return. The planner
+    /// asks it of every trial step; through the report's closure it took 6 %
+    /// of a tail plan's sampled time (seed 11's case73, 2026-12-23).
+    #[inline]
     pub fn is_feasible(
         &self,
         flights: impl IntoIterator<Item = f64>,
         impacts: &[Impact<f64>],
         params: &Params,
     ) -> bool {
-        let mut ok = true;
-        self.for_each_violation(flights, impacts, params, |_| ok = false);
-        ok
+        let s = &self.spec;
+        for imp in impacts {
+            let w = imp.theta_dot;
+            // Written so that NaN fails, as the reports' tests do.
+            let inside = w > s.theta_dot_min
+                && w < s.theta_dot_max
+                && imp.pose.cos >= self.cos_max_theta
+                && imp.pose.reach <= s.max_reach;
+            if !inside {
+                return false;
+            }
+        }
+        for (i, t) in flights.into_iter().enumerate() {
+            if !(t >= s.min_flight) {
+                return false;
+            }
+            if let Some(from) = i.checked_sub(1).and_then(|k| impacts.get(k)) {
+                if !self.flight_on_table(&from.post, t, params.gravity()) {
+                    return false;
+                }
+            }
+        }
+        true
     }
 }
 
@@ -599,6 +627,79 @@ mod tests {
         assert!((y_hi.re - 52.5).abs() < 1e-12);
         assert!((y_hi.eps[0] - 1.0).abs() < 1e-12 && y_hi.eps[1] == 0.0);
         assert!(x_hi.eps[0] == 0.0 && (x_hi.eps[1] - 3.0).abs() < 1e-12);
+    }
+
+    /// The written-out checks (`is_feasible`, `flight_on_table`) say what
+    /// the reports say: on random plans of one to four bats, feasible and
+    /// not, under the default limits, tighter reach and angle limits, and
+    /// no table; and for each flight after a bat at its full, half and
+    /// zero length.
+    #[test]
+    fn the_quick_checks_agree_with_the_reports() {
+        let params = Params::paper();
+        let mut rng = crate::plan::benchset::Rng::new(17);
+        let tight = LimitsSpec {
+            max_reach: 45.0,
+            max_abs_theta: 0.6,
+            ..LimitsSpec::default()
+        };
+        let open = LimitsSpec {
+            table: TableBounds::UNBOUNDED,
+            ..LimitsSpec::default()
+        };
+        let (mut feasible, mut refused, mut edges) = (0, 0, 0);
+        for spec in [LimitsSpec::default(), tight, open] {
+            let limits = spec.validate().unwrap();
+            for case in 0..3000 {
+                let bats = 1 + case % 4;
+                let z0 = DiskState::from_array([
+                    rng.range(10.0, 60.0),
+                    rng.range(20.0, 80.0),
+                    0.0,
+                    rng.range(-20.0, 20.0),
+                    rng.range(-30.0, 30.0),
+                    rng.range(-5.0, 5.0),
+                ]);
+                let u: Vec<f64> = (0..2 * bats + 1)
+                    .map(|i| {
+                        if i % 2 == 0 {
+                            rng.range(0.1, 1.6)
+                        } else {
+                            rng.range(-1.0, 3.5)
+                        }
+                    })
+                    .collect();
+                let Ok(t) = simulate(&params, &z0, &u) else {
+                    continue;
+                };
+                let reported = limits.violations(flight_times(&u), &t.impacts, &params);
+                let quick = limits.is_feasible(flight_times(&u), &t.impacts, &params);
+                assert_eq!(quick, reported.is_empty(), "{u:?}: {reported:?}");
+                if quick {
+                    feasible += 1;
+                } else {
+                    refused += 1;
+                }
+                // Each flight after a bat on its own, whole, halved and
+                // of no length.
+                for (k, imp) in t.impacts.iter().enumerate() {
+                    let flight = u[2 * (k + 1)];
+                    for tf in [flight, 0.5 * flight, 0.0] {
+                        let mut any = false;
+                        limits.for_each_table_violation(0, &imp.post, tf, params.gravity(), |_| {
+                            any = true;
+                        });
+                        let on = limits.flight_on_table(&imp.post, tf, params.gravity());
+                        assert_eq!(on, !any, "{imp:?} for {tf}");
+                        edges += usize::from(!on);
+                    }
+                }
+            }
+        }
+        assert!(
+            feasible > 300 && refused > 300 && edges > 300,
+            "{feasible} {refused} {edges}"
+        );
     }
 
     #[test]
