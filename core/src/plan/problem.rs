@@ -340,11 +340,13 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
     /// [`Self::eval_feasible`], counting why `u` was refused only when
     /// `count` (see `Task::eval_step`).
     fn eval_counted(&mut self, u: &SVector<f64, M>, count: bool) -> Option<(f64, f64)> {
-        match self.eval(u) {
-            Ok((cost, fwd)) => {
-                if self.feasible(u, &fwd) && cost.is_finite() {
+        // Borrowed, not moved out of the result: moving the impacts out
+        // copied them (a memcpy of 0.6 kB a trial for a three-bat).
+        match &self.eval(u) {
+            &Ok((cost, ref fwd)) => {
+                if self.feasible(u, fwd) && cost.is_finite() {
                     let merit = if self.margins {
-                        self.rows(&(*u).into(), &fwd).iter().map(|r| r * r).sum()
+                        self.rows(&(*u).into(), fwd).iter().map(|r| r * r).sum()
                     } else {
                         cost
                     };
@@ -364,7 +366,7 @@ impl<'a, const N: usize, const M: usize, const R: usize> Problem<'a, N, M, R> {
             }
             Err(e) => {
                 if count {
-                    self.refused.count_error(&e);
+                    self.refused.count_error(e);
                 }
                 None
             }
