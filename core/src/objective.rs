@@ -82,8 +82,34 @@ impl Weights {
 /// a constant, so derivatives pass through unchanged.
 #[inline(always)]
 pub fn wrap_angle<T: Real>(a: T) -> T {
-    let turns = (a.re() * (0.5 / core::f64::consts::PI)).round();
+    let turns = round_half_away(a.re() * (0.5 / core::f64::consts::PI));
     a - turns * (2.0 * core::f64::consts::PI)
+}
+
+/// `x.round()` (halves away from zero), the same bits for every `x`, done
+/// inline for the values an angle's turns take: on x86-64's baseline
+/// `f64::round` is a call into libm (no SSE4.1 `roundsd`), 1.2 % of a tail
+/// plan's sampled time (seed 11's case73, 2026-12-23), as every trial and
+/// derivative pass wraps the final orientation. Below 2^52 in magnitude the
+/// conversion to an integer truncates exactly and `x` less its integer
+/// part is exact, so the halves are decided as `round` decides them;
+/// larger, infinite and NaN values go to `round` itself.
+#[inline(always)]
+fn round_half_away(x: f64) -> f64 {
+    if !(x.abs() < 4_503_599_627_370_496.0) {
+        return x.round();
+    }
+    // In range: `as` truncates toward zero, and i64 holds every value.
+    let whole = x as i64 as f64;
+    let rest = x - whole;
+    if rest >= 0.5 {
+        whole + 1.0
+    } else if rest <= -0.5 {
+        whole - 1.0
+    } else {
+        // The sign of a zero kept: -0.3 rounds to -0.
+        whole.copysign(x)
+    }
 }
 
 /// Weighted residuals r with g = sum r_i^2: sqrt(c_i) times the error, with
@@ -168,3 +194,44 @@ pub fn objective<T: Real>(
 
 /// The paper's footnote 5: a plan is exact when g <= 1e-9.
 pub const EXACT: f64 = 1e-9;
+
+#[cfg(test)]
+mod tests {
+    use super::round_half_away;
+
+    /// The inline rounding gives `f64::round`'s bits: at and around every
+    /// half and whole up to far past any angle's turns, at the edge of the
+    /// exact range, for signed zeros, infinities and NaN, and at random.
+    #[test]
+    fn the_inline_rounding_is_rounds() {
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            0.499_999_999_999_999_94,
+            -0.499_999_999_999_999_94,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            4_503_599_627_370_496.0,
+            4_503_599_627_370_495.5,
+            -4_503_599_627_370_495.5,
+            9.3e18,
+            -9.3e18,
+        ];
+        for k in -2000..=2000 {
+            for base in [f64::from(k), f64::from(k) + 0.5] {
+                xs.extend([base, base.next_up(), base.next_down()]);
+            }
+        }
+        let mut rng = crate::plan::benchset::Rng::new(5);
+        xs.extend((0..20_000).map(|_| rng.range(-1e6, 1e6)));
+        xs.extend((0..20_000).map(|_| rng.range(-3.0, 3.0)));
+        for x in xs {
+            assert_eq!(round_half_away(x).to_bits(), x.round().to_bits(), "{x:e}");
+        }
+    }
+}
