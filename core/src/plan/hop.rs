@@ -40,7 +40,7 @@ use crate::hopper::{
     BodyState, Hop, HopError, HopForward, HopLimits, HopViolation, HopperParams, MAX_HOPS, Terrain,
     apex_after, hop_forward, hop_step, simulate_hops, swing_gap,
 };
-use crate::objective::{EXACT, Weights, objective, residuals};
+use crate::objective::{EXACT, Weights, objective, residual_scales, scaled_residuals};
 use crate::real::Real;
 
 /// Residual rows of the hopper problem.
@@ -266,6 +266,9 @@ pub(super) struct HopProblem<'a, const N: usize, const M: usize> {
     weights: Weights,
     /// Seeds are ranked without the orientation term (as for the disk).
     seed_weights: Weights,
+    /// The objective residuals' factors (`objective::residual_scales` of
+    /// `weights`), made once, as the disk's problem makes them.
+    scales: [f64; 6],
     evaluations: u64,
     budget: u64,
     refused: HopInfeasibility,
@@ -300,6 +303,7 @@ impl<'a, const N: usize, const M: usize> HopProblem<'a, N, M> {
             goal: req.goal,
             weights,
             seed_weights: Weights::new(c).unwrap_or(weights),
+            scales: residual_scales(&weights, req.params.gyration_sq()),
             evaluations: 0,
             budget: req.max_evaluations.unwrap_or(u64::MAX),
             refused: HopInfeasibility::default(),
@@ -330,12 +334,7 @@ impl<'a, const N: usize, const M: usize> HopProblem<'a, N, M> {
 
     fn rows<T: Real>(&self, u: &[T; M], fwd: &HopForward<T, N>) -> [T; HOP_ROWS] {
         let mut out = [T::cst(0.0); HOP_ROWS];
-        let r = residuals(
-            &self.weights,
-            self.params.gyration_sq(),
-            &fwd.apex,
-            &self.goal,
-        );
+        let r = scaled_residuals(&self.scales, &fwd.apex, &self.goal);
         out[..6].copy_from_slice(&r);
         if !self.margins {
             return out;
