@@ -19,6 +19,12 @@ use std::time::{Duration, Instant};
 use flatland_client::{ClientConfig, Planner};
 use flatland_proto as pb;
 
+/// The rig's loop runs in real time: its test takes this for writing and
+/// runs alone; the others (one of them loads both cores with queries) take
+/// it for reading and run together. Under the full suite the rig once made
+/// no bat in 4 s beside the load test (stop 35's CI run of 9d7ed3e).
+static MACHINE: tokio::sync::RwLock<()> = tokio::sync::RwLock::const_new(());
+
 fn request(x: f64) -> pb::PlanRequest {
     pb::PlanRequest {
         bats: 1,
@@ -121,6 +127,7 @@ async fn client_of(ports: &[u16], lease_ms: Option<u64>, n: usize) -> (zenoh::Se
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_query_survives_a_planner_killed_under_load() {
+    let _shared = MACHINE.read().await;
     let (mut planners, session, planner) = planners_and_client(3, None).await;
     let answered = Arc::new(AtomicU64::new(0));
     let failed = Arc::new(AtomicU64::new(0));
@@ -195,6 +202,7 @@ async fn a_query_survives_a_planner_killed_under_load() {
 /// (500 ms, `flatland serve`'s default), and queries go to the other.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frozen_planner_is_seen_gone_within_the_lease() {
+    let _shared = MACHINE.read().await;
     let (mut planners, session, planner) = planners_and_client(2, Some(500)).await;
     let frozen = planners[0].0.id();
     signal(frozen, "-STOP");
@@ -255,6 +263,7 @@ async fn watch_loads(
 /// spread over the three.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn each_query_is_computed_by_one_planner() {
+    let _shared = MACHINE.read().await;
     let (planners, session, planner) = planners_and_client(3, None).await;
     let (loads, _sub) = watch_loads(&session).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
@@ -339,6 +348,7 @@ fn stream_request(s: usize, k: usize) -> pb::PlanRequest {
 /// warm again by their second request there.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn streams_stay_warm_on_one_planner_and_move_when_it_is_killed() {
+    let _shared = MACHINE.read().await;
     let (mut planners, session, planner) = planners_and_client(3, None).await;
     let t = Duration::from_secs(5);
     let hit = pb::WarmOutcome::Hit as i32;
@@ -418,6 +428,7 @@ async fn streams_stay_warm_on_one_planner_and_move_when_it_is_killed() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_killed_planners_rig_is_taken_over_within_a_second() {
     use prost::Message;
+    let _alone = MACHINE.write().await;
     let ports: Vec<u16> = (0..2).map(|_| free_port()).collect();
     let mut planners = spawn_planners(&ports, true);
     let eps: Vec<String> = ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect();
@@ -492,10 +503,22 @@ async fn a_killed_planners_rig_is_taken_over_within_a_second() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    // Juggle for 4 s, then kill the planner of the latest plan.
-    tokio::time::sleep(Duration::from_secs(4)).await;
-    let incumbent = plans.lock().unwrap().last().unwrap().1.clone();
+    // Juggle until two bats are made (the first about 1 s after the goal;
+    // 30 s allows a slow start), then kill the planner of the latest plan.
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(30)
+        && statuses.lock().unwrap().last().map_or(0, |s| s.1.bats) < 2
+    {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let started = t0.elapsed();
     let bats_before = statuses.lock().unwrap().last().map_or(0, |s| s.1.bats);
+    assert!(
+        bats_before >= 2,
+        "the juggle never started: {bats_before} bats in {started:?}, plans for {} estimates",
+        plans.lock().unwrap().len()
+    );
+    let incumbent = plans.lock().unwrap().last().unwrap().1.clone();
     // Queries keep coming through the kill: none may be lost.
     let querying = Arc::new(std::sync::atomic::AtomicBool::new(true));
     let (answered, failed) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
@@ -574,7 +597,7 @@ async fn a_killed_planners_rig_is_taken_over_within_a_second() {
         })
         .collect();
     eprintln!(
-        "killed {incumbent}: {other} planned after {took:?}; bats {bats_before} -> {bats_after}; statuses with a hold for want of a plan at {held:.3?} s from the kill; queries meanwhile {answered} answered, {failed} failed"
+        "juggling after {started:?}; killed {incumbent}: {other} planned after {took:?}; bats {bats_before} -> {bats_after}; statuses with a hold for want of a plan at {held:.3?} s from the kill; queries meanwhile {answered} answered, {failed} failed"
     );
     // Never two at once: after the bridge's first plan, no estimate is
     // answered by two planners.
