@@ -109,6 +109,19 @@ pub(super) fn run<const M: usize, const R: usize, P: Task<M, R>>(
     run_cut(prob, Start::seed(u0), max_iterations, &[], stop)
 }
 
+/// The second phase alone (the objective, no margin residuals) from a
+/// feasible `u0`: each stage of a warm seed's goal continuation
+/// (`problem::continue_goal`).
+pub(super) fn polish<const M: usize, const R: usize, P: Task<M, R>>(
+    prob: &mut P,
+    u0: SVector<f64, M>,
+    max_iterations: usize,
+    stop: &mut dyn FnMut() -> bool,
+) -> Option<Candidate<M>> {
+    prob.set_margins(false);
+    phase(prob, Start::seed(u0), max_iterations, &[], stop)
+}
+
 /// [`run`] from `start`, set aside at the first of `cuts` it meets: the
 /// result is then the iterate there, marked `deferred` (resumed with
 /// [`Candidate::resume`]), and the second phase is not run.

@@ -11,7 +11,9 @@ use super::search::{
     multi_start_pooled, warm_then_cold,
 };
 use super::seeds::Window;
-use super::{Infeasibility, Method, Plan, PlanError, PlanRequest, WarmOutcome, bfgs, lm, seeds};
+use super::{
+    Infeasibility, Method, Plan, PlanError, PlanRequest, Termination, WarmOutcome, bfgs, lm, seeds,
+};
 use crate::dual::Dual;
 use crate::limits::{Limits, flight_times};
 use crate::model::{Controls, Forward, Impact, ModelError, bat, flight, forward, simulate};
@@ -703,6 +705,105 @@ fn repair_warm<const N: usize, const M: usize, const R: usize>(
     best.map_or(u, |(_, v)| v)
 }
 
+/// The goal's continuation of a warm seed: the first stage's share of the
+/// way from the seed's own final state to the goal, and the largest and
+/// smallest stage tried.
+const CONTINUATION_FIRST: f64 = 0.25;
+const CONTINUATION_MAX: f64 = 0.5;
+const CONTINUATION_MIN: f64 = 1.0 / 64.0;
+/// Iterations of one stage's polish, and of all stages together.
+const STAGE_ITERATIONS: usize = 60;
+const CONTINUATION_ITERATIONS: u64 = 100;
+/// A stage is reached when its goal's objective is this small.
+const STAGE_EXACT: f64 = 1e-10;
+
+/// The warm seed `u` carried to the goal by continuation, when the direct
+/// warm search from it ended elsewhere (two bats and more): `Some` only for
+/// a feasible plan exact on the goal (on the `turn` the warm search aims
+/// at, or the seed's own).
+///
+/// Why. A three-bat's final state is so sensitive to its controls that the
+/// 1 mm, 1 cm/s change of state of a replan puts the shifted seed at an
+/// objective of 70 to 14,000 (`examples/warm_hits 200 23`), while the exact
+/// plan that continues it is 0.02 to 0.2 away in the controls. From there
+/// the direct search (margins first, then the polish) can come to rest in
+/// another basin at 1e-3 to 1e-1, and the whole cold search ran. The seed
+/// is exact for the final state it reaches itself, z_s; the goal
+/// continuation moves the goal from z_s to the real one in stages, each
+/// polished (objective only: the margins' pull toward the interior is what
+/// leads the direct search away) from the last stage's plan, and a stage
+/// that does not end exact is retried at half the step. Each stage starts
+/// from an exact plan of a nearby goal, so Newton's method on it converges
+/// in a few iterations (7 to 9 a stage on seed 23's three that this rescues).
+///
+/// Decided: the orientation row is unwrapped along the way (the seed's
+/// phi_f to the target on the turn), as the warm search's `turn`; the
+/// stages' shares double up to a half after each stage reached; the whole
+/// continuation runs at most 100 iterations, so a warm search (and the
+/// callback's warm-hit-only plan) stays bounded, and a continuation that
+/// fails (the previous plan's branch ends: case 78 of seed 23, whose cold
+/// plan is 2.4 away) costs little before the cold search. Warm hits of 800
+/// (`examples/warm_hits`, 200 of seeds 11, 23, 31 and 41, replanned after
+/// 0.1 cm and 1 cm/s, 0.5 and 5, 1 and 10), by that bound:
+///
+/// | bound | 0.1, 1 | 0.5, 5 | 1, 10 |
+/// |---|---|---|---|
+/// | none (before) | 779 | 644 | 363 |
+/// | 50 | 783 | 649 | 370 |
+/// | 100 (this) | 783 | 650 | 374 |
+/// | 200 | 783 | 652 | 377 |
+/// | 400 | 783 | 652 | 379 |
+///
+/// A one-bat's goal is never exact, so its warm search has nothing to
+/// continue to.
+fn continue_goal<const N: usize, const M: usize, const R: usize>(
+    p: &mut Problem<'_, N, M, R>,
+    u: SVector<f64, M>,
+    turn: Option<f64>,
+    stop: &mut dyn FnMut() -> bool,
+) -> Option<Candidate<M>> {
+    let (_, fwd) = p.eval(&u).ok()?;
+    if !p.feasible(&u, &fwd) {
+        return None;
+    }
+    let (zs, goal) = (fwd.final_state, p.goal);
+    let tau = 2.0 * core::f64::consts::PI;
+    let phi = turn.unwrap_or(goal.phi + ((zs.phi - goal.phi) / tau).round() * tau);
+    let lerp = |a: f64, b: f64, s: f64| a + (b - a) * s;
+    let (mut s, mut ds, mut iterations) = (0.0, CONTINUATION_FIRST, 0);
+    let mut last: Option<Candidate<M>> = None;
+    while s < 1.0 && ds >= CONTINUATION_MIN && iterations < CONTINUATION_ITERATIONS {
+        let s1 = f64::min(s + ds, 1.0);
+        p.goal = DiskState {
+            x: lerp(zs.x, goal.x, s1),
+            y: lerp(zs.y, goal.y, s1),
+            phi: goal.phi,
+            xd: lerp(zs.xd, goal.xd, s1),
+            yd: lerp(zs.yd, goal.yd, s1),
+            phid: lerp(zs.phid, goal.phid, s1),
+        };
+        p.turn = Some(lerp(zs.phi, phi, s1));
+        let from = last.as_ref().map_or(u, |c| c.u);
+        let Some(c) = lm::polish(p, from, STAGE_ITERATIONS, stop) else {
+            break;
+        };
+        iterations += c.iterations;
+        if matches!(c.termination, Termination::Budget | Termination::Stopped) {
+            break;
+        }
+        if c.feasible && c.cost <= STAGE_EXACT {
+            s = s1;
+            ds = f64::min(2.0 * ds, CONTINUATION_MAX);
+            last = Some(Candidate { iterations, ..c });
+        } else {
+            ds *= 0.5;
+        }
+    }
+    p.goal = goal;
+    p.turn = turn;
+    last.filter(|c| s >= 1.0 && c.cost <= EXACT)
+}
+
 /// The final orientation a warm search aims at: the goal's, on the turn the
 /// previous plan ended on (`final_phi`, its predicted phi_f, unwrapped).
 ///
@@ -757,6 +858,9 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
             w.objective,
         )
     });
+    // What a warm result must match to continue the previous plan (see
+    // `warm_then_cold`).
+    let previous = req.warm.as_ref().map_or(0.0, |w| w.objective);
     let turn = req
         .warm
         .as_ref()
@@ -773,7 +877,15 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
             |p, u| {
                 p.turn = turn;
                 let u = repair_warm(p, p.project(&u));
-                let c = lm::run(p, u, opts.max_iterations, &mut { poll });
+                let mut c = lm::run(p, u, opts.max_iterations, &mut { poll });
+                let continues = |c: &Candidate<M>| {
+                    c.feasible && (c.cost <= EXACT || c.cost <= 1.5 * previous + 1e-6)
+                };
+                if N > 1 && c.as_ref().is_some_and(|c| !continues(c)) {
+                    if let Some(k) = continue_goal(p, u, turn, &mut { poll }) {
+                        c = Some(k);
+                    }
+                }
                 p.turn = None;
                 // The candidate's cost on the objective's own terms (mod
                 // 2 pi), so that it compares with a cold search's.
@@ -942,6 +1054,43 @@ mod tests {
             }
         }
         compared
+    }
+
+    /// Seed 23's cases 16, 126 and 171, replanned 1 ms on with 1 mm and
+    /// 1 cm/s of error (`examples/warm_hits 200 23`): the direct warm
+    /// search from the shifted (and repaired) seed ends inexact in another
+    /// basin, the goal's continuation from the same seed is exact and
+    /// feasible, and the problem's goal and turn are as they were after it.
+    /// Through `plan`, each is a warm hit.
+    #[test]
+    fn the_goals_continuation_carries_a_warm_seed_the_direct_search_loses() {
+        let set = reachable(200, 3, 23);
+        for i in [16, 126, 171] {
+            let req = &set[i].request;
+            let cold = crate::plan::plan(req).unwrap();
+            let next = crate::plan::benchset::perturbed(req, &cold, 0.001, 0.1, 1.0);
+            let w = next.warm.as_ref().unwrap();
+            let turn = turn_target(w.final_phi, next.goal.phi);
+            let mut p = Problem::<3, 7, { rows_for(3) }>::new(&next);
+            let mut u = SVector::<f64, 7>::from_column_slice(&w.controls);
+            u[0] -= w.elapsed;
+            p.turn = turn;
+            let projected = p.project(&u);
+            let u = repair_warm(&mut p, projected);
+            let direct = lm::run(&mut p, u, next.options.max_iterations, &mut || false).unwrap();
+            assert!(direct.cost > 1e-6, "case {i}: the direct search is exact");
+            let (goal, evaluations) = (p.goal, p.evaluations);
+            let c = continue_goal(&mut p, u, turn, &mut || false).unwrap();
+            assert!(c.feasible && c.cost <= EXACT, "case {i}: {c:?}");
+            assert!(p.evaluations > evaluations);
+            assert_eq!((p.goal, p.turn), (goal, turn), "case {i}");
+            p.turn = None;
+            let (cost, fwd) = p.eval(&c.u).unwrap();
+            assert!(cost <= EXACT && p.feasible(&c.u, &fwd), "case {i}: {cost}");
+            let warm = crate::plan::plan(&next).unwrap();
+            assert_eq!(warm.warm, WarmOutcome::Hit, "case {i}");
+            assert!(warm.exact && warm.feasible, "case {i}");
+        }
     }
 
     #[test]
