@@ -99,6 +99,7 @@ pub fn hop_flags(a: &PlanArgs) -> Result<crate::hop::HopJson, Failure> {
             elapsed: a.warm_elapsed,
             objective: a.warm_objective,
             final_phi: a.warm_final_phi,
+            state: None,
         });
     }
     Ok(h)
@@ -357,6 +358,7 @@ pub fn flags_request(a: &PlanArgs) -> Result<JsonRequest, String> {
             elapsed: a.warm_elapsed,
             objective: a.warm_objective,
             final_phi: a.warm_final_phi,
+            state: None,
         }),
     };
     Ok(JsonRequest {

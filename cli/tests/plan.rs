@@ -105,6 +105,42 @@ fn jsonl_answers_every_line_and_survives_malformed_ones() {
     assert_eq!(lines[5]["error"]["code"], "BAD_REQUEST");
 }
 
+/// A `--jsonl` warm start may carry the state its plan was made from, as
+/// six numbers like a request's `state` (the warm search then hits on a
+/// replan 0.5 mm and 0.3 cm/s off); five are a bad request. (Figure 9's
+/// plan itself is lost to a change of 0.6 cm/s in yd, with its state or
+/// without: the core's tests show what the state's continuation adds.)
+#[test]
+fn jsonl_warm_starts_carry_their_state() {
+    let fig9 =
+        r#""kind": "three", "goal": [35, 35, 0, 0, 0, 2], "weights": [4, 4, 400, 0.5, 0.5, 0.5]"#;
+    let cold = flatland(
+        &["plan", "--local", "--jsonl"],
+        Some(&format!(
+            r#"{{"id": 1, "state": [40, 40, 0, 5, 20, 10], {fig9}}}"#
+        )),
+    );
+    let cold: Value = serde_json::from_slice(&cold.stdout).unwrap();
+    assert_eq!(cold["exact"], Value::Bool(true), "{cold}");
+    let warm = |state: &str| {
+        format!(
+            r#"{{"id": 2, "state": [40.05, 40, 0, 5, 20.3, 10], {fig9}, "warm": {{"controls": {}, "elapsed": 0, "objective": {}, "final_phi": {}, "state": {state}}}}}"#,
+            cold["controls"], cold["objective"], cold["final_state"][2]
+        )
+    };
+    let input = [warm("[40, 40, 0, 5, 20, 10]"), warm("[40, 40, 0, 5, 20]")].join("\n");
+    let out = flatland(&["plan", "--local", "--jsonl"], Some(&input));
+    let lines: Vec<Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 2);
+    assert_eq!(lines[0]["warm"], "hit", "{}", lines[0]);
+    assert_eq!(lines[0]["exact"], Value::Bool(true));
+    assert_eq!(lines[1]["error"]["code"], "BAD_REQUEST", "{}", lines[1]);
+}
+
 #[test]
 fn plan_bad_input_exits_2() {
     for args in [

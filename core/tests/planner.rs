@@ -113,6 +113,7 @@ fn bad_requests_get_typed_errors() {
     r.warm = Some(WarmStart {
         events: Vec::new(),
         final_phi: None,
+        state: None,
         controls: vec![1.0, 0.5, 1.0],
         elapsed: 0.0,
         objective: 0.0,
@@ -205,13 +206,18 @@ fn a_warm_start_keeps_the_previous_plans_turn() {
     // by up to two turns while the exact plan barely moves. Compared mod
     // 2 pi (no `final_phi`), the local search aims at another turn and
     // misses on some of these goals; on the previous plan's turn it hits,
-    // and the plan it gives ends on that turn.
+    // and the plan it gives ends on that turn. (Both without the previous
+    // plan's state: with it, the state's continuation follows the plan
+    // along its turn mod 2 pi too.)
     let mut turned = 0;
     for (c, cold, with) in &perturbed_three_bats() {
         assert_eq!(
             with.warm.as_ref().unwrap().final_phi,
             Some(cold.final_state.phi)
         );
+        let mut with = with.clone();
+        with.warm.as_mut().unwrap().state = None;
+        let with = &with;
         let mut without = with.clone();
         without.warm.as_mut().unwrap().final_phi = None;
         let wrapped = plan(&without).unwrap();
@@ -233,6 +239,19 @@ fn a_warm_start_keeps_the_previous_plans_turn() {
 }
 
 #[test]
+fn a_non_finite_warm_state_is_refused() {
+    let cold = fig9_plan();
+    let mut r = benchset::perturbed(&fig9_request(Method::Fast), &cold, 0.001, 0.0, 0.0);
+    for bad in [f64::NAN, f64::INFINITY] {
+        r.warm.as_mut().unwrap().state.as_mut().unwrap().yd = bad;
+        match plan(&r) {
+            Err(PlanError::InvalidWarmStart(why)) => assert!(why.contains("non-finite"), "{why}"),
+            other => panic!("expected InvalidWarmStart, got {other:?}"),
+        }
+    }
+}
+
+#[test]
 fn a_non_finite_final_orientation_is_refused() {
     let cold = fig9_plan();
     let mut r = benchset::perturbed(&fig9_request(Method::Fast), &cold, 0.001, 0.0, 0.0);
@@ -248,6 +267,7 @@ fn nonsense_warm() -> WarmStart {
     WarmStart {
         events: Vec::new(),
         final_phi: None,
+        state: None,
         controls: vec![0.3, 2.9, 0.3, 2.9, 0.3, 2.9, 0.3],
         elapsed: 0.0,
         objective: 0.0,
@@ -269,6 +289,7 @@ fn warm_start_that_misses_falls_back_to_cold() {
     r.warm = Some(WarmStart {
         events: Vec::new(),
         final_phi: None,
+        state: None,
         controls: cold.controls.clone(),
         elapsed: 5.0,
         objective: cold.objective,

@@ -188,6 +188,7 @@ pub fn three_bat_figure() -> Result<(flatland_core::plan::Plan, Path), PlanError
         elapsed: 0.0,
         objective: 1.0,
         final_phi: None,
+        state: None,
     });
     let p = plan(&req)?;
     let params = Params::paper();

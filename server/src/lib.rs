@@ -50,7 +50,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use flatland_core::plan::{Pool, SystemPlan, SystemRequest, WarmStart, Watching, recv_watching};
+use flatland_core::plan::{Pool, SystemRequest, WarmStart, Watching, recv_watching};
 use flatland_proto::{self as proto, PlanContext, PlanReply, ValidRequest, plan_error::Code};
 use lru::LruCache;
 use prost::Message;
@@ -718,7 +718,7 @@ fn plan_request(
         Ok(None) => return None,
         Ok(Some(plan)) => {
             if let (Some(k), true) = (key, plan.feasible()) {
-                remember(shared, k, &plan, req.state_stamp);
+                remember(shared, k, &plan.warm_start(&req.core, 0.0), req.state_stamp);
             }
             let ctx = PlanContext {
                 request_id: req.request_id,
@@ -742,12 +742,12 @@ fn plan_request(
     })
 }
 
-fn remember(shared: &Shared, key: CacheKey, plan: &SystemPlan, state_stamp: f64) {
+fn remember(shared: &Shared, key: CacheKey, warm: &WarmStart, state_stamp: f64) {
     if let Ok(mut cache) = shared.cache.lock() {
         cache.put(
             key,
             CacheEntry {
-                warm: plan.warm_start(0.0),
+                warm: warm.clone(),
                 state_stamp,
                 stored: Instant::now(),
             },

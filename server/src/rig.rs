@@ -409,7 +409,7 @@ impl RigPlanner {
             start_bats: est.bats,
         });
         self.warm = Some(Warm {
-            start: WarmStart::from_plan(&plan, 0.0),
+            start: WarmStart::from_plan(&plan, 0.0).made_from(est.state),
             stamp: est.stamp,
             bats_at: est.bats,
             subgoal: bits(&est.goal.goal),
@@ -448,6 +448,8 @@ impl RigPlanner {
                         controls: w.start.controls[2..].to_vec(),
                         elapsed: est.stamp - at,
                         objective: w.start.objective.max(1e-6),
+                        // Not the state these controls were made from.
+                        state: None,
                         ..w.start.clone()
                     })
                 } else {
@@ -473,7 +475,7 @@ impl RigPlanner {
             return Err(format!("best {n}-bat objective {:.3e}", plan.objective));
         }
         self.warm = Some(Warm {
-            start: WarmStart::from_plan(&plan, 0.0),
+            start: WarmStart::from_plan(&plan, 0.0).made_from(est.state),
             stamp: est.stamp,
             bats_at: est.bats,
             subgoal: sg,
@@ -508,7 +510,7 @@ impl RigPlanner {
             return Err("no feasible one-bat".into());
         }
         self.warm = Some(Warm {
-            start: WarmStart::from_plan(&plan, 0.0),
+            start: WarmStart::from_plan(&plan, 0.0).made_from(est.state),
             stamp: est.stamp,
             bats_at: est.bats,
             subgoal: sg,

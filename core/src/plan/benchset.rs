@@ -122,7 +122,7 @@ pub fn perturbed(req: &PlanRequest, previous: &Plan, dt: f64, dx: f64, dv: f64) 
     r.state = crate::model::flight(&req.params, &req.state, dt);
     r.state.x += dx;
     r.state.yd += dv;
-    r.warm = Some(WarmStart::from_plan(previous, dt));
+    r.warm = Some(WarmStart::from_plan(previous, dt).made_from(req.state));
     r
 }
 

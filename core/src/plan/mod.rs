@@ -188,6 +188,30 @@ pub struct WarmStart {
     /// objective. Ignored by the hopper.
     #[serde(default)]
     pub final_phi: Option<f64>,
+    /// The state the previous plan was made from, when the caller knows it
+    /// (the service's streams and the rig loops do). With it, and an exact
+    /// previous plan, a two-or-more-bat warm search that ends elsewhere
+    /// continues the plan along the way from that state, flown on for
+    /// `elapsed`, to the new one (see `problem::continue_state`). Ignored
+    /// by the hopper. It must be the state of the plan whose `controls`
+    /// these are: a warm start cut after a bat has no such state (`None`).
+    /// In JSON, `[x, y, phi, xd, yd, phid]`, as a request's `state`.
+    #[serde(default, with = "state_as_array")]
+    pub state: Option<DiskState>,
+}
+
+/// [`WarmStart::state`] in JSON as the six numbers of a request's state.
+mod state_as_array {
+    use super::DiskState;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(z: &Option<DiskState>, s: S) -> Result<S::Ok, S::Error> {
+        z.map(|z| z.to_array()).serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<DiskState>, D::Error> {
+        Ok(Option::<[f64; 6]>::deserialize(d)?.map(DiskState::from_array))
+    }
 }
 
 impl WarmStart {
@@ -200,6 +224,16 @@ impl WarmStart {
             objective: plan.objective,
             events: Vec::new(),
             final_phi: Some(plan.final_state.phi),
+            state: None,
+        }
+    }
+
+    /// This warm start, made from `state` (see [`Self::state`]).
+    #[must_use]
+    pub fn made_from(self, state: DiskState) -> Self {
+        Self {
+            state: Some(state),
+            ..self
         }
     }
 
@@ -212,6 +246,7 @@ impl WarmStart {
             objective: plan.objective,
             events: plan.hops.iter().map(|h| h.time).collect(),
             final_phi: None,
+            state: None,
         }
     }
 }

@@ -705,22 +705,69 @@ fn repair_warm<const N: usize, const M: usize, const R: usize>(
     best.map_or(u, |(_, v)| v)
 }
 
-/// The goal's continuation of a warm seed: the first stage's share of the
-/// way from the seed's own final state to the goal, and the largest and
-/// smallest stage tried.
+/// A warm seed's continuation (`continue_goal`, `continue_state`): the
+/// first stage's share of the way, and the largest and smallest stage
+/// tried.
 const CONTINUATION_FIRST: f64 = 0.25;
 const CONTINUATION_MAX: f64 = 0.5;
 const CONTINUATION_MIN: f64 = 1.0 / 64.0;
-/// Iterations of one stage's polish, and of all stages together.
+/// Iterations of one stage's polish, and of a continuation's stages together.
 const STAGE_ITERATIONS: usize = 60;
 const CONTINUATION_ITERATIONS: u64 = 100;
-/// A stage is reached when its goal's objective is this small.
+/// A stage is reached when its objective is this small.
 const STAGE_EXACT: f64 = 1e-10;
 
-/// The warm seed `u` carried to the goal by continuation, when the direct
-/// warm search from it ended elsewhere (two bats and more): `Some` only for
-/// a feasible plan exact on the goal (on the `turn` the warm search aims
-/// at, or the seed's own).
+/// `u` carried from share 0 to share 1 of a path of problems (`at(p, s)`
+/// sets the problem at share `s`; at 0, `u` is exact): each stage polished
+/// (the objective alone: the margins' pull toward the interior is what can
+/// lead a direct search away) from the last stage's exact plan, a stage
+/// that does not end exact retried at half the step, a reached one followed
+/// by one twice as long, up to half the way; at most
+/// [`CONTINUATION_ITERATIONS`] in all. `Some` only for a feasible plan
+/// exact at share 1. The caller restores the problem.
+fn continuation<const N: usize, const M: usize, const R: usize>(
+    p: &mut Problem<'_, N, M, R>,
+    u: SVector<f64, M>,
+    mut at: impl FnMut(&mut Problem<'_, N, M, R>, f64),
+    stop: &mut dyn FnMut() -> bool,
+) -> Option<Candidate<M>> {
+    let (mut s, mut ds, mut iterations) = (0.0, CONTINUATION_FIRST, 0);
+    let mut last: Option<Candidate<M>> = None;
+    while s < 1.0 && ds >= CONTINUATION_MIN && iterations < CONTINUATION_ITERATIONS {
+        let s1 = f64::min(s + ds, 1.0);
+        at(p, s1);
+        let from = last.as_ref().map_or(u, |c| c.u);
+        // `None`: the last stage's plan breaks a limit at this one.
+        let Some(c) = lm::polish(p, from, STAGE_ITERATIONS, stop) else {
+            ds *= 0.5;
+            continue;
+        };
+        iterations += c.iterations;
+        if matches!(c.termination, Termination::Budget | Termination::Stopped) {
+            break;
+        }
+        if c.feasible && c.cost <= STAGE_EXACT {
+            s = s1;
+            ds = f64::min(2.0 * ds, CONTINUATION_MAX);
+            last = Some(Candidate { iterations, ..c });
+        } else {
+            ds *= 0.5;
+        }
+    }
+    last.filter(|c| s >= 1.0 && c.cost <= EXACT)
+}
+
+/// `a + s (b - a)` for each component.
+fn lerp_state(a: &DiskState, b: &DiskState, s: f64) -> DiskState {
+    let (a, b) = (a.to_array(), b.to_array());
+    DiskState::from_array(core::array::from_fn(|i| a[i] + (b[i] - a[i]) * s))
+}
+
+/// The warm seed `u` carried to the goal by the goal's continuation, when
+/// the direct warm search from it ended elsewhere (two bats and more, and
+/// no state continuation, `continue_state`, did it): `Some` only for a
+/// feasible plan exact on the goal (on the `turn` the warm search aims at,
+/// or the seed's own).
 ///
 /// Why. A three-bat's final state is so sensitive to its controls that the
 /// 1 mm, 1 cm/s change of state of a replan puts the shifted seed at an
@@ -728,23 +775,21 @@ const STAGE_EXACT: f64 = 1e-10;
 /// plan that continues it is 0.02 to 0.2 away in the controls. From there
 /// the direct search (margins first, then the polish) can come to rest in
 /// another basin at 1e-3 to 1e-1, and the whole cold search ran. The seed
-/// is exact for the final state it reaches itself, z_s; the goal
-/// continuation moves the goal from z_s to the real one in stages, each
-/// polished (objective only: the margins' pull toward the interior is what
-/// leads the direct search away) from the last stage's plan, and a stage
-/// that does not end exact is retried at half the step. Each stage starts
-/// from an exact plan of a nearby goal, so Newton's method on it converges
-/// in a few iterations (7 to 9 a stage on seed 23's three that this rescues).
+/// is exact for the final state it reaches itself, z_s; the goal's
+/// continuation ([`continuation`]) moves the goal from z_s to the real one.
+/// Each stage starts from an exact plan of a nearby goal, so Newton's
+/// method on it converges in a few iterations (7 to 9 a stage on seed 23's
+/// three that this rescues).
 ///
 /// Decided: the orientation row is unwrapped along the way (the seed's
-/// phi_f to the target on the turn), as the warm search's `turn`; the
-/// stages' shares double up to a half after each stage reached; the whole
+/// phi_f to the target on the turn), as the warm search's `turn`; a
 /// continuation runs at most 100 iterations, so a warm search (and the
-/// callback's warm-hit-only plan) stays bounded, and a continuation that
-/// fails (the previous plan's branch ends: case 78 of seed 23, whose cold
-/// plan is 2.4 away) costs little before the cold search. Warm hits of 800
+/// callback's warm-hit-only plan) stays bounded, and one that fails (the
+/// previous plan's branch ends: case 78 of seed 23, whose cold plan is 2.4
+/// away) costs little before the cold search. Warm hits of 800
 /// (`examples/warm_hits`, 200 of seeds 11, 23, 31 and 41, replanned after
-/// 0.1 cm and 1 cm/s, 0.5 and 5, 1 and 10), by that bound:
+/// 0.1 cm and 1 cm/s, 0.5 and 5, 1 and 10) with this continuation alone,
+/// by that bound:
 ///
 /// | bound | 0.1, 1 | 0.5, 5 | 1, 10 |
 /// |---|---|---|---|
@@ -769,39 +814,64 @@ fn continue_goal<const N: usize, const M: usize, const R: usize>(
     let (zs, goal) = (fwd.final_state, p.goal);
     let tau = 2.0 * core::f64::consts::PI;
     let phi = turn.unwrap_or(goal.phi + ((zs.phi - goal.phi) / tau).round() * tau);
-    let lerp = |a: f64, b: f64, s: f64| a + (b - a) * s;
-    let (mut s, mut ds, mut iterations) = (0.0, CONTINUATION_FIRST, 0);
-    let mut last: Option<Candidate<M>> = None;
-    while s < 1.0 && ds >= CONTINUATION_MIN && iterations < CONTINUATION_ITERATIONS {
-        let s1 = f64::min(s + ds, 1.0);
-        p.goal = DiskState {
-            x: lerp(zs.x, goal.x, s1),
-            y: lerp(zs.y, goal.y, s1),
-            phi: goal.phi,
-            xd: lerp(zs.xd, goal.xd, s1),
-            yd: lerp(zs.yd, goal.yd, s1),
-            phid: lerp(zs.phid, goal.phid, s1),
-        };
-        p.turn = Some(lerp(zs.phi, phi, s1));
-        let from = last.as_ref().map_or(u, |c| c.u);
-        let Some(c) = lm::polish(p, from, STAGE_ITERATIONS, stop) else {
-            break;
-        };
-        iterations += c.iterations;
-        if matches!(c.termination, Termination::Budget | Termination::Stopped) {
-            break;
-        }
-        if c.feasible && c.cost <= STAGE_EXACT {
-            s = s1;
-            ds = f64::min(2.0 * ds, CONTINUATION_MAX);
-            last = Some(Candidate { iterations, ..c });
-        } else {
-            ds *= 0.5;
-        }
-    }
+    let c = continuation(
+        p,
+        u,
+        |p, s| {
+            p.goal = DiskState {
+                phi: goal.phi,
+                ..lerp_state(&zs, &goal, s)
+            };
+            p.turn = Some(zs.phi + (phi - zs.phi) * s);
+        },
+        stop,
+    );
     p.goal = goal;
     p.turn = turn;
-    last.filter(|c| s >= 1.0 && c.cost <= EXACT)
+    c
+}
+
+/// The previous plan's shifted controls `u` carried from `before`, the
+/// state where they are that exact plan again (its state flown on for the
+/// time elapsed), to the new state, by continuation ([`continuation`]) with
+/// the goal fixed: when the direct warm search ended elsewhere (two bats
+/// and more, the previous plan exact, its state known: `WarmStart::state`).
+/// `Some` only for a feasible plan exact on the goal (on the problem's
+/// `turn`).
+///
+/// Why, beside the goal's continuation: a seed that the new state makes
+/// unevaluable (the disk no longer approaching the batter at bat 3, or
+/// inside R + h at bat 2: 3 of seed 23's 9 warm misses) has no final state
+/// to continue the goal from, while along the state's path each stage's
+/// change is small. Measured by `examples/warm_hits` (200 of seeds 11, 23,
+/// 31 and 41, warm hits of 800 after 0.1 cm and 1 cm/s, 0.5 and 5, 1 and
+/// 10; the warm starts made from their state):
+///
+/// | continuation | 0.1, 1 | 0.5, 5 | 1, 10 |
+/// |---|---|---|---|
+/// | none | 779 | 644 | 363 |
+/// | the goal's | 783 | 650 | 374 |
+/// | the state's | 786 | 677 | 498 |
+/// | the state's, then the goal's (this) | 787 | 679 | 505 |
+/// | the goal's, then the state's | 787 | 679 | 505 |
+fn continue_state<const N: usize, const M: usize, const R: usize>(
+    p: &mut Problem<'_, N, M, R>,
+    u: SVector<f64, M>,
+    before: DiskState,
+    stop: &mut dyn FnMut() -> bool,
+) -> Option<Candidate<M>> {
+    let now = p.z0;
+    p.z0 = before;
+    let c = if p
+        .eval_feasible(&u)
+        .is_some_and(|(cost, _)| cost <= STAGE_EXACT)
+    {
+        continuation(p, u, |p, s| p.z0 = lerp_state(&before, &now, s), stop)
+    } else {
+        None
+    };
+    p.z0 = now;
+    c
 }
 
 /// The final orientation a warm search aims at: the goal's, on the turn the
@@ -861,6 +931,13 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
     // What a warm result must match to continue the previous plan (see
     // `warm_then_cold`).
     let previous = req.warm.as_ref().map_or(0.0, |w| w.objective);
+    // Where the previous plan's shifted controls are that plan again: its
+    // state flown on for the time elapsed (`continue_state`), when the
+    // warm start knows the state and the plan was exact.
+    let before = req.warm.as_ref().and_then(|w| {
+        let z = w.state?;
+        (w.objective <= EXACT).then(|| flight(&req.params, &z, w.elapsed))
+    });
     let turn = req
         .warm
         .as_ref()
@@ -876,14 +953,26 @@ pub(super) fn solve<const N: usize, const M: usize, const R: usize>(
             fallback,
             |p, u| {
                 p.turn = turn;
-                let u = repair_warm(p, p.project(&u));
+                let shifted = p.project(&u);
+                let u = repair_warm(p, shifted);
                 let mut c = lm::run(p, u, opts.max_iterations, &mut { poll });
-                let continues = |c: &Candidate<M>| {
-                    c.feasible && (c.cost <= EXACT || c.cost <= 1.5 * previous + 1e-6)
+                let continues = |c: &Option<Candidate<M>>| {
+                    c.as_ref().is_some_and(|c| {
+                        c.feasible && (c.cost <= EXACT || c.cost <= 1.5 * previous + 1e-6)
+                    })
                 };
-                if N > 1 && c.as_ref().is_some_and(|c| !continues(c)) {
-                    if let Some(k) = continue_goal(p, u, turn, &mut { poll }) {
+                // Two bats and more: the continuations, the state's first
+                // (it needs no evaluable seed at the new state), then the
+                // goal's from a seed that evaluates.
+                if N > 1 && !continues(&c) {
+                    if let Some(k) =
+                        before.and_then(|z| continue_state(p, shifted, z, &mut { poll }))
+                    {
                         c = Some(k);
+                    } else if c.is_some() {
+                        if let Some(k) = continue_goal(p, u, turn, &mut { poll }) {
+                            c = Some(k);
+                        }
                     }
                 }
                 p.turn = None;
@@ -1090,6 +1179,47 @@ mod tests {
             let warm = crate::plan::plan(&next).unwrap();
             assert_eq!(warm.warm, WarmOutcome::Hit, "case {i}");
             assert!(warm.exact && warm.feasible, "case {i}");
+        }
+    }
+
+    /// Seed 23's cases 21 and 95, replanned as above: the shifted seed
+    /// cannot be evaluated at the new state (at bat 2 the disk is inside
+    /// R + h; at bat 3 it is not approaching the batter), so neither the
+    /// direct search nor the goal's continuation can start, and without
+    /// the previous plan's state the plan is a cold search's. With the
+    /// state, the state's continuation carries the seed to an exact,
+    /// feasible plan on the new state, the problem's state as it was after
+    /// it, and through `plan` each is a warm hit.
+    #[test]
+    fn the_states_continuation_carries_a_seed_the_new_state_refuses() {
+        let set = reachable(200, 3, 23);
+        for i in [21, 95] {
+            let req = &set[i].request;
+            let cold = crate::plan::plan(req).unwrap();
+            let next = crate::plan::benchset::perturbed(req, &cold, 0.001, 0.1, 1.0);
+            let w = next.warm.as_ref().unwrap();
+            let mut p = Problem::<3, 7, { rows_for(3) }>::new(&next);
+            let mut u = SVector::<f64, 7>::from_column_slice(&w.controls);
+            u[0] -= w.elapsed;
+            let u = p.project(&u);
+            assert!(
+                p.eval_feasible(&u).is_none(),
+                "case {i}: the seed evaluates"
+            );
+            p.turn = turn_target(w.final_phi, next.goal.phi);
+            let before = flight(&next.params, &w.state.unwrap(), w.elapsed);
+            let c = continue_state(&mut p, u, before, &mut || false).unwrap();
+            assert_eq!(p.z0, next.state, "case {i}");
+            p.turn = None;
+            let (cost, fwd) = p.eval(&c.u).unwrap();
+            assert!(cost <= EXACT && p.feasible(&c.u, &fwd), "case {i}: {cost}");
+            let warm = crate::plan::plan(&next).unwrap();
+            assert_eq!(warm.warm, WarmOutcome::Hit, "case {i}");
+            assert!(warm.exact && warm.feasible, "case {i}");
+            let mut stateless = next.clone();
+            stateless.warm.as_mut().unwrap().state = None;
+            let fell = crate::plan::plan(&stateless).unwrap();
+            assert_eq!(fell.warm, WarmOutcome::MissFellBackCold, "case {i}");
         }
     }
 

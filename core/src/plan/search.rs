@@ -148,6 +148,9 @@ pub(crate) fn check_warm(
         .chain(&w.events)
         .chain(&w.final_phi)
         .all(|v| v.is_finite())
+        || !w
+            .state
+            .is_none_or(|z| z.to_array().iter().all(|v| v.is_finite()))
         || w.elapsed < 0.0
     {
         return Err(super::PlanError::InvalidWarmStart(

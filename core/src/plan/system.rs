@@ -171,14 +171,17 @@ impl SystemPlan {
             Self::Hopper(p) => p.warm,
         }
     }
-    /// The warm start that continues this plan `elapsed` s after the state
-    /// it was made from: for the disk with its final orientation (see
-    /// [`WarmStart::final_phi`]), for the hopper with its touchdown times
-    /// (see [`WarmStart::events`]).
-    pub fn warm_start(&self, elapsed: f64) -> WarmStart {
-        match self {
-            Self::Disk(p) => WarmStart::from_plan(p, elapsed),
-            Self::Hopper(p) => WarmStart::from_hop_plan(p, elapsed),
+    /// The warm start that continues this plan, made for `req`, `elapsed` s
+    /// after `req`'s state: for the disk with its final orientation and that
+    /// state (see [`WarmStart::final_phi`], [`WarmStart::state`]), for the
+    /// hopper with its touchdown times (see [`WarmStart::events`]).
+    pub fn warm_start(&self, req: &SystemRequest, elapsed: f64) -> WarmStart {
+        match (self, req) {
+            (Self::Disk(p), SystemRequest::Disk(r)) => {
+                WarmStart::from_plan(p, elapsed).made_from(r.state)
+            }
+            (Self::Disk(p), _) => WarmStart::from_plan(p, elapsed),
+            (Self::Hopper(p), _) => WarmStart::from_hop_plan(p, elapsed),
         }
     }
 }
@@ -228,18 +231,20 @@ mod tests {
     fn a_plans_warm_start_carries_what_its_system_needs() {
         let z0 = DiskState::from_array([15.0, 60.0, 0.0, 0.0, 0.0, 0.0]);
         let goal = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
-        let p = crate::plan::plan(&PlanRequest::new(z0, goal, 1)).unwrap();
-        let w = SystemPlan::Disk(p.clone()).warm_start(0.002);
+        let req = PlanRequest::new(z0, goal, 1);
+        let p = crate::plan::plan(&req).unwrap();
+        let w = SystemPlan::Disk(p.clone()).warm_start(&SystemRequest::Disk(req), 0.002);
         assert_eq!(w.controls, p.controls);
         assert_eq!((w.elapsed, w.objective), (0.002, p.objective));
         assert_eq!(w.final_phi, Some(p.final_state.phi));
+        assert_eq!(w.state, Some(z0));
         assert!(w.events.is_empty());
 
         let case = crate::plan::benchset::hop_flat(1, 2, 5).remove(0);
         let h = crate::plan::hop::plan_hops(&case.request).unwrap();
-        let w = SystemPlan::Hopper(h.clone()).warm_start(0.0);
+        let w = SystemPlan::Hopper(h.clone()).warm_start(&SystemRequest::Hopper(case.request), 0.0);
         assert_eq!(w.controls, h.controls);
         assert_eq!(w.events, h.hops.iter().map(|x| x.time).collect::<Vec<_>>());
-        assert_eq!(w.final_phi, None);
+        assert_eq!((w.final_phi, w.state), (None, None));
     }
 }
