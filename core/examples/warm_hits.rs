@@ -1,7 +1,8 @@
 //! Warm hits on a seeded set of reachable three-bats, replanned 1 ms later
 //! with 1 mm of error in x and 1 cm/s in yd (as `flatland bench`'s warm
-//! rows), with the previous plan's final orientation and without it
-//! (orientations compared mod 2 pi), and why each miss missed.
+//! rows), with the previous plan's final orientation and state, without
+//! the orientation (orientations compared mod 2 pi), and without the state
+//! (no state continuation), and why each miss of the first missed.
 //!
 //! `cargo run --release -p flatland-core --example warm_hits [N SEED DX DV]`
 //! (defaults: 200 of seed 11, DX = 0.1 cm, DV = 1 cm/s): larger DX and DV
@@ -21,6 +22,7 @@ fn main() {
     let (n, seed) = (arg(&args, 1, 200usize), arg(&args, 2, 11u64));
     let (dx, dv) = (arg(&args, 3, 0.1), arg(&args, 4, 1.0));
     let (mut with, mut without, mut lost, mut total) = (0, 0, 0, 0);
+    let mut stateless = 0;
     for (i, c) in benchset::reachable(n, 3, seed).iter().enumerate() {
         let Ok(cold) = plan(&c.request) else {
             println!("case {i}: no cold plan");
@@ -35,6 +37,11 @@ fn main() {
             println!("case {i}: no warm plan");
             continue;
         };
+        let mut no_state = next.clone();
+        if let Some(w) = no_state.warm.as_mut() {
+            w.state = None;
+        }
+        stateless += usize::from(plan(&no_state).is_ok_and(|p| p.warm == WarmOutcome::Hit));
         total += 1;
         with += usize::from(a.warm == WarmOutcome::Hit);
         without += usize::from(b.warm == WarmOutcome::Hit);
@@ -72,6 +79,6 @@ fn main() {
     }
     println!(
         "warm hits: {with}/{total} on the previous plan's turn, {without}/{total} mod 2 pi \
-         ({lost} hit only mod 2 pi)"
+         ({lost} hit only mod 2 pi), {stateless}/{total} on the turn without the state"
     );
 }

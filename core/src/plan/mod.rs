@@ -545,8 +545,8 @@ pub fn plan_with(
 /// has no warm start or it misses, and no cold search runs. Its cost is
 /// bounded by one local search of `max_iterations` (the repair of an
 /// infeasible seed included) and, for two bats and more when that search
-/// misses, the goal's continuation's 100 iterations (see
-/// `problem::continue_goal`), whatever the goal: a service may answer warm
+/// misses, the state's and the goal's continuations, 100 iterations each
+/// (see `problem::continue_state`), whatever the goal: a service may answer warm
 /// hits on a thread that must not block for long, and hand the misses to
 /// its workers. An invalid request is the same error as [`plan_with`]'s.
 pub fn plan_warm_hit(
