@@ -738,8 +738,10 @@ fn continuation<const N: usize, const M: usize, const R: usize>(
         at(p, s1);
         let from = last.as_ref().map_or(u, |c| c.u);
         // `None`: the last stage's plan breaks a limit at this one.
+        // A failed stage is retried at half its own length (the last one,
+        // cut short at share 1, included).
         let Some(c) = lm::polish(p, from, STAGE_ITERATIONS, stop) else {
-            ds *= 0.5;
+            ds = 0.5 * (s1 - s);
             continue;
         };
         iterations += c.iterations;
@@ -751,7 +753,7 @@ fn continuation<const N: usize, const M: usize, const R: usize>(
             ds = f64::min(2.0 * ds, CONTINUATION_MAX);
             last = Some(Candidate { iterations, ..c });
         } else {
-            ds *= 0.5;
+            ds = 0.5 * (s1 - s);
         }
     }
     last.filter(|c| s >= 1.0 && c.cost <= EXACT)
@@ -854,6 +856,11 @@ fn continue_goal<const N: usize, const M: usize, const R: usize>(
 /// | the state's | 786 | 677 | 498 |
 /// | the state's, then the goal's (this) | 787 | 679 | 505 |
 /// | the goal's, then the state's | 787 | 679 | 505 |
+///
+/// (Measured with a failed stage retried at half the share asked for, so a
+/// last stage cut short at share 1 was retried at share 1 again. Retried
+/// at half its own length, as now: 787, 680 and 506 with both, and 783,
+/// 651 and 375 with the goal's alone.)
 fn continue_state<const N: usize, const M: usize, const R: usize>(
     p: &mut Problem<'_, N, M, R>,
     u: SVector<f64, M>,
