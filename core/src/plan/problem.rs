@@ -1152,6 +1152,37 @@ mod tests {
         compared
     }
 
+    /// Case `i` of seed 23's 200 three-bats, replanned 1 ms on with 1 mm
+    /// and 1 cm/s of error (`benchset::perturbed`, the warm start made from
+    /// its state), and the previous plan's controls shifted by the time
+    /// elapsed and projected, as the warm search first sees them.
+    fn replanned_seed_23(i: usize) -> (PlanRequest, SVector<f64, 7>) {
+        let req = &reachable(200, 3, 23)[i].request;
+        let cold = crate::plan::plan(req).unwrap();
+        let next = crate::plan::benchset::perturbed(req, &cold, 0.001, 0.1, 1.0);
+        let w = next.warm.as_ref().unwrap();
+        let mut u = SVector::<f64, 7>::from_column_slice(&w.controls);
+        u[0] -= w.elapsed;
+        let u = Problem::<3, 7, { rows_for(3) }>::new(&next).project(&u);
+        (next, u)
+    }
+
+    /// `c` is exact and feasible on the objective's own terms, and `plan`
+    /// of `next` is an exact, feasible warm hit.
+    fn exact_and_a_warm_hit(
+        p: &mut Problem<'_, 3, 7, { rows_for(3) }>,
+        c: &Candidate<7>,
+        next: &PlanRequest,
+        i: usize,
+    ) {
+        p.turn = None;
+        let (cost, fwd) = p.eval(&c.u).unwrap();
+        assert!(cost <= EXACT && p.feasible(&c.u, &fwd), "case {i}: {cost}");
+        let warm = crate::plan::plan(next).unwrap();
+        assert_eq!(warm.warm, WarmOutcome::Hit, "case {i}");
+        assert!(warm.exact && warm.feasible, "case {i}");
+    }
+
     /// Seed 23's cases 16, 126 and 171, replanned 1 ms on with 1 mm and
     /// 1 cm/s of error (`examples/warm_hits 200 23`): the direct warm
     /// search from the shifted (and repaired) seed ends inexact in another
@@ -1160,19 +1191,13 @@ mod tests {
     /// Through `plan`, each is a warm hit.
     #[test]
     fn the_goals_continuation_carries_a_warm_seed_the_direct_search_loses() {
-        let set = reachable(200, 3, 23);
         for i in [16, 126, 171] {
-            let req = &set[i].request;
-            let cold = crate::plan::plan(req).unwrap();
-            let next = crate::plan::benchset::perturbed(req, &cold, 0.001, 0.1, 1.0);
+            let (next, shifted) = replanned_seed_23(i);
             let w = next.warm.as_ref().unwrap();
             let turn = turn_target(w.final_phi, next.goal.phi);
             let mut p = Problem::<3, 7, { rows_for(3) }>::new(&next);
-            let mut u = SVector::<f64, 7>::from_column_slice(&w.controls);
-            u[0] -= w.elapsed;
             p.turn = turn;
-            let projected = p.project(&u);
-            let u = repair_warm(&mut p, projected);
+            let u = repair_warm(&mut p, shifted);
             let direct = lm::run(&mut p, u, next.options.max_iterations, &mut || false).unwrap();
             assert!(direct.cost > 1e-6, "case {i}: the direct search is exact");
             let (goal, evaluations) = (p.goal, p.evaluations);
@@ -1180,12 +1205,7 @@ mod tests {
             assert!(c.feasible && c.cost <= EXACT, "case {i}: {c:?}");
             assert!(p.evaluations > evaluations);
             assert_eq!((p.goal, p.turn), (goal, turn), "case {i}");
-            p.turn = None;
-            let (cost, fwd) = p.eval(&c.u).unwrap();
-            assert!(cost <= EXACT && p.feasible(&c.u, &fwd), "case {i}: {cost}");
-            let warm = crate::plan::plan(&next).unwrap();
-            assert_eq!(warm.warm, WarmOutcome::Hit, "case {i}");
-            assert!(warm.exact && warm.feasible, "case {i}");
+            exact_and_a_warm_hit(&mut p, &c, &next, i);
         }
     }
 
@@ -1199,16 +1219,10 @@ mod tests {
     /// it, and through `plan` each is a warm hit.
     #[test]
     fn the_states_continuation_carries_a_seed_the_new_state_refuses() {
-        let set = reachable(200, 3, 23);
         for i in [21, 95] {
-            let req = &set[i].request;
-            let cold = crate::plan::plan(req).unwrap();
-            let next = crate::plan::benchset::perturbed(req, &cold, 0.001, 0.1, 1.0);
+            let (next, u) = replanned_seed_23(i);
             let w = next.warm.as_ref().unwrap();
             let mut p = Problem::<3, 7, { rows_for(3) }>::new(&next);
-            let mut u = SVector::<f64, 7>::from_column_slice(&w.controls);
-            u[0] -= w.elapsed;
-            let u = p.project(&u);
             assert!(
                 p.eval_feasible(&u).is_none(),
                 "case {i}: the seed evaluates"
@@ -1217,12 +1231,7 @@ mod tests {
             let before = flight(&next.params, &w.state.unwrap(), w.elapsed);
             let c = continue_state(&mut p, u, before, &mut || false).unwrap();
             assert_eq!(p.z0, next.state, "case {i}");
-            p.turn = None;
-            let (cost, fwd) = p.eval(&c.u).unwrap();
-            assert!(cost <= EXACT && p.feasible(&c.u, &fwd), "case {i}: {cost}");
-            let warm = crate::plan::plan(&next).unwrap();
-            assert_eq!(warm.warm, WarmOutcome::Hit, "case {i}");
-            assert!(warm.exact && warm.feasible, "case {i}");
+            exact_and_a_warm_hit(&mut p, &c, &next, i);
             let mut stateless = next.clone();
             stateless.warm.as_mut().unwrap().state = None;
             let fell = crate::plan::plan(&stateless).unwrap();
