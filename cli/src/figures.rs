@@ -76,9 +76,9 @@ pub fn run(a: &FiguresArgs) -> Result<(), Failure> {
     for f in files {
         println!("wrote {}", f.display());
     }
-    let course = flatland_bridge::Course::from_json(crate::hop::HARD_COURSE)
-        .map_err(|m| Failure::Other(anyhow::anyhow!(m)))?;
-    let opts = flatland_bridge::CourseOptions::default();
+    let course = flatland_hopper::Course::from_json(crate::hop::HARD_COURSE)
+        .map_err(|e| Failure::Other(e.into()))?;
+    let opts = flatland_scenarios::course::CourseOptions::default();
     let r = crate::hop::fly(&course, &opts)?;
     let worst = r
         .footholds
@@ -107,15 +107,15 @@ pub fn run(a: &FiguresArgs) -> Result<(), Failure> {
     for f in files {
         println!("wrote {}", f.display());
     }
-    let sc = flatland_bridge::RallyScenario {
+    let sc = flatland_scenarios::rally::RallyScenario {
         passes: 4,
         max_time: 60.0,
-        ..flatland_bridge::RallyScenario::default()
+        ..flatland_scenarios::rally::RallyScenario::default()
     };
     let rt = crate::runtime()?;
     let run = rt
-        .block_on(crate::rig::rally_demo(&sc, false))
-        .map_err(Failure::Other)?;
+        .block_on(flatland_scenarios::rally::rally_demo(&sc, |_| {}))
+        .map_err(Failure::scenario)?;
     println!(
         "rally figure: {} passes, {} drops, apex errors {:.2?} cm",
         run.passes.len(),
@@ -125,7 +125,7 @@ pub fn run(a: &FiguresArgs) -> Result<(), Failure> {
     let files = flatland_figures::rally::write(
         std::path::Path::new(&a.out),
         "rally",
-        &crate::rig::rally_figure(&sc, &run),
+        &flatland_scenarios::rally::rally_figure(&sc, &run),
     )
     .map_err(|e| Failure::Other(e.into()))?;
     for f in files {

@@ -11,7 +11,9 @@ use flatland_core::hopper::{
 use flatland_core::plan::hop::{HopPlan, HopRequest, plan_hops_with};
 use flatland_core::plan::{PlanError, PlannerOptions, Termination, WarmOutcome, WarmStart};
 use flatland_core::{Weights, model::Input};
+use flatland_hopper::Course;
 use flatland_proto as pb;
+use flatland_scenarios::course::{CourseOptions, CourseReport};
 use serde::{Deserialize, Serialize};
 
 use crate::Failure;
@@ -677,26 +679,16 @@ pub const EASY_COURSE: &str = include_str!("../../examples/courses/easy.json");
 pub const HARD_COURSE: &str = include_str!("../../examples/courses/hard.json");
 
 /// Fly `course` with an in-process planner over zenoh on loopback.
-pub fn fly(
-    course: &flatland_bridge::Course,
-    opts: &flatland_bridge::CourseOptions,
-) -> Result<flatland_bridge::CourseReport, Failure> {
+pub fn fly(course: &Course, opts: &CourseOptions) -> Result<CourseReport, Failure> {
     crate::runtime()?
-        .block_on(async {
-            let local = crate::rig::LocalPlanner::start().await?;
-            // Let the sessions meet before the first request.
-            tokio::time::sleep(std::time::Duration::from_millis(300)).await;
-            let r = flatland_bridge::fly_course(local.robot_session.clone(), course, opts).await;
-            local.stop().await?;
-            Ok::<_, anyhow::Error>(r?)
-        })
-        .map_err(Failure::Other)
+        .block_on(flatland_scenarios::course::fly_local(course, opts))
+        .map_err(Failure::scenario)
 }
 
 /// The figure's data for a flown course.
 pub fn figure_of(
-    course: &flatland_bridge::Course,
-    r: &flatland_bridge::CourseReport,
+    course: &Course,
+    r: &CourseReport,
     noisy: bool,
 ) -> flatland_figures::hopper::HopperRun {
     use flatland_figures::hopper::{HopperRun, RunAim, RunTouchdown};
@@ -758,13 +750,13 @@ pub fn figure_of(
 
 /// Run `flatland hop`.
 pub fn run_course(a: &HopCourseArgs) -> Result<(), Failure> {
-    use flatland_bridge::{Course, CourseOptions, HopControllerConfig, HopperNodeConfig};
+    use flatland_hopper::{HopControllerConfig, HopperNodeConfig};
     let text = match &a.course {
         Some(p) => std::fs::read_to_string(p)
             .map_err(|e| Failure::Input(format!("{}: {e}", p.display())))?,
         None => EASY_COURSE.to_string(),
     };
-    let course = Course::from_json(&text).map_err(Failure::Input)?;
+    let course = Course::from_json(&text).map_err(Failure::input)?;
     if !(1..=6).contains(&a.hops) {
         return Err(Failure::Input(format!(
             "--hops must be 1..=6, got {}",

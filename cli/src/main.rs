@@ -19,7 +19,6 @@ mod hop;
 mod juggle;
 mod plan;
 mod record;
-mod recording;
 mod remote;
 mod rig;
 mod serve;
@@ -94,6 +93,15 @@ impl Failure {
     /// Bad input, with its error's message.
     pub fn input(e: impl std::fmt::Display) -> Self {
         Self::Input(e.to_string())
+    }
+
+    /// A scenario's failure: its refused options and files are bad input.
+    pub fn scenario(e: flatland_scenarios::ScenarioError) -> Self {
+        match e {
+            flatland_scenarios::ScenarioError::Input(m) => Self::Input(m),
+            flatland_scenarios::ScenarioError::Course(c) => Self::Input(c.to_string()),
+            e => Self::Other(e.into()),
+        }
     }
 }
 

@@ -129,7 +129,7 @@ pub fn run_replay(a: &ReplayArgs) -> Result<(), Failure> {
     let msgs = flatland_client::record::read(std::path::Path::new(&a.file))
         .map_err(|e| Failure::Input(e.to_string()))?;
     if a.plan {
-        let r = crate::recording::replan(&msgs);
+        let r = flatland_scenarios::record::replan(&msgs);
         if a.json {
             return crate::print_json(&r);
         }

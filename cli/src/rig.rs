@@ -1,20 +1,19 @@
 //! `flatland bridge`, `flatland goal` and `flatland demo`: the rig side.
 
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use clap::Args;
-use flatland_bridge::{BridgeConfig, LoopReport, SimConfig, SimRig, UdpRig, UdpRigConfig};
+use flatland_bridge::{BridgeConfig, LoopReport, UdpRig, UdpRigConfig};
 use flatland_core::DiskState;
 use flatland_proto::{self as pb, BatterState, RigGoal, RigMode, RigStatus};
-use flatland_server::ServerConfig;
+use flatland_scenarios::demo::{DemoEvent, DemoOptions, DemoRun, DemoTotals, REACH_GOAL};
+use flatland_scenarios::rally::RallyScenario;
+use flatland_sim::{SimConfig, SimRig};
 use prost::Message;
 use serde::{Deserialize, Serialize};
 
-use flatland_figures::record::Line;
-
 use crate::Failure;
-use crate::zargs::{Role, ZenohArgs, loopback};
+use crate::zargs::{Role, ZenohArgs};
 
 /// Run a rig's bridge until Ctrl-C or SIGTERM.
 #[derive(Debug, Args)]
@@ -383,22 +382,14 @@ pub struct DemoArgs {
 }
 
 impl DemoArgs {
-    /// The demo as a command would run it (no rally, no record): `juggle_bats`
-    /// bats, then the reach for up to 30 s (none when `juggle_bats` is
-    /// `usize::MAX`), `seconds` in all.
-    fn juggle_and_reach(seed: u64, juggle_bats: usize, seconds: f64, json: bool) -> Self {
-        Self {
-            juggle_bats,
-            reach_seconds: if juggle_bats == usize::MAX { 0.0 } else { 30.0 },
-            seed,
-            seconds,
-            record: None,
-            json,
-            rally: false,
-            passes: 0,
-            spacing: 150.0,
-            reception: String::new(),
-            figure: None,
+    /// The scenario's options from the flags.
+    fn options(&self) -> DemoOptions {
+        DemoOptions {
+            juggle_bats: self.juggle_bats,
+            reach_seconds: self.reach_seconds,
+            seed: self.seed,
+            seconds: self.seconds,
+            record: self.record.clone(),
         }
     }
 }
@@ -406,9 +397,13 @@ impl DemoArgs {
 /// `flatland bench loop`: the demo's juggle for `seconds`, quietly, and the
 /// bridge loop's timing.
 pub fn bench_loop(seconds: f64, json: bool) -> Result<(), Failure> {
-    let a = DemoArgs::juggle_and_reach(1, usize::MAX, seconds, json);
     let rt = crate::runtime()?;
-    let s = rt.block_on(demo(&a, false)).map_err(Failure::Other)?;
+    let s = rt
+        .block_on(flatland_scenarios::demo::demo(
+            &DemoOptions::juggle_only(seconds),
+            |_| {},
+        ))
+        .map_err(Failure::scenario)?;
     if json {
         crate::print_json(&s.loop_report)?;
     } else {
@@ -421,23 +416,6 @@ pub fn bench_loop(seconds: f64, json: bool) -> Result<(), Failure> {
     Ok(())
 }
 
-/// One run of `bench demo`.
-#[derive(Debug, Serialize)]
-pub struct DemoRun {
-    /// The seed.
-    pub seed: u64,
-    /// The largest of the last five juggle apex errors, cm.
-    pub juggle_worst_last5_cm: f64,
-    /// The reach met.
-    pub reached: bool,
-    /// When, s after the reach goal.
-    pub reach_time_s: Option<f64>,
-    /// Why the disk was lost, if it was.
-    pub lost: Option<String>,
-    /// Plans refused by the bridge, by kind.
-    pub refusals: std::collections::BTreeMap<String, u64>,
-}
-
 /// `flatland bench demo`: the demo `runs` times (seeds 1..=runs, one after
 /// another), its outcome as a distribution: a line per run, then the
 /// totals (with `--json`, one object per run and the totals last).
@@ -448,16 +426,14 @@ pub fn bench_demo(runs: u64, json: bool) -> Result<(), Failure> {
     let rt = crate::runtime()?;
     let mut all = Vec::new();
     for seed in 1..=runs {
-        let a = DemoArgs::juggle_and_reach(seed, 12, 120.0, json);
-        let s = rt.block_on(demo(&a, false)).map_err(Failure::Other)?;
-        let run = DemoRun {
+        let a = DemoOptions {
             seed,
-            juggle_worst_last5_cm: s.juggle_last_apexes_cm.iter().copied().fold(0.0, f64::max),
-            reached: s.reached,
-            reach_time_s: s.reach_time_s,
-            lost: s.lost.clone(),
-            refusals: s.loop_report.refusals.clone(),
+            ..DemoOptions::default()
         };
+        let s = rt
+            .block_on(flatland_scenarios::demo::demo(&a, |_| {}))
+            .map_err(Failure::scenario)?;
+        let run = DemoRun::of(seed, &s);
         if json {
             crate::print_json(&run)?;
         } else {
@@ -475,81 +451,68 @@ pub fn bench_demo(runs: u64, json: bool) -> Result<(), Failure> {
         }
         all.push(run);
     }
-    let n = all.len();
-    let met = all.iter().filter(|r| r.reached).count();
-    let lost: Vec<String> = all
-        .iter()
-        .filter_map(|r| r.lost.as_ref().map(|w| format!("seed {}: {w}", r.seed)))
-        .collect();
-    let mut times: Vec<f64> = all.iter().filter_map(|r| r.reach_time_s).collect();
-    times.sort_by(f64::total_cmp);
-    let mut juggle: Vec<f64> = all.iter().map(|r| r.juggle_worst_last5_cm).collect();
-    juggle.sort_by(f64::total_cmp);
-    let mut refusals = std::collections::BTreeMap::<String, u64>::new();
-    for r in &all {
-        for (k, v) in &r.refusals {
-            *refusals.entry(k.clone()).or_default() += v;
-        }
-    }
-    let q = |v: &[f64], f: f64| v.get(((v.len().max(1) - 1) as f64 * f) as usize).copied();
-    let totals = serde_json::json!({
-        "runs": n,
-        "reached": met,
-        "lost": lost,
-        "reach_time_s": {"p50": q(&times, 0.5), "max": times.last()},
-        "juggle_worst_last5_cm": {"p50": q(&juggle, 0.5), "max": juggle.last()},
-        "refusals": refusals,
-    });
+    let t = DemoTotals::of(&all);
     if json {
-        crate::print_json(&totals)?;
+        crate::print_json(&t)?;
     } else {
+        let f = |v: Option<f64>| v.unwrap_or(f64::NAN);
         println!(
-            "{n} runs: reach met in {met}; disks lost {}{}; reach time p50 {:.2} s max {:.2} s; juggle worst-of-last-5 p50 {:.2} cm max {:.2} cm; plans refused {refusals:?}",
-            lost.len(),
-            if lost.is_empty() {
+            "{} runs: reach met in {}; disks lost {}{}; reach time p50 {:.2} s max {:.2} s; juggle worst-of-last-5 p50 {:.2} cm max {:.2} cm; plans refused {:?}",
+            t.runs,
+            t.reached,
+            t.lost.len(),
+            if t.lost.is_empty() {
                 String::new()
             } else {
-                format!(" ({})", lost.join("; "))
+                format!(" ({})", t.lost.join("; "))
             },
-            q(&times, 0.5).unwrap_or(f64::NAN),
-            times.last().copied().unwrap_or(f64::NAN),
-            q(&juggle, 0.5).unwrap_or(f64::NAN),
-            juggle.last().copied().unwrap_or(f64::NAN),
+            f(t.reach_time_s.p50),
+            f(t.reach_time_s.max),
+            f(t.juggle_worst_last5_cm.p50),
+            f(t.juggle_worst_last5_cm.max),
+            t.refusals,
         );
     }
     Ok(())
 }
 
-/// What the demo measured.
-#[derive(Debug, Serialize)]
-pub struct DemoSummary {
-    /// Bats the simulator saw.
-    pub bats: usize,
-    /// Distance of the last five juggle apexes from (35, 35), cm.
-    pub juggle_last_apexes_cm: Vec<f64>,
-    /// Closest approach to the reach goal: position cm, velocity cm/s,
-    /// phi rad, phid rad/s.
-    pub reach_closest: Option<[f64; 4]>,
-    /// Whether the reach met (1 cm, 2 cm/s, 0.1 rad, 0.5 rad/s).
-    pub reached: bool,
-    /// Table time from the reach goal to meeting it, s.
-    pub reach_time_s: Option<f64>,
-    /// Why the disk was lost, if it was.
-    pub lost: Option<String>,
-    /// Largest torque and speed against their limits.
-    pub max_torque_nm: f64,
-    /// N m.
-    pub torque_limit_nm: f64,
-    /// rad/s.
-    pub max_speed: f64,
-    /// rad/s.
-    pub speed_limit: f64,
-    /// The bridge loop's figures.
-    pub loop_report: LoopReport,
+/// Print one of the demo's events.
+fn print_event(e: DemoEvent) {
+    match e {
+        DemoEvent::Juggling => {
+            println!("juggle: disk dropped from rest at (15, 60) cm, apex goal (35, 35) cm");
+        }
+        DemoEvent::Apex {
+            reaching,
+            t,
+            bats,
+            apex: z,
+            impact_error,
+            tracking,
+            faults,
+        } => println!(
+            "{} t {t:6.2} s  bat {bats:2}  apex ({:6.2}, {:6.2}) cm  {:5.2} cm from (35, 35)  phi {:+.2} phid {:+.2} rad/s  impact error {:.2} mrad  tracking {:.2} mrad{}",
+            if reaching { "reach " } else { "juggle" },
+            z.x,
+            z.y,
+            (z.x - 35.0).hypot(z.y - 35.0),
+            flatland_core::wrap_angle(z.phi - REACH_GOAL[2]),
+            z.phid,
+            impact_error * 1e3,
+            tracking * 1e3,
+            if faults.is_empty() {
+                String::new()
+            } else {
+                format!("  [{faults}]")
+            }
+        ),
+        DemoEvent::Reaching => {
+            println!("reach: three-bat to the Figure 9 goal (35, 35, 0, 0, 0, 2)");
+        }
+        DemoEvent::ReachMet { t } => println!("reach: goal met at t {t:.2} s"),
+        DemoEvent::Recorded(what) => println!("{what}"),
+    }
 }
-
-/// Reach tolerance: position cm, velocity cm/s, phi rad, phid rad/s.
-pub const REACH_TOLERANCE: [f64; 4] = [1.0, 2.0, 0.1, 0.5];
 
 /// Run `flatland demo`.
 pub fn run_demo(a: &DemoArgs) -> Result<(), Failure> {
@@ -557,7 +520,14 @@ pub fn run_demo(a: &DemoArgs) -> Result<(), Failure> {
         return run_rally(a);
     }
     let rt = crate::runtime()?;
-    let s = rt.block_on(demo(a, !a.json)).map_err(Failure::Other)?;
+    let talk = !a.json;
+    let s = rt
+        .block_on(flatland_scenarios::demo::demo(&a.options(), |e| {
+            if talk {
+                print_event(e);
+            }
+        }))
+        .map_err(Failure::scenario)?;
     if a.json {
         crate::print_json(&s)?;
     } else {
@@ -584,7 +554,7 @@ pub fn run_demo(a: &DemoArgs) -> Result<(), Failure> {
 }
 
 /// The rally scenario a `demo --rally` command line asks for.
-pub fn rally_scenario(a: &DemoArgs) -> Result<flatland_bridge::RallyScenario, Failure> {
+pub fn rally_scenario(a: &DemoArgs) -> Result<RallyScenario, Failure> {
     let r = crate::args::numbers(&a.reception, "--reception").map_err(Failure::input)?;
     let [x, y] = r[..] else {
         return Err(Failure::Input("--reception takes X,Y".into()));
@@ -595,12 +565,12 @@ pub fn rally_scenario(a: &DemoArgs) -> Result<flatland_bridge::RallyScenario, Fa
     if a.passes == 0 {
         return Err(Failure::Input("--passes must be >= 1".into()));
     }
-    let mut sc = flatland_bridge::RallyScenario {
+    let mut sc = RallyScenario {
         passes: a.passes,
         seed: a.seed,
         reception: [[x, y]; 2],
         max_time: a.seconds,
-        ..flatland_bridge::RallyScenario::default()
+        ..RallyScenario::default()
     };
     sc.poses[1].x = a.spacing;
     Ok(sc)
@@ -641,7 +611,29 @@ pub struct RallySummary {
 fn run_rally(a: &DemoArgs) -> Result<(), Failure> {
     let sc = rally_scenario(a)?;
     let rt = crate::runtime()?;
-    let run = rt.block_on(rally_demo(&sc, true)).map_err(Failure::Other)?;
+    let (x, y) = sc.reception_on_table(1);
+    println!(
+        "rally: {} at ({}, {}) facing {:+}, {} at ({}, {}) facing {:+}; reception points ({:.0}, {:.0}) and ({x:.0}, {y:.0}) cm on the table",
+        sc.rigs[0],
+        sc.poses[0].x,
+        sc.poses[0].y,
+        sc.poses[0].facing,
+        sc.rigs[1],
+        sc.poses[1].x,
+        sc.poses[1].y,
+        sc.poses[1].facing,
+        sc.reception_on_table(0).0,
+        sc.reception_on_table(0).1,
+    );
+    let rigs = sc.rigs.clone();
+    let run = rt
+        .block_on(flatland_scenarios::rally::rally_demo(&sc, |p| {
+            println!(
+                "pass {:2}  t {:6.2} s  {} -> {}  apex ({:6.2}, {:6.2}) cm  {:5.2} cm from the reception point",
+                p.pass, p.time, rigs[p.from], rigs[p.to], p.apex[0], p.apex[1], p.error_cm
+            );
+        }))
+        .map_err(Failure::scenario)?;
     let errs = &run.apex_errors_cm;
     let summary = RallySummary {
         passes: run.passes.len(),
@@ -663,7 +655,7 @@ fn run_rally(a: &DemoArgs) -> Result<(), Failure> {
         let files = flatland_figures::rally::write(
             std::path::Path::new(dir),
             &name,
-            &rally_figure(&sc, &run),
+            &flatland_scenarios::rally::rally_figure(&sc, &run),
         )
         .map_err(|e| Failure::Other(e.into()))?;
         for f in files {
@@ -673,9 +665,9 @@ fn run_rally(a: &DemoArgs) -> Result<(), Failure> {
     if a.json {
         crate::print_json(&summary)?;
     } else {
-        let mut sorted: Vec<f64> = errs.iter().copied().filter(|e| e.is_finite()).collect();
-        sorted.sort_by(f64::total_cmp);
-        let p50 = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
+        let sorted =
+            flatland_core::stats::sorted(errs.iter().copied().filter(|e| e.is_finite()).collect());
+        let at = |q| flatland_core::stats::percentile(&sorted, q).unwrap_or(f64::NAN);
         println!(
             "summary: {} passes, {} drops{}, {} wrong-batter hits, bats {:?}, apex error at the receiver p50 {:.2} cm max {:.2} cm; max torque {:.2}/{:.1} N m, max speed {:.2}/{:.1} rad/s",
             summary.passes,
@@ -685,8 +677,8 @@ fn run_rally(a: &DemoArgs) -> Result<(), Failure> {
                 .map_or(String::new(), |w| format!(" ({w})")),
             summary.wrong_batter_hits,
             run.bats,
-            p50,
-            sorted.last().copied().unwrap_or(f64::NAN),
+            at(0.5),
+            at(1.0),
             run.max_torque_nm,
             run.torque_limit_nm,
             run.max_speed,
@@ -694,397 +686,6 @@ fn run_rally(a: &DemoArgs) -> Result<(), Failure> {
         );
     }
     Ok(())
-}
-
-/// The figure's data for a rally run.
-pub fn rally_figure(
-    sc: &flatland_bridge::RallyScenario,
-    run: &flatland_bridge::RallyRun,
-) -> flatland_figures::rally::RallyFigure {
-    use flatland_figures::rally::{RallyBat, RallyFigure, RallyPass};
-    let cfg = sc.table();
-    let params = cfg
-        .params
-        .validate()
-        .unwrap_or_else(|_| flatland_core::Params::paper());
-    RallyFigure {
-        title: format!(
-            "Rally, pivots {} cm apart, seed {}: {} passes, {} drops (true path and both batters at each bat, table frame)",
-            sc.poses[1].x - sc.poses[0].x,
-            sc.seed,
-            run.passes.len(),
-            run.drops
-        ),
-        poses: run.poses,
-        batter_length: cfg.motor.length,
-        disk_radius: params.radius(),
-        reception: [sc.reception_on_table(0), sc.reception_on_table(1)],
-        path: run
-            .log
-            .samples
-            .iter()
-            .filter_map(|s| s.disk.map(|z| (z.x, z.y)))
-            .collect(),
-        bats: run
-            .log
-            .impacts
-            .iter()
-            .map(|i| RallyBat {
-                batter: i.batter,
-                theta: i.theta,
-                disk: (i.pre.x, i.pre.y),
-            })
-            .collect(),
-        passes: run
-            .passes
-            .iter()
-            .map(|p| RallyPass {
-                to: p.to,
-                apex: (p.apex[0], p.apex[1]),
-                error_cm: p.error_cm,
-            })
-            .collect(),
-    }
-}
-
-/// The rally on an in-process planner, both bridges on sessions of their
-/// own; a line per pass when `talk`.
-pub async fn rally_demo(
-    sc: &flatland_bridge::RallyScenario,
-    talk: bool,
-) -> anyhow::Result<flatland_bridge::RallyRun> {
-    let local = LocalPlanner::start().await?;
-    let second = local.connect().await?;
-    let sessions = [local.robot_session.clone(), second.clone()];
-    if talk {
-        let (x, y) = sc.reception_on_table(1);
-        println!(
-            "rally: {} at ({}, {}) facing {:+}, {} at ({}, {}) facing {:+}; reception points ({:.0}, {:.0}) and ({x:.0}, {y:.0}) cm on the table",
-            sc.rigs[0],
-            sc.poses[0].x,
-            sc.poses[0].y,
-            sc.poses[0].facing,
-            sc.rigs[1],
-            sc.poses[1].x,
-            sc.poses[1].y,
-            sc.poses[1].facing,
-            sc.reception_on_table(0).0,
-            sc.reception_on_table(0).1,
-        );
-    }
-    let rigs = sc.rigs.clone();
-    let run = flatland_bridge::rally(sessions.clone(), sessions, sc, |p| {
-        if talk {
-            println!(
-                "pass {:2}  t {:6.2} s  {} -> {}  apex ({:6.2}, {:6.2}) cm  {:5.2} cm from the reception point",
-                p.pass, p.time, rigs[p.from], rigs[p.to], p.apex[0], p.apex[1], p.error_cm
-            );
-        }
-    })
-    .await;
-    let _ = second.close().await;
-    local.stop().await?;
-    Ok(run?)
-}
-
-/// The demo itself; prints progress when `talk`.
-/// A planner in this process on a free loopback port, and a second session
-/// connected to it: what `demo` and `hop` run their robot on.
-pub struct LocalPlanner {
-    /// The planner's session.
-    pub planner_session: zenoh::Session,
-    /// The robot's session.
-    pub robot_session: zenoh::Session,
-    port: u16,
-    stop: tokio::sync::oneshot::Sender<()>,
-    task: tokio::task::JoinHandle<Result<(), flatland_server::ServerError>>,
-}
-
-impl LocalPlanner {
-    /// Start one (one worker: the machine is shared with the robot's loop).
-    pub async fn start() -> anyhow::Result<Self> {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")?
-            .local_addr()?
-            .port();
-        let planner_session = zenoh::open(loopback(Some(port), None)?)
-            .await
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let robot_session = zenoh::open(loopback(None, Some(port))?)
-            .await
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let (stop, server_rx) = tokio::sync::oneshot::channel::<()>();
-        let task = tokio::spawn(flatland_server::run(
-            planner_session.clone(),
-            ServerConfig {
-                workers: 1,
-                ..ServerConfig::default()
-            },
-            async {
-                let _ = server_rx.await;
-            },
-        ));
-        Ok(Self {
-            planner_session,
-            robot_session,
-            port,
-            stop,
-            task,
-        })
-    }
-
-    /// Another session connected to the planner (the caller closes it).
-    pub async fn connect(&self) -> anyhow::Result<zenoh::Session> {
-        zenoh::open(loopback(None, Some(self.port))?)
-            .await
-            .map_err(|e| anyhow::anyhow!("{e}"))
-    }
-
-    /// Stop the planner and close both sessions.
-    pub async fn stop(self) -> anyhow::Result<()> {
-        let _ = self.stop.send(());
-        self.task.await??;
-        let _ = self.robot_session.close().await;
-        let _ = self.planner_session.close().await;
-        Ok(())
-    }
-}
-
-pub async fn demo(a: &DemoArgs, talk: bool) -> anyhow::Result<DemoSummary> {
-    let local = LocalPlanner::start().await?;
-    let (planner_session, bridge_session) =
-        (local.planner_session.clone(), local.robot_session.clone());
-    let sim = SimConfig {
-        seed: a.seed,
-        initial: [15.0, 60.0, 0.0, 0.0, 0.0, 0.0],
-        ..SimConfig::default()
-    };
-    let (torque_limit, speed_limit) = (sim.motor.torque_max, sim.motor.speed_max);
-    let rig = SimRig::new(sim)?;
-    // The simulated clock reads 0 now (the MCAP truth's log times).
-    let clock_zero = flatland_client::record::now_ns();
-    let log = rig.log();
-    let cfg = BridgeConfig::default();
-    let goal_key = cfg.key("goal");
-    let status: Arc<Mutex<Option<RigStatus>>> = Arc::default();
-    let st = Arc::clone(&status);
-    let _status_sub = planner_session
-        .declare_subscriber(cfg.key("status"))
-        .callback(move |s| {
-            if let Ok(m) = flatland_proto::decode::<RigStatus>(&s.payload().to_bytes()) {
-                if let Ok(mut l) = st.lock() {
-                    *l = Some(m);
-                }
-            }
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let recorded: Arc<Mutex<Vec<Line>>> = Arc::default();
-    let mut _recorders = Vec::new();
-    let (stop_mcap, mcap_rx) = tokio::sync::oneshot::channel::<()>();
-    let mut mcap = None;
-    match &a.record {
-        Some(path) if path.ends_with(".mcap") => {
-            let file = flatland_client::record::McapFile::create(std::path::Path::new(path))?;
-            let opts = flatland_client::record::RecordOptions {
-                keys: vec![format!("{}/rig/{}/**", cfg.prefix, cfg.rig)],
-                ..Default::default()
-            };
-            let s = planner_session.clone();
-            mcap = Some(tokio::spawn(async move {
-                flatland_client::record::record_into(
-                    &s,
-                    file,
-                    &opts,
-                    async {
-                        let _ = mcap_rx.await;
-                    },
-                    |_| {},
-                )
-                .await
-            }));
-        }
-        Some(_) => {
-            _recorders =
-                crate::recording::line_subscribers(&planner_session, &cfg, &recorded).await?;
-        }
-        None => {}
-    }
-    let (stop_bridge, bridge_rx) = tokio::sync::oneshot::channel::<()>();
-    let bridge = tokio::spawn(flatland_bridge::run(
-        bridge_session.clone(),
-        cfg,
-        rig,
-        async {
-            let _ = bridge_rx.await;
-        },
-    ));
-    // The bridge subscribes before it runs; give the sessions a moment to meet.
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let put = |m: RigGoal| {
-        let (s, k) = (planner_session.clone(), goal_key.clone());
-        async move {
-            s.put(k, m.encode_to_vec())
-                .await
-                .map_err(|e| anyhow::anyhow!("{e}"))
-        }
-    };
-    let juggle =
-        goal_message("juggle", Some("35,35"), None, 1).map_err(|_| anyhow::anyhow!("goal"))?;
-    put(juggle).await?;
-    let goal_line = |mode: &str, g: [f64; 6]| {
-        let t = log.lock().map_or(0.0, |l| l.time);
-        if let Ok(mut r) = recorded.lock() {
-            r.push(Line::Goal {
-                t,
-                mode: mode.into(),
-                goal: g,
-            });
-        }
-    };
-    goal_line("juggle", [35.0, 35.0, 0.0, 0.0, 0.0, 0.0]);
-    if talk {
-        println!("juggle: disk dropped from rest at (15, 60) cm, apex goal (35, 35) cm");
-    }
-    let fig9 = DiskState::from_array([35.0, 35.0, 0.0, 0.0, 0.0, 2.0]);
-    let mut printed = 0;
-    let mut reach_from: Option<f64> = None;
-    let mut checked_to = 0.0;
-    let mut met_at: Option<f64> = None;
-    let started = tokio::time::Instant::now();
-    loop {
-        tokio::time::sleep(Duration::from_millis(20)).await;
-        // Read what this tick needs under the lock; the log grows all run,
-        // so it is not copied, and the reach check covers only the samples
-        // since the last one.
-        let (new_apexes, bats, apexes, lost, now, reached) = {
-            let l = log
-                .lock()
-                .map_err(|_| anyhow::anyhow!("sim log poisoned"))?;
-            let reached = reach_from.is_some_and(|t0| {
-                l.closest_to(&fig9, t0.max(checked_to), REACH_TOLERANCE)
-                    .is_some_and(|e| (0..4).all(|i| e[i] <= REACH_TOLERANCE[i]))
-            });
-            checked_to = l.time;
-            (
-                l.apexes[printed.min(l.apexes.len())..].to_vec(),
-                l.impacts.len(),
-                l.apexes.len(),
-                l.lost_at.is_some(),
-                l.time,
-                reached,
-            )
-        };
-        let s = status
-            .lock()
-            .map_err(|_| anyhow::anyhow!("status poisoned"))?
-            .clone();
-        for (t, z) in new_apexes {
-            printed += 1;
-
-            if talk {
-                let (impact_err, track, faults) =
-                    s.as_ref().map_or((0.0, 0.0, String::new()), |s| {
-                        (s.last_impact_error, s.tracking_error, s.faults.join("; "))
-                    });
-                let phase = if reach_from.is_some() {
-                    "reach "
-                } else {
-                    "juggle"
-                };
-                let full = (z.phi - fig9.phi, z.phid - fig9.phid);
-                println!(
-                    "{phase} t {t:6.2} s  bat {:2}  apex ({:6.2}, {:6.2}) cm  {:5.2} cm from (35, 35)  phi {:+.2} phid {:+.2} rad/s  impact error {:.2} mrad  tracking {:.2} mrad{}",
-                    bats,
-                    z.x,
-                    z.y,
-                    (z.x - 35.0).hypot(z.y - 35.0),
-                    flatland_core::wrap_angle(full.0),
-                    z.phid,
-                    impact_err * 1e3,
-                    track * 1e3,
-                    if faults.is_empty() {
-                        String::new()
-                    } else {
-                        format!("  [{faults}]")
-                    }
-                );
-            }
-        }
-        if lost {
-            break;
-        }
-        match reach_from {
-            None if apexes >= a.juggle_bats => {
-                let reach = goal_message("reach", Some("35,35,0,0,0,2"), None, 2)
-                    .map_err(|_| anyhow::anyhow!("goal"))?;
-                put(reach).await?;
-                goal_line("reach", fig9.to_array());
-                reach_from = Some(now);
-                if talk {
-                    println!("reach: three-bat to the Figure 9 goal (35, 35, 0, 0, 0, 2)");
-                }
-            }
-            Some(t0) => {
-                if reached && met_at.is_none() {
-                    met_at = Some(now);
-                    if talk {
-                        println!("reach: goal met at t {now:.2} s");
-                    }
-                }
-                // Run on half a second past the goal, to its apex.
-                if met_at.is_some_and(|m| now > m + 0.5) || now - t0 > a.reach_seconds {
-                    break;
-                }
-            }
-            None => {}
-        }
-        if started.elapsed().as_secs_f64() > a.seconds {
-            break;
-        }
-    }
-    let _ = stop_bridge.send(());
-    let report = bridge.await??;
-    let l = log
-        .lock()
-        .map_err(|_| anyhow::anyhow!("sim log poisoned"))?
-        .clone();
-    let _ = stop_mcap.send(());
-    if let Some(task) = mcap {
-        let mut file = task.await??;
-        crate::recording::write_truth(&mut file, "sim", &l, clock_zero)?;
-        let s = file.finish()?;
-        if talk {
-            println!(
-                "recorded {} messages on {} channels to {} ({} bytes)",
-                s.messages,
-                s.channels.len(),
-                s.path,
-                s.file_bytes
-            );
-        }
-    } else if let Some(path) = &a.record {
-        crate::recording::write_lines(path, &recorded, &l, talk)?;
-    }
-    let juggle_n = reach_from.map_or(l.apexes.len(), |_| a.juggle_bats.min(l.apexes.len()));
-    let errs = l.apex_errors(35.0, 35.0);
-    let last5 = errs[..juggle_n][juggle_n.saturating_sub(5)..].to_vec();
-    let closest = reach_from.and_then(|t0| l.closest_to(&fig9, t0, REACH_TOLERANCE));
-    let reached = closest.is_some_and(|e| (0..4).all(|i| e[i] <= REACH_TOLERANCE[i]));
-    drop((planner_session, bridge_session));
-    local.stop().await?;
-    Ok(DemoSummary {
-        bats: l.impacts.len(),
-        juggle_last_apexes_cm: last5,
-        reach_closest: closest,
-        reached,
-        reach_time_s: reach_from.and_then(|t0| met_at.map(|m| m - t0)),
-        lost: l.lost_why.clone(),
-        max_torque_nm: l.max_torque,
-        torque_limit_nm: torque_limit,
-        max_speed: l.max_speed,
-        speed_limit,
-        loop_report: report,
-    })
 }
 
 /// Draw a recorded run.
@@ -1099,7 +700,7 @@ pub struct PlotArgs {
 
 /// Run `flatland plot`.
 pub fn run_plot(a: &PlotArgs) -> Result<(), Failure> {
-    let lines = crate::recording::read_lines(&a.file)?;
+    let lines = flatland_scenarios::record::read_lines(&a.file).map_err(Failure::scenario)?;
     if lines.is_empty() {
         return Err(Failure::Input(format!("{}: no records", a.file)));
     }

@@ -78,19 +78,19 @@ pub fn run(a: &ViewArgs) -> Result<(), Failure> {
             }
         });
         let stats = if a.demo {
-            let demo = flatland_view::demo::DemoConfig {
+            let demo = flatland_scenarios::view_demo::DemoConfig {
                 rigs: a.rigs,
                 seed: a.seed,
                 zenoh_port: a.zenoh_port,
                 hopper: if a.hopper {
                     Some(
-                        flatland_bridge::Course::from_json(crate::hop::EASY_COURSE)
-                            .map_err(Failure::Input)?,
+                        flatland_hopper::Course::from_json(crate::hop::EASY_COURSE)
+                            .map_err(Failure::input)?,
                     )
                 } else {
                     None
                 },
-                ..flatland_view::demo::DemoConfig::default()
+                ..flatland_scenarios::view_demo::DemoConfig::default()
             };
             if !(1..=8).contains(&demo.rigs) {
                 return Err(Failure::Input("--rigs must be 1..=8".into()));
@@ -101,8 +101,14 @@ pub fn run(a: &ViewArgs) -> Result<(), Failure> {
                 if a.hopper { " and a hopper" } else { "" },
                 demo.zenoh_port
             );
-            flatland_view::demo::run(demo, cfg, Some(bound_tx), crate::serve::shutdown_signal())
-                .await
+            flatland_scenarios::view_demo::run(
+                demo,
+                cfg,
+                Some(bound_tx),
+                crate::serve::shutdown_signal(),
+            )
+            .await
+            .map_err(Failure::scenario)?
         } else {
             let zc = a
                 .zenoh
@@ -120,12 +126,11 @@ pub fn run(a: &ViewArgs) -> Result<(), Failure> {
             )
             .await;
             let _ = session.close().await;
-            r
-        }
-        .map_err(|e| match e {
-            flatland_view::ViewError::Config(_) => Failure::input(e),
-            e => Failure::Other(e.into()),
-        })?;
+            r.map_err(|e| match e {
+                flatland_view::ViewError::Config(_) => Failure::input(e),
+                e => Failure::Other(e.into()),
+            })?
+        };
         println!(
             "view stopped: {} messages taken, {} frames sent to {} page(s)",
             stats.taken, stats.frames_sent, stats.connections

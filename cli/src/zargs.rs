@@ -150,5 +150,6 @@ pub fn loopback(listen: Option<u16>, connect: Option<u16>) -> anyhow::Result<zen
 /// [`loopback`] with several ports each way
 /// ([`flatland_client::loopback_config`]).
 pub fn loopback_many(listen: &[u16], connect: &[u16]) -> anyhow::Result<zenoh::Config> {
-    flatland_client::loopback_config(listen, connect).map_err(|e| anyhow::anyhow!(e))
+    flatland_client::loopback_config(listen, connect)
+        .map_err(|e| anyhow::anyhow!("zenoh config: {e}"))
 }

@@ -771,7 +771,8 @@ async fn two_sites_carry_what_is_allowed_and_nothing_else() {
 /// the goal from the operator. The disk must be batted under plans.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_rig_juggles_through_the_secure_router() {
-    use flatland_bridge::{BridgeConfig, SimConfig, SimRig};
+    use flatland_bridge::BridgeConfig;
+    use flatland_sim::{SimConfig, SimRig};
     use prost::Message;
 
     let site = Site::start("juggle").await;
@@ -842,7 +843,7 @@ async fn a_rig_juggles_through_the_secure_router() {
 /// layout, so its goal is put on the rig PC, from its own session.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn two_rigs_rally_through_the_secure_router() {
-    use flatland_bridge::{RallyScenario, rally};
+    use flatland_scenarios::rally::{RallyScenario, rally};
 
     let site = Site::start("rally").await;
     let (rig1, rig2, operator) = (
@@ -981,7 +982,8 @@ fn rig1(frame: &serde_json::Value) -> Option<&serde_json::Value> {
 /// the operator's goal: the viewer's page reports its goal not taken.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_viewer_watches_rig1_and_only_the_operators_view_sets_its_goal() {
-    use flatland_bridge::{BridgeConfig, SimConfig, SimRig};
+    use flatland_bridge::BridgeConfig;
+    use flatland_sim::{SimConfig, SimRig};
 
     let site = Site::start("view").await;
     let (rig1_node, viewer, operator) = (

@@ -40,7 +40,7 @@ use zenoh::query::{ConsolidationMode, QueryTarget};
 /// A peer session on 127.0.0.1 only, multicast scouting and gossip off,
 /// listening on the `listen` ports and connecting to the `connect` ones:
 /// what a planner and its clients, bridges or view in one process meet on.
-pub fn loopback_config(listen: &[u16], connect: &[u16]) -> Result<zenoh::Config, String> {
+pub fn loopback_config(listen: &[u16], connect: &[u16]) -> Result<zenoh::Config, zenoh::Error> {
     let mut c = zenoh::Config::default();
     let eps = |ports: &[u16]| {
         let v: Vec<String> = ports
@@ -56,7 +56,7 @@ pub fn loopback_config(listen: &[u16], connect: &[u16]) -> Result<zenoh::Config,
         ("listen/endpoints", eps(listen)),
         ("connect/endpoints", eps(connect)),
     ] {
-        c.insert_json5(k, &v).map_err(|e| format!("{k}: {e}"))?;
+        c.insert_json5(k, &v)?;
     }
     Ok(c)
 }

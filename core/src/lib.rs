@@ -21,6 +21,7 @@
 //! assert!(objective(&Weights::THREE_BAT, params.gyration_sq(), &out.final_state, &goal) < 10.0);
 //! ```
 
+pub mod contact;
 pub mod dual;
 pub mod hopper;
 pub mod impact;
@@ -30,7 +31,9 @@ pub mod objective;
 pub mod params;
 pub mod plan;
 pub mod real;
+pub mod rng;
 pub mod state;
+pub mod stats;
 pub mod table;
 
 pub use dual::Dual;

@@ -637,7 +637,7 @@ mod tests {
     #[test]
     fn the_quick_checks_agree_with_the_reports() {
         let params = Params::paper();
-        let mut rng = crate::plan::benchset::Rng::new(17);
+        let mut rng = crate::rng::Rng::new(17);
         let tight = LimitsSpec {
             max_reach: 45.0,
             max_abs_theta: 0.6,

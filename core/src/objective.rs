@@ -227,7 +227,7 @@ mod tests {
                 xs.extend([base, base.next_up(), base.next_down()]);
             }
         }
-        let mut rng = crate::plan::benchset::Rng::new(5);
+        let mut rng = crate::rng::Rng::new(5);
         xs.extend((0..20_000).map(|_| rng.range(-1e6, 1e6)));
         xs.extend((0..20_000).map(|_| rng.range(-3.0, 3.0)));
         for x in xs {

@@ -20,9 +20,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::{Controller, ControllerConfig, Phase, Refusal};
 use crate::estimator::{Estimator, EstimatorConfig};
-use crate::geom::{on_batter, relative};
 use crate::rig::{Frame, Joint, RigFault};
 use crate::traj::Segment;
+use flatland_core::contact::{on_batter, relative};
 
 /// The bridge's configuration (TOML table `[bridge]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -27,38 +27,10 @@ pub enum BridgeError {
     Config(String),
     /// zenoh refused a declaration.
     #[error("zenoh: {0}")]
-    Zenoh(String),
+    Zenoh(#[source] zenoh::Error),
 }
 
-/// Percentiles of a sample, in the sample's unit.
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
-pub struct Spread {
-    /// How many.
-    pub count: usize,
-    /// Median.
-    pub p50: f64,
-    /// 99th percentile.
-    pub p99: f64,
-    /// Largest.
-    pub max: f64,
-}
-
-impl Spread {
-    /// From values (sorted here).
-    pub fn of(mut v: Vec<f64>) -> Self {
-        if v.is_empty() {
-            return Self::default();
-        }
-        v.sort_by(f64::total_cmp);
-        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
-        Self {
-            count: v.len(),
-            p50: at(0.5),
-            p99: at(0.99),
-            max: v[v.len() - 1],
-        }
-    }
-}
+pub use flatland_core::stats::Spread;
 
 /// What the loop measured, returned when the bridge stops.
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -95,15 +67,18 @@ pub struct LoopReport {
 }
 
 /// What a 1 kHz loop hands to its publishing task (encoded messages).
-pub(crate) enum Out {
+#[derive(Debug)]
+pub enum Out {
+    /// For the estimate publisher.
     Estimate(Vec<u8>),
+    /// For the status publisher.
     Status(Vec<u8>),
 }
 
 /// A task that publishes what the loop hands it on `estimate` and
 /// `status`, so the loop never waits on zenoh; it ends when the sender is
 /// dropped.
-pub(crate) fn spawn_publishing(
+pub fn spawn_publishing(
     estimate: zenoh::pubsub::Publisher<'static>,
     status: zenoh::pubsub::Publisher<'static>,
 ) -> (tokio::sync::mpsc::Sender<Out>, tokio::task::JoinHandle<()>) {
@@ -134,7 +109,7 @@ pub async fn run<R: Rig + 'static>(
     let bad = Arc::new(AtomicU64::new(0));
     let (plan_tx, plan_rx) = sync_channel::<(ValidRigPlan, Instant)>(64);
     let (goal_tx, goal_rx) = sync_channel::<ValidGoal>(16);
-    let zerr = |e: zenoh::Error| BridgeError::Zenoh(e.to_string());
+    let zerr = BridgeError::Zenoh;
     let bad_plan = Arc::clone(&bad);
     let plans = session
         .declare_subscriber(cfg.key("plan"))

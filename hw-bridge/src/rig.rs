@@ -41,7 +41,7 @@ pub enum RigFault {
 /// a monotonic clock. The bridge's 1 kHz loop calls, each tick: `wait_until`
 /// the tick's time, `joint`, `next_frame` until `None`, then `command`.
 /// No method may block on anything but the clock (a shared simulated
-/// table's clock is its slower bridge's: [`crate::SimTable`]).
+/// table's clock is its slower bridge's: `flatland_sim::SimTable`).
 pub trait Rig: Send {
     /// The rig's monotonic clock, s.
     fn now(&self) -> f64;

@@ -4,11 +4,12 @@
 //! and quick; the zenoh tests (rig.rs) run the same loop for real.
 
 use crate::common::shared_turn_blocking;
-use flatland_bridge::{BridgeConfig, BridgeCore, Rig, SimConfig, SimLog, SimRig};
+use flatland_bridge::{BridgeConfig, BridgeCore, Rig};
 use flatland_core::{DiskState, wrap_angle};
 use flatland_proto::rig::{decode_estimate, decode_goal, decode_rig_plan};
 use flatland_proto::{RigGoal, RigMode};
 use flatland_server::{RigLoopConfig, RigPlanner, Step};
+use flatland_sim::{SimConfig, SimLog, SimRig};
 use prost::Message;
 
 pub use crate::sim_bridge::goal;

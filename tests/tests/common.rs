@@ -4,8 +4,6 @@
 use std::time::Duration;
 
 use flatland_server::ServerConfig;
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
 
 /// Await with a timeout; a hang is a failure that says where.
 #[macro_export]
@@ -39,39 +37,18 @@ pub fn shared_turn_blocking() -> tokio::sync::RwLockReadGuard<'static, ()> {
 }
 
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    flatland_scenarios::harness::free_port().unwrap()
 }
 
+/// The one loopback config (`flatland_client::loopback_config`).
 pub fn zconfig(listen: &[u16], connect: &[u16]) -> zenoh::Config {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    c.insert_json5("scouting/gossip/enabled", "false").unwrap();
-    let eps = |ports: &[u16]| serde_json_like(ports);
-    c.insert_json5("listen/endpoints", &eps(listen)).unwrap();
-    c.insert_json5("connect/endpoints", &eps(connect)).unwrap();
-    c
+    flatland_client::loopback_config(listen, connect).unwrap()
 }
 
-fn serde_json_like(ports: &[u16]) -> String {
-    let v: Vec<String> = ports
-        .iter()
-        .map(|p| format!("\"tcp/127.0.0.1:{p}\""))
-        .collect();
-    format!("[{}]", v.join(","))
-}
-
-/// A planner running in this process.
-pub struct Server {
-    stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<()>,
-    session: zenoh::Session,
-}
+/// A planner running in this process: the scenarios' harness
+/// (`flatland_scenarios::harness::InProcessPlanner`), every await under a
+/// timeout and every failure a panic.
+pub struct Server(flatland_scenarios::harness::InProcessPlanner);
 
 impl Server {
     pub async fn start(listen: u16, connect: &[u16], config: ServerConfig) -> Self {
@@ -80,28 +57,15 @@ impl Server {
 
     /// On a session of `zc`.
     pub async fn start_on(zc: zenoh::Config, config: ServerConfig) -> Self {
-        let session = ztimeout!(zenoh::open(zc)).unwrap();
-        let (tx, rx) = oneshot::channel::<()>();
-        let s = session.clone();
-        let task = tokio::spawn(async move {
-            flatland_server::run(s, config, async {
-                let _ = rx.await;
-            })
-            .await
-            .unwrap();
-        });
-        Self {
-            stop: Some(tx),
-            task,
-            session,
-        }
+        Self(
+            ztimeout!(flatland_scenarios::harness::InProcessPlanner::start_on(
+                zc, config
+            ))
+            .unwrap(),
+        )
     }
 
-    pub async fn stop(mut self) {
-        if let Some(tx) = self.stop.take() {
-            let _ = tx.send(());
-        }
-        ztimeout!(self.task).unwrap();
-        ztimeout!(self.session.close()).unwrap();
+    pub async fn stop(self) {
+        ztimeout!(self.0.stop()).unwrap();
     }
 }

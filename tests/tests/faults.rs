@@ -22,10 +22,11 @@ mod sim_bridge;
 
 use std::time::{Duration, Instant};
 
-use flatland_bridge::{BridgeConfig, LoopReport, SimConfig, SimLog};
+use flatland_bridge::{BridgeConfig, LoopReport};
 use flatland_core::DiskState;
 use flatland_proto::{BatterState, RigMode, RigStatus};
 use flatland_server::ServerConfig;
+use flatland_sim::{SimConfig, SimLog};
 
 use common::{Server, free_port, real_time_turn, zconfig};
 use proxy::Proxy;

@@ -5,8 +5,9 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use flatland_bridge::{Course, CourseOptions, CourseReport, fly_course};
+use flatland_hopper::Course;
 use flatland_proto as pb;
+use flatland_scenarios::course::{CourseOptions, CourseReport, fly_course};
 use flatland_server::ServerConfig;
 use prost::Message;
 

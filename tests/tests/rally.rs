@@ -1,10 +1,10 @@
 //! Two rigs rallying on one simulated table through one planner: each
-//! bridge on its own zenoh session, in real time (`flatland_bridge::rally`,
+//! bridge on its own zenoh session, in real time (`flatland_scenarios::rally::rally`,
 //! the scenario `flatland demo --rally` runs).
 
 use std::time::Duration;
 
-use flatland_bridge::{RallyRun, RallyScenario, Restart, rally};
+use flatland_scenarios::rally::{RallyRun, RallyScenario, Restart, rally};
 use flatland_server::ServerConfig;
 
 use crate::common::{Server, free_port, real_time_turn, zconfig};

@@ -5,10 +5,11 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use flatland_bridge::{BridgeConfig, SimConfig, SimLog, SimRig};
+use flatland_bridge::BridgeConfig;
 use flatland_core::DiskState;
 use flatland_proto::{BatterState, RigMode};
 use flatland_server::ServerConfig;
+use flatland_sim::{SimConfig, SimLog, SimRig};
 use prost::Message;
 use tokio::sync::oneshot;
 
@@ -492,7 +493,8 @@ async fn the_real_rig_wire_juggles_through_fake_vision_and_driver_processes() {
 /// and the hopper crosses the easy course on plans, neither starved.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn one_planner_serves_a_batting_rig_and_a_hopper_at_once() {
-    use flatland_bridge::{Course, CourseOptions, fly_course};
+    use flatland_hopper::Course;
+    use flatland_scenarios::course::{CourseOptions, fly_course};
 
     let _turn = real_time_turn().await;
     let (port, server, bridge) = planner_and_bridge(SimConfig {

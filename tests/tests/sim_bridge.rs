@@ -4,9 +4,10 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use flatland_bridge::{BridgeConfig, LoopReport, SimConfig, SimLog, SimRig};
+use flatland_bridge::{BridgeConfig, LoopReport};
 use flatland_proto::{self as pb, RigGoal, RigMode, RigStatus};
 use flatland_server::ServerConfig;
+use flatland_sim::{SimConfig, SimLog, SimRig};
 use prost::Message;
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;

@@ -14,8 +14,9 @@
 //!   queued for, and one that stops reading is closed. The page is one
 //!   HTML file and one script compiled into the binary: no outside
 //!   network.
-//! - [`demo`]: `flatland view --demo`, the planner and simulated rigs in
-//!   the same process, and a switch that stops and starts the planner.
+//! - The demo (`flatland view --demo`: the planner and simulated rigs in
+//!   the same process, and a switch that stops and starts the planner) is
+//!   a scenario, `flatland_scenarios::view_demo`; [`run`] takes its switch.
 //!
 //! The page's socket speaks JSON: frames out, commands in (`{"type":
 //! "goal", "rig": "sim", "mode": "juggle", "goal": [35, 35]}`, goals in the
@@ -23,7 +24,6 @@
 //! `{"type": "fps", "fps": 59.9}`, the page's own frame rate). Anything
 //! else is counted, answered with an error, and changes nothing.
 
-pub mod demo;
 mod http;
 pub mod scene;
 
@@ -113,9 +113,15 @@ pub enum ViewError {
     /// Bad settings.
     #[error("view config: {0}")]
     Config(String),
-    /// zenoh refused a declaration.
-    #[error("zenoh: {0}")]
-    Zenoh(String),
+    /// zenoh refused a declaration on a key.
+    #[error("zenoh, {key}: {source}")]
+    Zenoh {
+        /// The key.
+        key: String,
+        /// zenoh's error.
+        #[source]
+        source: zenoh::Error,
+    },
     /// The HTTP address could not be bound, or serving failed.
     #[error("http {addr}: {why}")]
     Http {
@@ -233,7 +239,7 @@ pub async fn run(
 
 /// Goal sequences start from the wall clock in ms, as `flatland goal`'s,
 /// so a restarted view's goals are new to the bridge.
-pub(crate) fn goal_epoch() -> u64 {
+pub fn goal_epoch() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(1, |d| d.as_millis() as u64)
@@ -269,7 +275,10 @@ async fn subscribe(shared: &Arc<Shared>) -> Result<Subscribers, ViewError> {
         }
         tokens.push(format!("{p}/hopper/{h}/alive"));
     }
-    let zerr = |k: &str, e: zenoh::Error| ViewError::Zenoh(format!("{k}: {e}"));
+    let zerr = |k: &str, e: zenoh::Error| ViewError::Zenoh {
+        key: k.into(),
+        source: e,
+    };
     let mut data = Vec::new();
     for k in keys {
         let s = Arc::clone(shared);

@@ -26,16 +26,9 @@ fn free_port() -> u16 {
         .port()
 }
 
+/// The one loopback config (`flatland_client::loopback_config`).
 fn loopback(listen: Option<u16>, connect: Option<u16>) -> zenoh::Config {
-    let mut c = zenoh::Config::default();
-    let eps = |p: Option<u16>| p.map_or("[]".into(), |p| format!("[\"tcp/127.0.0.1:{p}\"]"));
-    c.insert_json5("mode", "\"peer\"").unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    c.insert_json5("scouting/gossip/enabled", "false").unwrap();
-    c.insert_json5("listen/endpoints", &eps(listen)).unwrap();
-    c.insert_json5("connect/endpoints", &eps(connect)).unwrap();
-    c
+    flatland_client::loopback_config(listen.as_slice(), connect.as_slice()).unwrap()
 }
 
 struct Running {

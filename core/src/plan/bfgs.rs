@@ -228,7 +228,7 @@ fn heuristic_seeds<const N: usize, const M: usize, const R: usize>(
     stop: &mut dyn FnMut() -> bool,
 ) {
     // The subgoals come from the request's seed, so a plan is reproducible.
-    let mut rng = super::benchset::Rng::new(opts.rng_seed);
+    let mut rng = crate::rng::Rng::new(opts.rng_seed);
     for _ in 0..opts.paper_heuristic_subgoals {
         let sub = DiskState {
             x: prob.goal.x + 10.0 * (rng.unit() - 0.5),

@@ -473,7 +473,7 @@ mod tests {
     use super::*;
     use nalgebra::SMatrix;
 
-    use crate::plan::benchset::Rng;
+    use crate::rng::Rng;
 
     /// Uniform in [-1, 1).
     fn uniform(rng: &mut Rng) -> f64 {

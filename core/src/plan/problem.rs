@@ -1099,8 +1099,9 @@ mod tests {
     #![allow(clippy::unwrap_used)]
 
     use super::*;
-    use crate::plan::benchset::{Rng, reachable};
+    use crate::plan::benchset::reachable;
     use crate::plan::search::split_dual;
+    use crate::rng::Rng;
 
     /// The staged derivative pass against the whole model on `Dual<M>`
     /// (`rows` over `forward`): the same residuals bit for bit, the same

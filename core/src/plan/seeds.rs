@@ -598,7 +598,7 @@ fn window_count(n_t: usize, window: Window) -> usize {
 mod tests {
     use super::*;
 
-    use crate::plan::benchset::Rng;
+    use crate::rng::Rng;
 
     /// A flight of any kind: anywhere around the batter, up or down, fast
     /// or slow.

@@ -27,10 +27,9 @@ use std::time::{Duration, Instant};
 use flatland_core::hopper::{
     BodyState, HopperParams, HopperParamsSpec, Stone, Terrain, body_flight, stance,
 };
-use flatland_core::plan::benchset::Rng;
+use flatland_core::rng::Rng;
+use flatland_hopper::{BodyEstimate, HopperRobot};
 use serde::{Deserialize, Serialize};
-
-use crate::geom::gaussian;
 
 /// The body state estimate's sensor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -174,15 +173,6 @@ pub struct HopperLog {
     pub body: Option<BodyState>,
     /// Time now, s.
     pub time: f64,
-}
-
-/// A state estimate as delivered.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BodyEstimate {
-    /// When measured, s (the hopper's clock).
-    pub stamp: f64,
-    /// The measured state.
-    pub state: BodyState,
 }
 
 /// Why a simulation could not be set up.
@@ -511,7 +501,7 @@ impl HopperSim {
             self.captures += 1;
             let Some(z) = self.body else { continue };
             let z = body_flight(self.params.gravity(), &z, at - self.t);
-            let mut n = |sd: f64| gaussian(&mut self.rng) * sd;
+            let mut n = |sd: f64| self.rng.gaussian() * sd;
             let state = BodyState {
                 x: z.x + n(s.position_noise),
                 y: z.y + n(s.position_noise),
@@ -562,6 +552,30 @@ impl HopperSim {
 impl Drop for HopperSim {
     fn drop(&mut self) {
         self.share(true);
+    }
+}
+
+impl HopperRobot for HopperSim {
+    fn now(&self) -> f64 {
+        HopperSim::now(self)
+    }
+    fn wait_until(&mut self, t: f64) {
+        HopperSim::wait_until(self, t);
+    }
+    fn leg_angle(&self) -> f64 {
+        HopperSim::leg_angle(self)
+    }
+    fn command(&mut self, alpha: f64, restitution: f64) {
+        HopperSim::command(self, alpha, restitution);
+    }
+    fn next_estimate(&mut self) -> Option<BodyEstimate> {
+        HopperSim::next_estimate(self)
+    }
+    fn next_contact(&mut self) -> Option<f64> {
+        HopperSim::next_contact(self)
+    }
+    fn default_realtime_priority(&self) -> u8 {
+        0
     }
 }
 

@@ -1,20 +1,13 @@
-//! The hopper controller on zenoh, and the course scenario that the CLI
-//! (`flatland hop`) and the tests run.
+//! The hopper controller on zenoh.
 //!
-//! [`run_hopper`] drives any [`HopperRobot`] (the [`HopperSim`] here, a
-//! lab's own robot through the same five calls) from a 1 kHz loop on a
+//! [`run_hopper`] drives any [`HopperRobot`] (`flatland_sim::HopperSim`,
+//! or a lab's own robot through the same five calls) from a 1 kHz loop on a
 //! thread of its own; plan requests go to `<prefix>/planner/plan` from
 //! tokio tasks, so a slow planner never holds the loop, and answers come
 //! back through a channel the loop drains every tick. The controller
 //! publishes `<prefix>/hopper/<id>/estimate` (every estimate) and
 //! `.../status` (each touchdown, each change, and at 10 Hz), both with
 //! congestion control `Drop`.
-//!
-//! [`fly_course`] is the scenario: a course's stones and start, a seed,
-//! the simulated hopper and the controller on a session the caller gives
-//! (connected to a planner), until the hopper has stopped on the last stone
-//! (judged from the truth, not from what the controller believes), fallen,
-//! or run out of time.
 
 use std::future::Future;
 use std::sync::Arc;
@@ -23,16 +16,17 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use flatland_client::{ClientConfig, Planner};
-use flatland_core::hopper::{HopperParams, Terrain, apex_after};
+use flatland_core::hopper::Terrain;
 use flatland_proto as pb;
 use prost::Message;
 use serde::Serialize;
 use zenoh::Session;
 use zenoh::qos::CongestionControl;
 
-use crate::hopper::{Aim, Course, HopController, HopControllerConfig, HopGoal};
-use crate::hopper_sim::{BodyEstimate, HopperLog, HopperSensor, HopperSim, HopperSimConfig};
-use crate::node::{BridgeError, Out, Spread, spawn_publishing};
+use flatland_bridge::{Out, Spread, realtime, spawn_publishing};
+
+use crate::controller::{Aim, HopController, HopControllerConfig, HopGoal};
+use crate::{BodyEstimate, HopperError};
 
 /// What a hopper gives its controller.
 pub trait HopperRobot: Send + 'static {
@@ -52,33 +46,9 @@ pub trait HopperRobot: Send + 'static {
     /// The loop thread's `SCHED_FIFO` priority when the config names none:
     /// 50 for a robot (its physics does not wait for the loop); the
     /// simulator says 0, as the batter's simulated rigs do
-    /// ([`crate::Rig::default_realtime_priority`]).
+    /// ([`flatland_bridge::Rig::default_realtime_priority`]).
     fn default_realtime_priority(&self) -> u8 {
         50
-    }
-}
-
-impl HopperRobot for HopperSim {
-    fn now(&self) -> f64 {
-        HopperSim::now(self)
-    }
-    fn wait_until(&mut self, t: f64) {
-        HopperSim::wait_until(self, t);
-    }
-    fn leg_angle(&self) -> f64 {
-        HopperSim::leg_angle(self)
-    }
-    fn command(&mut self, alpha: f64, restitution: f64) {
-        HopperSim::command(self, alpha, restitution);
-    }
-    fn next_estimate(&mut self) -> Option<BodyEstimate> {
-        HopperSim::next_estimate(self)
-    }
-    fn next_contact(&mut self) -> Option<f64> {
-        HopperSim::next_contact(self)
-    }
-    fn default_realtime_priority(&self) -> u8 {
-        0
     }
 }
 
@@ -95,7 +65,7 @@ pub struct HopperNodeConfig {
     pub tick_hz: f64,
     /// The loop thread's `SCHED_FIFO` priority (0: normal; none: the
     /// robot's, [`HopperRobot::default_realtime_priority`]), as the
-    /// batter's [`crate::BridgeConfig::realtime_priority`].
+    /// batter's [`flatland_bridge::BridgeConfig::realtime_priority`].
     pub realtime_priority: Option<u8>,
 }
 
@@ -149,14 +119,14 @@ pub async fn run_hopper<R: HopperRobot>(
     params: flatland_core::hopper::HopperParams,
     goal: HopGoal,
     shutdown: impl Future<Output = ()>,
-) -> Result<HopperNodeReport, BridgeError> {
+) -> Result<HopperNodeReport, HopperError> {
     if !(cfg.tick_hz.is_finite() && cfg.tick_hz > 0.0) || cfg.id.is_empty() {
-        return Err(BridgeError::Config(
+        return Err(HopperError::Config(
             "tick_hz must be > 0 and the id not empty".into(),
         ));
     }
-    crate::realtime::check_priority(cfg.realtime_priority).map_err(BridgeError::Config)?;
-    let zerr = |e: zenoh::Error| BridgeError::Zenoh(e.to_string());
+    realtime::check_priority(cfg.realtime_priority).map_err(HopperError::Config)?;
+    let zerr = HopperError::Zenoh;
     let key = |what: &str| format!("{}/hopper/{}/{what}", cfg.prefix, cfg.id);
     let estimate_pub = session
         .declare_publisher(key("estimate"))
@@ -212,12 +182,12 @@ pub async fn run_hopper<R: HopperRobot>(
     let handle = std::thread::Builder::new()
         .name(name.clone())
         .spawn(move || {
-            crate::realtime::raise_current_thread_logged(priority, &name);
+            realtime::raise_current_thread_logged(priority, &name);
             hop_loop(
                 &mut robot, ctrl, period, &ask_tx, &answer_rx, &out_tx, &stop_loop,
             )
         })
-        .map_err(|e| BridgeError::Config(format!("cannot start the loop thread: {e}")))?;
+        .map_err(HopperError::Thread)?;
     shutdown.await;
     stop.store(true, Ordering::Relaxed);
     let report = tokio::task::spawn_blocking(move || handle.join())
@@ -331,188 +301,4 @@ fn hop_loop<R: HopperRobot>(
     report.aims = ctrl.aims().to_vec();
     report.finished = ctrl.finished();
     report
-}
-
-/// How to fly a course.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CourseOptions {
-    /// Noise seed.
-    pub seed: u64,
-    /// Camera-like estimate noise ([`HopperSensor::noisy`]) or none.
-    pub noisy: bool,
-    /// Give up after this long, s (hopper time = wall time).
-    pub max_time: f64,
-    /// The node's settings.
-    pub node: HopperNodeConfig,
-}
-
-impl Default for CourseOptions {
-    fn default() -> Self {
-        Self {
-            seed: 1,
-            noisy: false,
-            max_time: 40.0,
-            node: HopperNodeConfig::default(),
-        }
-    }
-}
-
-/// One touchdown of a course run.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Foothold {
-    /// Touchdown time, s.
-    pub time: f64,
-    /// The stone landed on.
-    pub stone: usize,
-    /// Where the foot came down, cm.
-    pub foot_x: f64,
-    /// Foot to the stone's centre, cm.
-    pub from_centre: f64,
-    /// Foot to the stone's nearer edge, cm.
-    pub edge_distance: f64,
-    /// It landed on the stone the course wanted at that hop (the first
-    /// from the start, then the next one, the last once there).
-    pub on_stone: bool,
-    /// The apex after it: height above the stone, cm, and forward speed.
-    pub apex_height: f64,
-    /// cm/s.
-    pub apex_speed: f64,
-}
-
-/// A course run.
-#[derive(Debug, Clone, Serialize)]
-pub struct CourseReport {
-    /// The course's name.
-    pub course: String,
-    /// The seed.
-    pub seed: u64,
-    /// Touchdowns.
-    pub hops: usize,
-    /// Every touchdown.
-    pub footholds: Vec<Foothold>,
-    /// Stopped on the last stone: an apex over it (within 3 cm of its
-    /// centre) at under 3 cm/s, from the truth.
-    pub finished: bool,
-    /// Falls (at most one: a fall ends the run), with why.
-    pub falls: Vec<String>,
-    /// The controller's side.
-    pub controller: HopperNodeReport,
-    /// Hopper time flown, s.
-    pub time: f64,
-    /// The true path (for figures).
-    #[serde(skip)]
-    pub log: HopperLog,
-    /// The simulated hopper's model (for figures).
-    #[serde(skip)]
-    pub params: HopperParams,
-    /// Its body's radius, cm.
-    #[serde(skip)]
-    pub body_radius: f64,
-}
-
-/// Whether the log shows the hopper stopped on stone `last`.
-fn stopped_on(log: &HopperLog, course: &Course, last: usize) -> bool {
-    let s = &course.stones[last];
-    let centre = 0.5 * (s.x_left + s.x_right);
-    let Some(td) = log.touchdowns.last() else {
-        return false;
-    };
-    td.stone == last
-        && log
-            .apexes
-            .last()
-            .is_some_and(|(t, a)| *t > td.time && (a.x - centre).abs() <= 3.0 && a.xd.abs() <= 3.0)
-}
-
-/// Fly `course` with the controller on `session` (which must reach a
-/// planner), the simulated hopper in this process.
-pub async fn fly_course(
-    session: Session,
-    course: &Course,
-    opts: &CourseOptions,
-) -> Result<CourseReport, BridgeError> {
-    course.check().map_err(BridgeError::Config)?;
-    let sim = HopperSim::new(HopperSimConfig {
-        seed: opts.seed,
-        stones: course.stones.clone(),
-        initial: course.start,
-        sensor: if opts.noisy {
-            HopperSensor::noisy()
-        } else {
-            HopperSensor::default()
-        },
-        ..HopperSimConfig::default()
-    })
-    .map_err(|e| BridgeError::Config(e.to_string()))?;
-    let log = sim.log();
-    let body_radius = sim.config().body_radius;
-    let terrain = sim.terrain().clone();
-    let params = *sim.params();
-    let last = course.stones.len() - 1;
-    let watch = Arc::clone(&log);
-    let course_c = course.clone();
-    let max_time = opts.max_time;
-    let done = async move {
-        let mut extra = None;
-        loop {
-            tokio::time::sleep(Duration::from_millis(20)).await;
-            let Ok(l) = watch.lock() else { return };
-            if l.fall.is_some() || l.time > max_time {
-                return;
-            }
-            // Stopped on the last stone: one more hop there, then end.
-            if stopped_on(&l, &course_c, last) {
-                let n = l.touchdowns.len();
-                if extra.is_some_and(|k| n > k) {
-                    return;
-                }
-                extra.get_or_insert(n);
-            }
-        }
-    };
-    let goal = HopGoal::Course {
-        height: course.height,
-        speed: course.speed,
-    };
-    let controller =
-        run_hopper(session, opts.node.clone(), sim, terrain, params, goal, done).await?;
-    // The sim was dropped with the loop: the log is complete.
-    let log = log.lock().map(|l| l.clone()).unwrap_or_default();
-    let g = params.gravity();
-    let mut footholds = Vec::with_capacity(log.touchdowns.len());
-    let mut want = 0usize;
-    for td in &log.touchdowns {
-        let s = &course.stones[td.stone];
-        let (apex, _) = apex_after(g, &td.post, td.time);
-        footholds.push(Foothold {
-            time: td.time,
-            stone: td.stone,
-            foot_x: td.foot_x,
-            from_centre: td.foot_x - 0.5 * (s.x_left + s.x_right),
-            edge_distance: td.edge_distance,
-            on_stone: td.stone == want,
-            apex_height: apex.y - s.top,
-            apex_speed: apex.xd,
-        });
-        if td.stone == want && want < last {
-            want += 1;
-        }
-    }
-    Ok(CourseReport {
-        course: course.name.clone(),
-        seed: opts.seed,
-        hops: footholds.len(),
-        finished: stopped_on(&log, course, last),
-        falls: log
-            .fall
-            .iter()
-            .map(|(t, w)| format!("{w} at {t:.2} s"))
-            .collect(),
-        footholds,
-        controller,
-        time: log.time,
-        log,
-        params,
-        body_radius,
-    })
 }

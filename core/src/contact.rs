@@ -1,7 +1,8 @@
-//! Where the disk is relative to the batter's surface: shared by the
-//! simulator's contact detection and the estimator's impact prediction.
+//! Where the disk is relative to the batter's surface: the simulator's
+//! contact detection and the estimator's impact prediction use the same
+//! geometry.
 
-use flatland_core::{DiskState, Params};
+use crate::{DiskState, Params};
 
 /// The disk relative to a batter at angle `theta`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,9 +31,21 @@ pub fn on_batter(along: f64, length: f64) -> bool {
     (0.0..=length).contains(&along)
 }
 
-/// A standard normal sample from two uniforms (Box–Muller).
-pub fn gaussian(rng: &mut flatland_core::plan::benchset::Rng) -> f64 {
-    let u1 = rng.unit().max(1e-300);
-    let u2 = rng.unit();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_disk_resting_on_the_level_batter_touches_it() {
+        let p = Params::paper();
+        let z = DiskState::from_array([20.0, p.standoff(), 0.0, 0.0, 0.0, 0.0]);
+        let r = relative(&p, 0.0, &z);
+        assert!(r.gap.abs() < 1e-12);
+        assert!((r.along - 20.0).abs() < 1e-12);
+        assert!(on_batter(r.along, 70.0) && !on_batter(-1.0, 70.0) && !on_batter(71.0, 70.0));
+        assert!(
+            relative(&p, 0.1, &z).gap < 0.0,
+            "raising the batter meets the disk"
+        );
+    }
 }

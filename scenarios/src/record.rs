@@ -7,15 +7,15 @@
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use anyhow::Context;
-use flatland_bridge::{BridgeConfig, SimLog};
+use flatland_bridge::BridgeConfig;
 use flatland_client::record::{McapFile, RecordError, is_mcap, read};
 use flatland_figures::record::Line;
 use flatland_proto::keys::FILE_DESCRIPTOR_SET;
 use flatland_proto::{self as pb, RigGoal, RigMode, RigStatus};
+use flatland_sim::SimLog;
 use prost::Message;
 
-use crate::Failure;
+use crate::ScenarioError;
 
 /// The record line of a rig message, from its own stamps.
 pub fn line_of(schema: &str, data: &[u8]) -> Option<Line> {
@@ -109,17 +109,18 @@ fn goal_line(data: &[u8], log_time: u64, clock_zero_ns: i128) -> Option<Line> {
 }
 
 /// The lines of a recording, MCAP or JSON lines, in time order.
-pub fn read_lines(path: &str) -> Result<Vec<Line>, Failure> {
-    let bytes = std::fs::read(path)
-        .with_context(|| format!("reading {path}"))
-        .map_err(Failure::Other)?;
+pub fn read_lines(path: &str) -> Result<Vec<Line>, ScenarioError> {
+    let bytes = std::fs::read(path).map_err(|e| ScenarioError::Io {
+        what: format!("reading {path}"),
+        source: e,
+    })?;
     if !is_mcap(&bytes) {
         let text = String::from_utf8(bytes)
-            .map_err(|_| Failure::Input(format!("{path}: neither MCAP nor JSON lines")))?;
+            .map_err(|_| ScenarioError::Input(format!("{path}: neither MCAP nor JSON lines")))?;
         return flatland_figures::record::parse(&text)
-            .map_err(|e| Failure::Input(format!("{path}: {e}")));
+            .map_err(|e| ScenarioError::Input(format!("{path}: {e}")));
     }
-    let msgs = read(Path::new(path)).map_err(|e| Failure::Input(e.to_string()))?;
+    let msgs = read(Path::new(path)).map_err(|e| ScenarioError::Input(e.to_string()))?;
     // The rig's clock against the wall: from any estimate, which carries both.
     let zero = msgs
         .iter()
@@ -185,16 +186,16 @@ pub fn write_truth(
     Ok(())
 }
 
-/// The messages recorded, the simulator's truth, in time order, as JSON lines.
+/// The messages recorded, the simulator's truth, in time order, as JSON
+/// lines; how many lines.
 pub fn write_lines(
     path: &str,
     recorded: &Mutex<Vec<Line>>,
     l: &SimLog,
-    talk: bool,
-) -> anyhow::Result<()> {
+) -> Result<usize, ScenarioError> {
     let mut lines = recorded
         .lock()
-        .map_err(|_| anyhow::anyhow!("record poisoned"))?
+        .map_err(|_| ScenarioError::Poisoned("the record"))?
         .clone();
     lines.extend(l.samples.iter().map(|s| Line::Truth {
         t: s.time,
@@ -218,11 +219,11 @@ pub fn write_lines(
         text.push_str(&serde_json::to_string(line)?);
         text.push('\n');
     }
-    std::fs::write(path, text).with_context(|| format!("writing {path}"))?;
-    if talk {
-        println!("recorded {} lines to {path}", lines.len());
-    }
-    Ok(())
+    std::fs::write(path, text).map_err(|e| ScenarioError::Io {
+        what: format!("writing {path}"),
+        source: e,
+    })?;
+    Ok(lines.len())
 }
 
 fn line_time(l: &Line) -> f64 {
@@ -242,7 +243,7 @@ pub async fn line_subscribers(
     session: &zenoh::Session,
     cfg: &BridgeConfig,
     out: &Arc<Mutex<Vec<Line>>>,
-) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
+) -> Result<Vec<zenoh::pubsub::Subscriber<()>>, ScenarioError> {
     let mut subs = Vec::new();
     for (what, schema) in [
         ("estimate", "flatland.v1.Estimate"),
@@ -260,7 +261,7 @@ pub async fn line_subscribers(
                 }
             })
             .await
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+            .map_err(ScenarioError::Zenoh)?;
         subs.push(sub);
     }
     Ok(subs)
@@ -285,9 +286,9 @@ pub struct ReplanReport {
     /// the reverse).
     pub answered_by_one: u64,
     /// |first bat time difference| over the compared plans, ms.
-    pub first_bat_ms: flatland_bridge::Spread,
+    pub first_bat_ms: flatland_core::stats::Spread,
     /// |objective difference| over the compared plans.
-    pub objective_diff: flatland_bridge::Spread,
+    pub objective_diff: flatland_core::stats::Spread,
 }
 
 /// Re-plan every recorded estimate, in file order, with today's per-rig
@@ -371,7 +372,7 @@ pub fn replan(msgs: &[flatland_client::record::Recorded]) -> ReplanReport {
         report.same_bats += u64::from(same);
     }
     report.answered_by_one += today.keys().filter(|k| !recorded.contains_key(*k)).count() as u64;
-    report.first_bat_ms = flatland_bridge::Spread::of(first);
-    report.objective_diff = flatland_bridge::Spread::of(objective);
+    report.first_bat_ms = flatland_core::stats::Spread::of(first);
+    report.objective_diff = flatland_core::stats::Spread::of(objective);
     report
 }

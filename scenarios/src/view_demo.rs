@@ -20,14 +20,20 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use flatland_bridge::{BridgeConfig, SimConfig, SimRig};
+use flatland_bridge::BridgeConfig;
+use flatland_hopper::{Course, HopperNodeConfig};
 use flatland_proto as pb;
 use flatland_server::ServerConfig;
+use flatland_sim::{SimConfig, SimRig};
+use flatland_view::{ViewConfig, ViewStats};
 use prost::Message;
 use tokio::sync::watch;
 use zenoh::Session;
 
-use crate::{ViewConfig, ViewError, ViewStats};
+use crate::ScenarioError;
+use crate::course::{CourseOptions, fly_course};
+use crate::demo::{DROP_AT, JUGGLE_AT};
+use crate::harness::{await_bridge, loopback, open};
 
 /// The demo's settings.
 #[derive(Debug, Clone)]
@@ -41,7 +47,7 @@ pub struct DemoConfig {
     /// Put a lost disk back after this long.
     pub redrop_after: Duration,
     /// Also fly a hopper (`hop1`) across the easy course, again and again.
-    pub hopper: Option<flatland_bridge::Course>,
+    pub hopper: Option<Course>,
 }
 
 impl Default for DemoConfig {
@@ -65,32 +71,18 @@ pub fn rig_name(k: usize) -> String {
     }
 }
 
-/// The demo's juggle goal, in every rig's frame: the paper's (35, 35).
-const JUGGLE_AT: [f64; 2] = [35.0, 35.0];
-
-fn loopback(listen: Option<u16>, connect: Option<u16>) -> Result<zenoh::Config, ViewError> {
-    flatland_client::loopback_config(listen.as_slice(), connect.as_slice())
-        .map_err(|e| ViewError::Config(format!("zenoh {e}")))
-}
-
-async fn open(c: zenoh::Config) -> Result<Session, ViewError> {
-    zenoh::open(c)
-        .await
-        .map_err(|e| ViewError::Zenoh(format!("open: {e}")))
-}
-
 /// Run the demo and its view until `shutdown`; the view's figures.
 pub async fn run(
     demo: DemoConfig,
     mut view: ViewConfig,
-    bound: Option<crate::Bound>,
+    bound: Option<flatland_view::Bound>,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
-) -> Result<ViewStats, ViewError> {
+) -> Result<ViewStats, ScenarioError> {
     if !(1..=8).contains(&demo.rigs) {
-        return Err(ViewError::Config("the demo runs 1 to 8 rigs".into()));
+        return Err(ScenarioError::Input("the demo runs 1 to 8 rigs".into()));
     }
     view.control = true;
-    let hub = open(loopback(Some(demo.zenoh_port), None)?).await?;
+    let hub = open(loopback(&[demo.zenoh_port], &[])?).await?;
     let (switch_tx, switch_rx) = watch::channel(true);
     let (closing_tx, closing) = watch::channel(false);
     let mut tasks = vec![tokio::spawn(planner(
@@ -100,7 +92,7 @@ pub async fn run(
     ))];
     let mut sessions = Vec::new();
     for k in 0..demo.rigs {
-        let s = open(loopback(None, Some(demo.zenoh_port))?).await?;
+        let s = open(loopback(&[], &[demo.zenoh_port])?).await?;
         sessions.push(s.clone());
         tasks.push(tokio::spawn(rig(
             k,
@@ -112,7 +104,7 @@ pub async fn run(
         )));
     }
     if let Some(course) = demo.hopper.clone() {
-        let s = open(loopback(None, Some(demo.zenoh_port))?).await?;
+        let s = open(loopback(&[], &[demo.zenoh_port])?).await?;
         sessions.push(s.clone());
         tasks.push(tokio::spawn(hopper(
             s,
@@ -127,7 +119,7 @@ pub async fn run(
         demo.rigs,
         demo.zenoh_port
     );
-    let r = crate::run(hub.clone(), view, Some(switch_tx), bound, async move {
+    let r = flatland_view::run(hub.clone(), view, Some(switch_tx), bound, async move {
         shutdown.await;
         let _ = closing_tx.send(true);
     })
@@ -139,7 +131,7 @@ pub async fn run(
         let _ = s.close().await;
     }
     let _ = hub.close().await;
-    r
+    Ok(r?)
 }
 
 /// The planner, while the switch is on.
@@ -219,14 +211,14 @@ async fn rig(
             }
         })
         .await;
-    let mut sequence = super::goal_epoch();
+    let mut sequence = flatland_view::goal_epoch();
     for drop_number in 0u64.. {
         if *closing.borrow() {
             return;
         }
         let sim = SimConfig {
             seed: demo.seed + k as u64 + 1000 * drop_number,
-            initial: [15.0, 60.0, 0.0, 0.0, 0.0, 0.0],
+            initial: [DROP_AT[0], DROP_AT[1], 0.0, 0.0, 0.0, 0.0],
             // The view needs the truth now, not its history: no samples.
             record_every: 0.0,
             ..SimConfig::default()
@@ -248,8 +240,8 @@ async fn rig(
                 let _ = stop_rx.await;
             },
         ));
-        // Let the bridge's subscribers meet the hub, then give it the goal.
-        tokio::time::sleep(Duration::from_millis(300)).await;
+        // Once the hub sees the bridge, give it the goal.
+        await_bridge(&hub, &cfg.key("alive")).await;
         sequence += 1;
         let mut goal = last_goal.lock().map(|g| g.clone()).unwrap_or_default();
         goal.sequence = sequence;
@@ -287,26 +279,35 @@ async fn rig(
 /// A hopper across `course`, again and again.
 async fn hopper(
     session: Session,
-    course: flatland_bridge::Course,
+    course: Course,
     prefix: String,
     seed: u64,
     closing: watch::Receiver<bool>,
 ) {
-    let opts = flatland_bridge::CourseOptions {
+    let opts = CourseOptions {
         seed,
         noisy: false,
         max_time: 40.0,
-        node: flatland_bridge::HopperNodeConfig {
+        node: HopperNodeConfig {
             id: "hop1".into(),
-            prefix,
-            ..flatland_bridge::HopperNodeConfig::default()
+            prefix: prefix.clone(),
+            ..HopperNodeConfig::default()
         },
     };
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // The hopper plans from the hub's planner: wait until it is up.
+    if let Err(e) = crate::harness::wait_alive(
+        &session,
+        &format!("{prefix}/planner/alive/*"),
+        crate::harness::BRIDGE_WAIT,
+    )
+    .await
+    {
+        tracing::warn!("demo hopper: {e}; flying anyway");
+    }
     while !*closing.borrow() {
         let mut c = closing.clone();
         tokio::select! {
-            r = flatland_bridge::fly_course(session.clone(), &course, &opts) => {
+            r = fly_course(session.clone(), &course, &opts) => {
                 if let Err(e) = r {
                     tracing::error!("demo hopper: {e}");
                     return;

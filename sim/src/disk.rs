@@ -34,13 +34,13 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use flatland_core::TableBounds;
-use flatland_core::plan::benchset::Rng;
+use flatland_core::rng::Rng;
 use flatland_core::table::TablePose;
 use flatland_core::{ContactMode, DiskState, Params, ParamsSpec, bat, flight};
 use serde::{Deserialize, Serialize};
 
-use crate::geom::{gaussian, on_batter, relative};
-use crate::rig::{Frame, Joint, Rig, RigFault};
+use flatland_bridge::{Frame, Joint, Rig, RigFault};
+use flatland_core::contact::{on_batter, relative};
 
 /// The motor and the batter arm.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -135,7 +135,7 @@ pub struct SimConfig {
     pub camera: CameraModel,
     /// The table, in the table's frame: the disk is lost once its centre
     /// leaves it. A bridge on this table says so in its config
-    /// ([`crate::BridgeConfig::table`]), so that plans keep to it.
+    /// ([`flatland_bridge::BridgeConfig::table`]), so that plans keep to it.
     pub table: TableBounds,
     /// Physics step, s (the bridge's tick is a whole number of steps).
     pub step: f64,
@@ -625,9 +625,9 @@ impl World {
             let Some(z) = self.disk else { continue };
             // Draw every random number whether or not the frame is lost, so
             // a blackout does not shift the noise of later frames.
-            let nx = gaussian(&mut self.rng) * cam.position_noise;
-            let ny = gaussian(&mut self.rng) * cam.position_noise;
-            let np = gaussian(&mut self.rng) * cam.angle_noise;
+            let nx = self.rng.gaussian() * cam.position_noise;
+            let ny = self.rng.gaussian() * cam.position_noise;
+            let np = self.rng.gaussian() * cam.angle_noise;
             let drop = self.rng.unit() < cam.dropout
                 || cam.blackouts.iter().any(|[a, b]| (*a..*b).contains(&t));
             self.frame_sequence += 1;
@@ -709,7 +709,7 @@ impl World {
         let (theta, omega) = (b.theta, b.omega);
         Joint {
             theta: (theta / count).round() * count,
-            theta_dot: omega + gaussian(&mut self.rng) * m.velocity_noise,
+            theta_dot: omega + self.rng.gaussian() * m.velocity_noise,
         }
     }
 

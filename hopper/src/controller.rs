@@ -50,7 +50,7 @@ use flatland_core::hopper::{
 use flatland_proto as pb;
 use serde::{Deserialize, Serialize};
 
-use crate::hopper_sim::BodyEstimate;
+use crate::BodyEstimate;
 
 /// A course: stones, a start and what to do on them (a JSON file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -70,10 +70,31 @@ pub struct Course {
     pub speed: f64,
 }
 
+/// Why a course was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum CourseError {
+    /// Not a course's JSON.
+    #[error("bad course: {0}")]
+    Json(String),
+    /// Fewer than two stones.
+    #[error("a course needs at least two stones")]
+    TooFewStones,
+    /// The start is not over the first stone.
+    #[error("bad course: the start must be over the first stone")]
+    StartOffFirstStone,
+    /// The stones do not make a terrain.
+    #[error("bad course: {0}")]
+    Terrain(#[from] flatland_core::hopper::TerrainError),
+    /// A number out of range.
+    #[error("bad course: start, height and speed must be finite, height > 0")]
+    Numbers,
+}
+
 impl Course {
     /// Parse and check a course.
-    pub fn from_json(text: &str) -> Result<Self, String> {
-        let c: Self = serde_json::from_str(text).map_err(|e| format!("bad course: {e}"))?;
+    pub fn from_json(text: &str) -> Result<Self, CourseError> {
+        let c: Self = serde_json::from_str(text).map_err(|e| CourseError::Json(e.to_string()))?;
         c.check()?;
         Ok(c)
     }
@@ -81,20 +102,20 @@ impl Course {
     /// The stones make a terrain, there are at least two, the start is
     /// over the first (its first touchdown), the numbers are finite and the
     /// height and speed sensible.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), CourseError> {
         if self.stones.len() < 2 {
-            return Err("a course needs at least two stones".into());
+            return Err(CourseError::TooFewStones);
         }
         if !self.stones[0].contains(self.start[0]) {
-            return Err("bad course: the start must be over the first stone".into());
+            return Err(CourseError::StartOffFirstStone);
         }
-        Terrain::new(self.stones.clone()).map_err(|e| format!("bad course: {e}"))?;
+        Terrain::new(self.stones.clone())?;
         if !(self.start.iter().all(|v| v.is_finite())
             && self.height.is_finite()
             && self.height > 0.0
             && self.speed.is_finite())
         {
-            return Err("bad course: start, height and speed must be finite, height > 0".into());
+            return Err(CourseError::Numbers);
         }
         Ok(())
     }

@@ -27,9 +27,11 @@ use prost::Message;
 use serde::Serialize;
 use zenoh::Session;
 
-use crate::BridgeConfig;
-use crate::node::{BridgeError, LoopReport, run};
-use crate::sim::{CameraModel, PartnerBatter, SimConfig, SimLog, SimTable};
+use flatland_bridge::{BridgeConfig, LoopReport, run};
+use flatland_sim::{CameraModel, PartnerBatter, SimConfig, SimLog, SimTable};
+
+use crate::ScenarioError;
+use crate::harness::{LocalPlanner, await_bridge};
 
 /// A bridge restarted mid-rally.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -270,7 +272,7 @@ pub struct RallyRun {
 
 type BridgeTask = (
     tokio::sync::oneshot::Sender<()>,
-    tokio::task::JoinHandle<Result<LoopReport, BridgeError>>,
+    tokio::task::JoinHandle<Result<LoopReport, flatland_bridge::BridgeError>>,
 );
 
 fn start_bridge(
@@ -278,10 +280,10 @@ fn start_bridge(
     sc: &RallyScenario,
     table: &SimTable,
     i: usize,
-) -> Result<BridgeTask, BridgeError> {
+) -> Result<BridgeTask, ScenarioError> {
     let rig = table
         .rig(i)
-        .ok_or_else(|| BridgeError::Config(format!("the table has no batter {i}")))?;
+        .ok_or_else(|| ScenarioError::Input(format!("the table has no batter {i}")))?;
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
     let task = tokio::spawn(run(session.clone(), sc.bridge(i), rig, async {
         let _ = rx.await;
@@ -289,10 +291,9 @@ fn start_bridge(
     Ok((tx, task))
 }
 
-async fn stop_bridge(b: BridgeTask) -> Result<LoopReport, BridgeError> {
+async fn stop_bridge(b: BridgeTask) -> Result<LoopReport, ScenarioError> {
     let _ = b.0.send(());
-    b.1.await
-        .map_err(|e| BridgeError::Config(format!("bridge task: {e}")))?
+    Ok(b.1.await??)
 }
 
 /// Run the rally: the table in this process, rig `i`'s bridge on
@@ -305,10 +306,10 @@ pub async fn rally(
     goals: [Session; 2],
     sc: &RallyScenario,
     mut on_pass: impl FnMut(&Pass),
-) -> Result<RallyRun, BridgeError> {
+) -> Result<RallyRun, ScenarioError> {
     let cfg = sc.table();
     let (torque_limit, speed_limit) = (cfg.motor.torque_max, cfg.motor.speed_max);
-    let table = SimTable::new(cfg).map_err(|e| BridgeError::Config(e.to_string()))?;
+    let table = SimTable::new(cfg)?;
     let params = *table.params();
     let log: Arc<Mutex<SimLog>> = table.log();
     let reception = [sc.reception_on_table(0), sc.reception_on_table(1)];
@@ -316,15 +317,18 @@ pub async fn rally(
         Some(start_bridge(&bridges[0], sc, &table, 0)?),
         Some(start_bridge(&bridges[1], sc, &table, 1)?),
     ];
-    let zerr = |e: zenoh::Error| BridgeError::Zenoh(e.to_string());
+    let zerr = ScenarioError::Zenoh;
     let put = |i: usize, sequence: u64| {
         let key = format!("{}/rig/{}/goal", sc.prefix, sc.rigs[i]);
         let bytes = sc.goal(i, sequence).encode_to_vec();
         let s = goals[i].clone();
         async move { s.put(key, bytes).await }
     };
-    // The bridges subscribe before they run; give the sessions a moment.
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Each bridge declares its liveliness token after its subscribers: once
+    // the goal's session sees it, the goal reaches the bridge.
+    for (i, s) in goals.iter().enumerate() {
+        await_bridge(s, &sc.bridge(i).key("alive")).await;
+    }
     put(0, 1).await.map_err(zerr)?;
     put(1, 1).await.map_err(zerr)?;
     let mut shown = 0;
@@ -336,7 +340,7 @@ pub async fn rally(
         let (passes, now, lost, bats, disk) = {
             let l = log
                 .lock()
-                .map_err(|_| BridgeError::Config("table log poisoned".into()))?;
+                .map_err(|_| ScenarioError::Poisoned("the table's log"))?;
             let (p, _) = passes_of(&l, &params, &sc.poses, &reception);
             (p, l.time, l.lost_at.is_some(), l.impacts.len(), l.disk)
         };
@@ -368,7 +372,7 @@ pub async fn rally(
             if let (Some(until), Some(rep)) = (down_until, restart.as_mut()) {
                 if now >= until {
                     running[r.rig] = Some(start_bridge(&bridges[r.rig], sc, &table, r.rig)?);
-                    tokio::time::sleep(Duration::from_millis(300)).await;
+                    await_bridge(&goals[r.rig], &sc.bridge(r.rig).key("alive")).await;
                     put(r.rig, 2).await.map_err(zerr)?;
                     rep.started_at = log.lock().map_or(now, |l| l.time);
                     rep.bats_while_down = bats - rep.bats_while_down;
@@ -386,7 +390,7 @@ pub async fn rally(
     drop(table);
     let l = log
         .lock()
-        .map_err(|_| BridgeError::Config("table log poisoned".into()))?
+        .map_err(|_| ScenarioError::Poisoned("the table's log"))?
         .clone();
     let (passes, wrong) = passes_of(&l, &params, &sc.poses, &reception);
     if let Some(rep) = restart.as_mut() {
@@ -418,11 +422,71 @@ pub async fn rally(
     })
 }
 
+/// The rally on an in-process planner, both bridges on sessions of their
+/// own (`flatland demo --rally`); `on_pass` sees each pass.
+pub async fn rally_demo(
+    sc: &RallyScenario,
+    on_pass: impl FnMut(&Pass),
+) -> Result<RallyRun, ScenarioError> {
+    let local = LocalPlanner::start().await?;
+    let second = local.connect().await?;
+    let sessions = [local.robot_session.clone(), second.clone()];
+    let run = rally(sessions.clone(), sessions, sc, on_pass).await;
+    let _ = second.close().await;
+    local.stop().await?;
+    run
+}
+
+/// The figure's data for a rally run (`flatland demo --rally --figure`).
+pub fn rally_figure(sc: &RallyScenario, run: &RallyRun) -> flatland_figures::rally::RallyFigure {
+    use flatland_figures::rally::{RallyBat, RallyFigure, RallyPass};
+    let cfg = sc.table();
+    let params = cfg.params.validate().unwrap_or_else(|_| Params::paper());
+    RallyFigure {
+        title: format!(
+            "Rally, pivots {} cm apart, seed {}: {} passes, {} drops (true path and both batters at each bat, table frame)",
+            sc.poses[1].x - sc.poses[0].x,
+            sc.seed,
+            run.passes.len(),
+            run.drops
+        ),
+        poses: run.poses,
+        batter_length: cfg.motor.length,
+        disk_radius: params.radius(),
+        reception: [sc.reception_on_table(0), sc.reception_on_table(1)],
+        path: run
+            .log
+            .samples
+            .iter()
+            .filter_map(|s| s.disk.map(|z| (z.x, z.y)))
+            .collect(),
+        bats: run
+            .log
+            .impacts
+            .iter()
+            .map(|i| RallyBat {
+                batter: i.batter,
+                theta: i.theta,
+                disk: (i.pre.x, i.pre.y),
+            })
+            .collect(),
+        passes: run
+            .passes
+            .iter()
+            .map(|p| RallyPass {
+                to: p.to,
+                apex: (p.apex[0], p.apex[1]),
+                error_cm: p.error_cm,
+            })
+            .collect(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use crate::sim::SimImpact;
+    use flatland_sim::SimImpact;
 
     fn hit(time: f64, batter: usize, pre: [f64; 6]) -> SimImpact {
         let pre = DiskState::from_array(pre);
