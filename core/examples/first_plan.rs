@@ -2,7 +2,7 @@
 //! helper (a service's query worker on two cores), after `plan::warm_up` or
 //! not. The first plan of a thread pays for the first touch of the
 //! planner's code and memory, by it and its helper, which `warm_up` takes
-//! on instead (the README's "How the server works" says why `flatland
+//! on instead (docs/service.md's "How the server works" says why `flatland
 //! serve` does not call it).
 //!
 //! `cargo run --release -p flatland-core --example first_plan [warm]`,

@@ -415,7 +415,7 @@ pub async fn run(
                 // a killed planner's rig failed in 4 of about 20 runs (the
                 // rig held for want of a plan from its start), against 0
                 // of 16 without; its gain through the service was below
-                // this machine's noise (README, "How the server works").
+                // this machine's noise (docs/service.md, "How the server works").
                 worker(&rx, &shared, &pool);
             })
             .map_err(|e| ServerError::Config(format!("cannot start a worker thread: {e}")))?;

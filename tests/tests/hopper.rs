@@ -105,7 +105,7 @@ async fn the_hard_course_is_crossed_with_camera_like_noise() {
     let _turn = real_time_turn().await;
     let port = free_port();
     let server = Server::start(port, &[], ServerConfig::default()).await;
-    // Of 10 seeds 8 cross (README, "The hopper controller"); seeds 3 and 6
+    // Of 10 seeds 8 cross (docs/hopper.md, "The hopper controller"); seeds 3 and 6
     // fall. Seed 5 needs one flight on the fallback.
     let r = fly(port, "hard", true, 5).await;
     server.stop().await;

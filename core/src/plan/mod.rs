@@ -76,7 +76,7 @@ impl Method {
 }
 
 /// Sizes and tolerances of the search, with defaults that meet the targets
-/// in the README.
+/// in docs/planning.md.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlannerOptions {
@@ -580,7 +580,7 @@ fn plan_falling_back(
 /// thread may call it once, before its first real request, so that request
 /// does not pay for the first touch of the planner's code and memory by the
 /// thread and its helpers (`examples/first_plan.rs` measures it; the
-/// README's "How the server works" says why `flatland serve`'s workers no
+/// docs/service.md's "How the server works" says why `flatland serve`'s workers no
 /// longer call it). Returns how many of the plans were made (all of them:
 /// the requests are valid).
 ///
