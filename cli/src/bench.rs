@@ -157,16 +157,11 @@ where
 }
 
 fn stats_of(name: &str, runs: &[(f64, Run)]) -> Stats {
-    let mut t: Vec<f64> = runs.iter().map(|(us, _)| *us).collect();
-    t.sort_by(f64::total_cmp);
+    let t = flatland_core::stats::sorted(runs.iter().map(|(us, _)| *us).collect());
     let mut e: Vec<u64> = runs.iter().map(|(_, p)| p.evaluations).collect();
     e.sort_unstable();
     let n = runs.len().max(1) as f64;
-    let q = |v: &[f64], f: f64| {
-        v.get(((v.len() as f64 - 1.0) * f).round() as usize)
-            .copied()
-            .unwrap_or(f64::NAN)
-    };
+    let q = |v: &[f64], f: f64| flatland_core::stats::percentile(v, f).unwrap_or(f64::NAN);
     let warm = runs
         .iter()
         .filter(|(_, p)| p.warm != WarmOutcome::Cold)

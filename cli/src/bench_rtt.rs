@@ -49,13 +49,9 @@ pub struct RttReport {
     pub plans_per_second: f64,
 }
 
-fn latency(name: &str, mut us: Vec<f64>) -> Latency {
-    us.sort_by(f64::total_cmp);
-    let q = |f: f64| {
-        us.get(((us.len() as f64 - 1.0) * f).round() as usize)
-            .copied()
-            .unwrap_or(f64::NAN)
-    };
+fn latency(name: &str, us: Vec<f64>) -> Latency {
+    let us = flatland_core::stats::sorted(us);
+    let q = |f: f64| flatland_core::stats::percentile(&us, f).unwrap_or(f64::NAN);
     Latency {
         name: name.into(),
         count: us.len(),

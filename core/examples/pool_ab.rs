@@ -81,7 +81,7 @@ fn main() {
         }
         for (k, v) in t.iter_mut().enumerate() {
             v.sort_by(f64::total_cmp);
-            let q = |p: f64| v[((v.len() as f64 * p) as usize).min(v.len() - 1)];
+            let q = |p: f64| flatland_core::stats::percentile(v, p).unwrap_or(f64::NAN);
             println!(
                 "{name}, {}: {:.1} / {:.1} / {:.1} / {:.1}",
                 k + 1,

@@ -152,7 +152,7 @@ pub enum ServerError {
     Config(String),
     /// zenoh refused a declaration.
     #[error("zenoh: {0}")]
-    Zenoh(String),
+    Zenoh(#[source] zenoh::Error),
 }
 
 impl ServerConfig {
@@ -428,7 +428,7 @@ pub async fn run(
             .declare_queryable(key)
             .callback(move |query| enqueue(&tx, query, &shared))
             .await
-            .map_err(|e| ServerError::Zenoh(e.to_string()))?;
+            .map_err(ServerError::Zenoh)?;
         queryables.push(q);
     }
     drop(tx);
@@ -437,7 +437,7 @@ pub async fn run(
         .liveliness()
         .declare_token(&alive)
         .await
-        .map_err(|e| ServerError::Zenoh(e.to_string()))?;
+        .map_err(ServerError::Zenoh)?;
     let rigs = if config.rig.enabled {
         Some(
             rig::RigLoops::start(
@@ -448,7 +448,7 @@ pub async fn run(
                 config.helper_count(),
             )
             .await
-            .map_err(|e| ServerError::Zenoh(e.to_string()))?,
+            .map_err(ServerError::Zenoh)?,
         )
     } else {
         None
@@ -457,7 +457,7 @@ pub async fn run(
         .declare_publisher(config.load_key(&planner_id))
         .congestion_control(zenoh::qos::CongestionControl::Drop)
         .await
-        .map_err(|e| ServerError::Zenoh(e.to_string()))?;
+        .map_err(ServerError::Zenoh)?;
     let served = rigs.as_ref().map(rig::RigLoops::served);
     let (load_shared, load_workers) = (Arc::clone(&shared), workers);
     let loads = tokio::spawn(async move {
